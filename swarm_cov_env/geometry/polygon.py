@@ -1,0 +1,277 @@
+"""Convex polygons: validation, moments, half-planes, membership and projection.
+
+The area Q of the thesis (section 2.2, and SPEC section 1) is a convex polygon stored
+counter-clockwise. Everything here is a pure function on numpy arrays; the jitted cores
+(``_project_unchecked``, ``_points_in_unchecked``) skip validation for the env hot path.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+__all__ = [
+    "as_convex_polygon",
+    "polygon_area",
+    "polygon_centroid",
+    "convex_polygon_halfplanes",
+    "points_in_convex_polygon",
+    "project_onto_convex_polygon",
+]
+
+#: Relative tolerance (sine of the turning angle) under which a vertex counts as collinear
+#: with its neighbours and is removed by :func:`as_convex_polygon`.
+COLLINEAR_TOL = 1e-12
+#: A polygon whose area is at most this times the square of its bounding-box extent is
+#: rejected as degenerate.
+DEGENERATE_AREA_TOL = 1e-12
+#: Total turning of a simple convex polygon is 2 pi; a star polygon turns 4 pi or more.
+TURNING_TOL = 1e-6
+
+
+def _as_points(points, name: str, expected: str = "(m, 2)") -> np.ndarray:
+    """Float64 (m, 2) array of finite values or a precise ValueError."""
+    arr = np.asarray(points, dtype=np.float64)
+    if arr.ndim != 2 or arr.shape[1] != 2:
+        raise ValueError(f"{name} must have shape {expected}, got shape {arr.shape}")
+    if not np.all(np.isfinite(arr)):
+        raise ValueError(f"{name} must be finite, got NaN or inf in {name}")
+    return arr
+
+
+def _signed_area(v: np.ndarray) -> float:
+    """Shoelace signed area (positive for counter-clockwise), computed about v[0]."""
+    d = v - v[0]
+    x, y = d[:, 0], d[:, 1]
+    return 0.5 * float(np.sum(x * np.roll(y, -1) - np.roll(x, -1) * y))
+
+
+def as_convex_polygon(vertices, name: str = "area") -> np.ndarray:
+    """Validate a convex polygon and return it counter-clockwise (SPEC section 1).
+
+    Normalisation, in this order:
+
+    1. exactly repeated consecutive vertices, and a closing vertex equal to the first, are
+       removed;
+    2. clockwise input is reversed to counter-clockwise;
+    3. collinear vertices (sine of the turning angle at the vertex below ``COLLINEAR_TOL``,
+       going straight on) are removed, so every returned vertex is a strict corner.
+
+    Args:
+        vertices: (k, 2) array-like, k >= 3.
+        name: what the polygon is, used in error messages.
+    Returns:
+        (k', 2) float64 array, counter-clockwise, k' >= 3 strict corners (a new array).
+    Raises:
+        ValueError: wrong shape, NaN or inf, fewer than 3 distinct vertices, degenerate
+            (area <= ``DEGENERATE_AREA_TOL`` * bbox extent^2), non-convex, or
+            self-intersecting (total turning is not 2 pi, e.g. a pentagram).
+    """
+    v = np.asarray(vertices, dtype=np.float64)
+    if v.ndim != 2 or v.shape[1] != 2 or v.shape[0] < 3:
+        raise ValueError(f"{name} must have shape (k, 2) with k >= 3, got shape {v.shape}")
+    if not np.all(np.isfinite(v)):
+        raise ValueError(f"{name} must be finite, got NaN or inf in its vertices")
+    # 1. Exact repeats (consecutive, cyclic: also the closing vertex).
+    keep = np.any(v != np.roll(v, 1, axis=0), axis=1)
+    if not np.any(keep):  # all equal
+        keep[0] = True
+    v = v[keep]
+    if v.shape[0] < 3:
+        raise ValueError(
+            f"{name} must have at least 3 distinct vertices, got {v.shape[0]} after removing repeats"
+        )
+    extent = float(np.max(np.ptp(v, axis=0)))
+    area = _signed_area(v)
+    if abs(area) <= DEGENERATE_AREA_TOL * extent * extent:
+        raise ValueError(
+            f"{name} is degenerate: area {abs(area):.3g} is ~0 relative to its bounding box "
+            f"extent {extent:.3g}, expected a polygon with positive area"
+        )
+    # 2. Orientation.
+    if area < 0.0:
+        v = v[::-1].copy()
+    # 3. Collinear vertices: remove one at a time until every vertex is a corner.
+    while True:
+        k = v.shape[0]
+        e_in = v - np.roll(v, 1, axis=0)  # edge into vertex i
+        e_out = np.roll(v, -1, axis=0) - v  # edge out of vertex i
+        cross = e_in[:, 0] * e_out[:, 1] - e_in[:, 1] * e_out[:, 0]
+        dot = np.sum(e_in * e_out, axis=1)
+        scale = np.linalg.norm(e_in, axis=1) * np.linalg.norm(e_out, axis=1)
+        straight = (np.abs(cross) <= COLLINEAR_TOL * scale) & (dot > 0.0)
+        if not np.any(straight) or k <= 3:
+            break
+        v = np.delete(v, int(np.argmax(straight)), axis=0)
+    if v.shape[0] < 3:
+        raise ValueError(f"{name} must have at least 3 non-collinear vertices, got {v.shape[0]}")
+    if np.any(cross <= COLLINEAR_TOL * scale):
+        i = int(np.argmax(cross <= COLLINEAR_TOL * scale))
+        raise ValueError(
+            f"{name} is not convex: vertex {i} at {v[i].tolist()} turns clockwise or folds back, "
+            "expected a convex polygon"
+        )
+    turning = float(np.sum(np.arctan2(cross, dot)))
+    if abs(turning - 2.0 * math.pi) > TURNING_TOL:
+        raise ValueError(
+            f"{name} is self-intersecting: its total turning is {turning / math.pi:.3f} pi, "
+            "expected 2 pi for a simple convex polygon (a star polygon turns 4 pi)"
+        )
+    return v
+
+
+def polygon_area(vertices) -> float:
+    """Area (unsigned) of a simple polygon by the shoelace formula, (2.5) with phi = 1.
+
+    Args:
+        vertices: (k, 2), k >= 3, either orientation.
+    """
+    v = _as_points(vertices, "vertices", "(k, 2)")
+    if v.shape[0] < 3:
+        raise ValueError(f"vertices must have shape (k, 2) with k >= 3, got shape {v.shape}")
+    return abs(_signed_area(v))
+
+
+def polygon_centroid(vertices) -> np.ndarray:
+    """Centroid of a simple polygon, (2.6) with phi = 1.
+
+    Args:
+        vertices: (k, 2), k >= 3, either orientation, non-zero area.
+    Returns:
+        (2,) float64.
+    """
+    v = _as_points(vertices, "vertices", "(k, 2)")
+    if v.shape[0] < 3:
+        raise ValueError(f"vertices must have shape (k, 2) with k >= 3, got shape {v.shape}")
+    o = v[0]
+    d = v - o
+    x0, y0 = d[:, 0], d[:, 1]
+    x1, y1 = np.roll(x0, -1), np.roll(y0, -1)
+    cross = x0 * y1 - x1 * y0
+    a2 = float(np.sum(cross))  # twice the signed area
+    if a2 == 0.0:
+        raise ValueError("vertices have zero area, expected a polygon with positive area")
+    cx = float(np.sum((x0 + x1) * cross)) / (3.0 * a2)
+    cy = float(np.sum((y0 + y1) * cross)) / (3.0 * a2)
+    return np.array([o[0] + cx, o[1] + cy])
+
+
+def convex_polygon_halfplanes(vertices) -> tuple[np.ndarray, np.ndarray]:
+    """Half-plane form of a convex polygon: x in Q iff ``normals @ x <= offsets``.
+
+    The polygon is first normalised by :func:`as_convex_polygon` (idempotent for an
+    already-normalised area), so row i belongs to the edge from vertex i to vertex i + 1 of
+    the normalised polygon.
+
+    Args:
+        vertices: (k, 2) convex polygon.
+    Returns:
+        (normals, offsets): (k, 2) outward unit normals, (k,) offsets n_i . v_i.
+    """
+    v = as_convex_polygon(vertices, name="vertices")
+    return _halfplanes_unchecked(v)
+
+
+def _halfplanes_unchecked(v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Half-planes of a CCW convex polygon (no validation)."""
+    e = np.roll(v, -1, axis=0) - v
+    normals = np.stack([e[:, 1], -e[:, 0]], axis=1)  # right of a CCW edge is outside
+    normals /= np.linalg.norm(normals, axis=1)[:, None]
+    offsets = np.sum(normals * v, axis=1)
+    return normals, offsets
+
+
+def points_in_convex_polygon(points, vertices, tol: float = 0.0) -> np.ndarray:
+    """Which points lie in the closed convex polygon, grown by ``tol``.
+
+    Args:
+        points: (m, 2).
+        vertices: (k, 2) convex polygon (either orientation).
+        tol: absolute distance; a point counts as inside when it is at most ``tol`` outside
+            every edge line (``normals @ x - offsets <= tol``). Negative tol shrinks.
+    Returns:
+        (m,) bool.
+    """
+    p = _as_points(points, "points")
+    v = as_convex_polygon(vertices, name="vertices")
+    tol = float(tol)
+    if not math.isfinite(tol):
+        raise ValueError(f"tol must be finite, got {tol}")
+    return _points_in_unchecked(p, v, tol)
+
+
+@njit(cache=True)
+def _points_in_unchecked(points, area, tol):  # pragma: no cover - jitted
+    m = points.shape[0]
+    k = area.shape[0]
+    out = np.ones(m, dtype=np.bool_)
+    for e in range(k):
+        ax, ay = area[e, 0], area[e, 1]
+        bx, by = area[(e + 1) % k, 0], area[(e + 1) % k, 1]
+        nx, ny = by - ay, ax - bx
+        inv_len = 1.0 / math.sqrt(nx * nx + ny * ny)
+        nx *= inv_len
+        ny *= inv_len
+        off = nx * ax + ny * ay
+        for i in range(m):
+            if nx * points[i, 0] + ny * points[i, 1] - off > tol:
+                out[i] = False
+    return out
+
+
+def project_onto_convex_polygon(points, vertices) -> np.ndarray:
+    """Nearest point of the closed convex polygon to each point.
+
+    Points inside the closed polygon (on no edge's strict outer side, judged by the exact
+    sign of the edge cross product) are returned bit-identical; others go to the nearest
+    point of the nearest edge segment.
+
+    Args:
+        points: (m, 2).
+        vertices: (k, 2) convex polygon (either orientation).
+    Returns:
+        (m, 2) float64, a new array.
+    """
+    p = _as_points(points, "points")
+    v = as_convex_polygon(vertices, name="vertices")
+    return _project_unchecked(p, v)
+
+
+@njit(cache=True)
+def _project_unchecked(points, area):  # pragma: no cover - jitted
+    """Projection onto a CCW convex polygon (no validation)."""
+    m = points.shape[0]
+    k = area.shape[0]
+    out = points.copy()
+    for i in range(m):
+        px, py = points[i, 0], points[i, 1]
+        inside = True
+        for e in range(k):
+            ax, ay = area[e, 0], area[e, 1]
+            bx, by = area[(e + 1) % k, 0], area[(e + 1) % k, 1]
+            # Outside edge e iff p is strictly right of the CCW edge a -> b.
+            if (bx - ax) * (py - ay) - (by - ay) * (px - ax) < 0.0:
+                inside = False
+                break
+        if inside:
+            continue
+        best = np.inf
+        qx, qy = px, py
+        for e in range(k):
+            ax, ay = area[e, 0], area[e, 1]
+            dx, dy = area[(e + 1) % k, 0] - ax, area[(e + 1) % k, 1] - ay
+            t = ((px - ax) * dx + (py - ay) * dy) / (dx * dx + dy * dy)
+            if t < 0.0:
+                t = 0.0
+            elif t > 1.0:
+                t = 1.0
+            cx, cy = ax + t * dx, ay + t * dy
+            d_sq = (px - cx) * (px - cx) + (py - cy) * (py - cy)
+            if d_sq < best:
+                best = d_sq
+                qx, qy = cx, cy
+        out[i, 0] = qx
+        out[i, 1] = qy
+    return out
