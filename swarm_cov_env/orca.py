@@ -1,0 +1,1183 @@
+"""The ORCA safety shield as a pure function: thesis sections 2.6, 3.4 and 4.3.
+
+Truncated velocity obstacles (2.22), their nearest boundary point (2.25) / (4.32)-(4.34), the
+ORCA half-planes (2.26)-(2.27) shifted outward by the wind-uncertainty support (4.37)-(4.39),
+the permitted set (2.28) and the new velocity (2.29), plus hard half-planes for the area
+boundary and the actuator limit (thesis assumption 7). ``docs/safety.md`` states exactly when
+the collision-freedom guarantee holds and how to read the per-agent report.
+
+Conventions (those of RVO2, ``snape/RVO2`` ``src/Agent.cc``): a half-plane is a line
+``point + t * direction`` with unit ``direction``; the permitted side is to the LEFT of
+``direction``, i.e. ``normal . (v - point) >= 0`` with ``normal = (-direction_y, direction_x)``.
+For an ORCA line ``normal`` is the outward normal n of the velocity obstacle at p.
+
+Why a hand-written, numba-compiled LP: the new velocity (2.29) is the nearest point to
+``v_A^pref`` in an intersection of half-planes and a disc. General LP/QP libraries
+(``scipy.optimize``) are neither exact on the disc nor fast enough for per-step use (a call
+costs ~1 ms per agent); the incremental 2-D LP of van den Berg et al. (RVO2's
+``linearProgram1/2/3``) is exact, O(m) expected, but sequential and branchy, which pure numpy
+cannot vectorise. ``numba.njit(cache=True)`` compiles it once to machine code.
+
+Departures from the thesis and from RVO2 (each also marked in the code):
+
+* Differs from the thesis: Example 3.2's printed half-planes project on a cone leg where the
+  cut-off circle is nearer; this module uses the exact nearest boundary point (RVO2's rule,
+  checked against brute force in the tests).
+* Differs from the thesis: pairs already overlapping (``||c|| <= r_A + r_B``) use the cut-off
+  disc of horizon ``time_step`` (as RVO2 does); the thesis does not treat them.
+* Differs from RVO2: double precision, a much smaller parallel-line tolerance, a relative
+  radius margin, hard (never relaxed) area and actuator lines, uncertainty shifts, and an
+  exact neighbour culling that returns bit-for-bit what the all-pairs loop returns.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+import numba
+import numpy as np
+
+__all__ = [
+    "SafeVelocities",
+    "OrcaLines",
+    "safe_velocities",
+    "velocity_obstacle_boundary_point",
+    "orca_half_plane",
+    "in_velocity_obstacle",
+    "closest_approach_time",
+    "ellipse_support",
+    "orca_lines",
+    "area_lines",
+    "actuator_lines",
+    "exact_cull_radius",
+    "BRANCH_NAMES",
+    "LP_EPSILON",
+]
+
+#: Branch codes of an ORCA line, as in the RVO2 reference data.
+BRANCH_NAMES = ("cutoff", "left_leg", "right_leg", "collision")
+_CUTOFF, _LEFT_LEG, _RIGHT_LEG, _COLLISION = 0, 1, 2, 3
+
+#: Two unit line directions with ``|det| <= LP_EPSILON`` are treated as parallel by the LP
+#: (RVO2 uses 1e-5 in float32; double precision allows a far smaller value).
+LP_EPSILON = 1e-12
+
+#: Relative safety factor on culling radii, so that rounding can never turn a pair the proof
+#: says is harmless into one that is not.
+_CULL_SAFETY = 1e-9
+
+# Status codes returned by the compiled validator (0: fine).
+_OK = 0
+
+_EMPTY_2 = np.zeros((0, 2), dtype=np.float64)
+_EMPTY_22 = np.zeros((0, 2, 2), dtype=np.float64)
+_EMPTY_1 = np.zeros(0, dtype=np.float64)
+
+
+class SafeVelocities(NamedTuple):
+    """Result of :func:`safe_velocities`, one row per agent.
+
+    Attributes:
+        velocities: (n, 2) float64, the new velocities v_new (2.29).
+        fallback: (n,) bool, the ORCA LP was infeasible; the min-max-violation fallback
+            (RVO2's LP3) was used, so the collision guarantee is void this step for that agent.
+        saturated: (n,) bool, the hard lines (area, actuator) had no common point in
+            D(0, v_max); the area lines were satisfied first, then the actuator lines, each as
+            well as possible; the guarantee is void this step for that agent.
+        max_violation: (n,) float64, the largest violation ``normal . (point - v_new)`` of the
+            agent's ORCA lines (0 when the LP was feasible).
+        n_neighbors: (n,) int64, the number of ORCA lines used per agent (lines whose
+            half-plane contains the whole speed disc are not counted: they cannot bind).
+        dropped_pairs: (p, 2) int64 rows (i, j): agent i ignored agent j because of
+            ``neighbor_dist``/``max_neighbors`` although they could touch within tau; (0, 2)
+            in exact mode.
+    """
+
+    velocities: np.ndarray
+    fallback: np.ndarray
+    saturated: np.ndarray
+    max_violation: np.ndarray
+    n_neighbors: np.ndarray
+    dropped_pairs: np.ndarray
+
+
+class OrcaLines(NamedTuple):
+    """One agent's ORCA lines (for plotting and tests), in the order of the other agents.
+
+    Attributes:
+        others: (m,) int64, the other agent j of each line.
+        point: (m, 2) a point of the line, ``v_A^pref + w / 2``.
+        direction: (m, 2) unit direction; the permitted side is to its left.
+        normal: (m, 2) the outward VO normal n = permitted-side normal.
+        branch: (m,) int64 codes into :data:`BRANCH_NAMES`.
+        redundant: (m,) bool, the half-plane contains the whole speed disc D(0, v_max), so
+            :func:`safe_velocities` drops it (it cannot change the answer).
+    """
+
+    others: np.ndarray
+    point: np.ndarray
+    direction: np.ndarray
+    normal: np.ndarray
+    branch: np.ndarray
+    redundant: np.ndarray
+
+
+# --------------------------------------------------------------------------------------------
+# Geometry of one pair (compiled)
+# --------------------------------------------------------------------------------------------
+
+
+@numba.njit(cache=True, inline="always")
+def _support(S, i, nx, ny):
+    """h_i(n) = sqrt(n^T S_i n), the support function of agent i's ellipse (4.39)."""
+    q = nx * (S[i, 0, 0] * nx + S[i, 0, 1] * ny) + ny * (S[i, 1, 0] * nx + S[i, 1, 1] * ny)
+    return math.sqrt(q) if q > 0.0 else 0.0
+
+
+@numba.njit(cache=True)
+def _vo_nearest(cx, cy, vx, vy, R, inv_tau):
+    """Nearest point of the boundary of VO^tau (2.22) to v, for a non-overlapping pair.
+
+    Implements (2.25) / (4.32)-(4.34) with RVO2's case split (``Agent::computeNewVelocity``).
+    Requires ``|c| > R`` (or ``|c| == R``, the apex case, which stays finite).
+
+    Returns:
+        (dx, dy, nx, ny, branch): d = p - v (4.33) and the outward unit normal n at p.
+    """
+    dist_sq = cx * cx + cy * cy
+    R_sq = R * R
+    # Vector from the cut-off centre c / tau to v.
+    wx = vx - inv_tau * cx
+    wy = vy - inv_tau * cy
+    w_len_sq = wx * wx + wy * wy
+    dot1 = wx * cx + wy * cy
+    if dot1 < 0.0 and dot1 * dot1 > R_sq * w_len_sq:
+        # Project on cut-off circle.
+        w_len = math.sqrt(w_len_sq)
+        nx = wx / w_len
+        ny = wy / w_len
+        s = R * inv_tau - w_len
+        return s * nx, s * ny, nx, ny, _CUTOFF
+    # Project on legs.
+    leg_sq = dist_sq - R_sq
+    leg = math.sqrt(leg_sq) if leg_sq > 0.0 else 0.0
+    if cx * wy - cy * wx > 0.0:
+        # Project on left leg.
+        ex = (cx * leg - cy * R) / dist_sq
+        ey = (cx * R + cy * leg) / dist_sq
+        branch = _LEFT_LEG
+    else:
+        # Project on right leg.
+        ex = -(cx * leg + cy * R) / dist_sq
+        ey = -(-cx * R + cy * leg) / dist_sq
+        branch = _RIGHT_LEG
+    dot2 = vx * ex + vy * ey
+    return dot2 * ex - vx, dot2 * ey - vy, -ey, ex, branch
+
+
+@numba.njit(cache=True)
+def _pair_geometry(cx, cy, vx, vy, R_true, R_infl, inv_tau, inv_dt, tie):
+    """d and n for one pair, choosing the branch by the TRUE radius (SPEC section 4).
+
+    ``tie`` (+1 or -1) fixes the normal when it is undefined (coincident centres with
+    v_AB = 0), antisymmetrically for the two agents of a pair.
+
+    Returns:
+        (dx, dy, nx, ny, branch).
+    """
+    dist_sq = cx * cx + cy * cy
+    if dist_sq <= R_true * R_true:
+        # Overlapping already: cut-off disc of horizon time_step (RVO2 "collision" branch).
+        # Differs from the thesis: it does not treat this case.
+        wx = vx - inv_dt * cx
+        wy = vy - inv_dt * cy
+        w_len = math.sqrt(wx * wx + wy * wy)
+        if w_len > 0.0:
+            nx = wx / w_len
+            ny = wy / w_len
+        else:
+            # v_AB at the disc centre: every direction is nearest; push straight apart.
+            dist = math.sqrt(dist_sq)
+            if dist > 0.0:
+                nx = -cx / dist
+                ny = -cy / dist
+            else:
+                nx = tie
+                ny = 0.0
+        s = R_infl * inv_dt - w_len
+        return s * nx, s * ny, nx, ny, _COLLISION
+    R = R_infl
+    if dist_sq <= R_infl * R_infl:
+        # Closer than the inflated radius but apart: a radius just below the distance, not the
+        # overlap branch (whose chord would let the pair touch mid-step).
+        R = 0.5 * (R_true + math.sqrt(dist_sq))
+    return _vo_nearest(cx, cy, vx, vy, R, inv_tau)
+
+
+# --------------------------------------------------------------------------------------------
+# The incremental 2-D linear program (RVO2's linearProgram1/2/3, in double precision)
+# lines: (cap, 4) rows (point_x, point_y, direction_x, direction_y)
+# --------------------------------------------------------------------------------------------
+
+
+@numba.njit(cache=True)
+def _lp1(lines, line_no, radius, opt_x, opt_y, direction_opt):
+    """Optimise on line ``line_no`` subject to lines [0, line_no) and the disc.
+
+    Returns:
+        (ok, x, y): ok is False when the constraints leave no point on the line.
+    """
+    px = lines[line_no, 0]
+    py = lines[line_no, 1]
+    ex = lines[line_no, 2]
+    ey = lines[line_no, 3]
+    dot = px * ex + py * ey
+    discriminant = dot * dot + radius * radius - (px * px + py * py)
+    if discriminant < 0.0:
+        # Max speed circle fully invalidates line line_no.
+        return False, 0.0, 0.0
+    sqrt_disc = math.sqrt(discriminant)
+    t_left = -dot - sqrt_disc
+    t_right = -dot + sqrt_disc
+    for i in range(line_no):
+        fx = lines[i, 2]
+        fy = lines[i, 3]
+        denominator = ex * fy - ey * fx
+        numerator = fx * (py - lines[i, 1]) - fy * (px - lines[i, 0])
+        if abs(denominator) <= LP_EPSILON:
+            # Lines line_no and i are (almost) parallel.
+            if numerator < 0.0:
+                return False, 0.0, 0.0
+            continue
+        t = numerator / denominator
+        if denominator >= 0.0:
+            # Line i bounds line line_no on the right.
+            if t < t_right:
+                t_right = t
+        else:
+            # Line i bounds line line_no on the left.
+            if t > t_left:
+                t_left = t
+        if t_left > t_right:
+            return False, 0.0, 0.0
+    if direction_opt:
+        if opt_x * ex + opt_y * ey > 0.0:
+            t = t_right
+        else:
+            t = t_left
+    else:
+        t = ex * (opt_x - px) + ey * (opt_y - py)
+        if t < t_left:
+            t = t_left
+        elif t > t_right:
+            t = t_right
+    return True, px + t * ex, py + t * ey
+
+
+@numba.njit(cache=True)
+def _lp2(lines, n_lines, radius, opt_x, opt_y, direction_opt):
+    """Nearest point to opt (or furthest along opt) in the lines [0, n_lines) and the disc.
+
+    Returns:
+        (fail, x, y): fail == n_lines on success; otherwise the index of the line that made
+        the set empty, and (x, y) the optimum of the lines before it.
+    """
+    if direction_opt:
+        rx = opt_x * radius
+        ry = opt_y * radius
+    else:
+        sq = opt_x * opt_x + opt_y * opt_y
+        if sq > radius * radius:
+            s = radius / math.sqrt(sq)
+            rx = opt_x * s
+            ry = opt_y * s
+        else:
+            rx = opt_x
+            ry = opt_y
+    for i in range(n_lines):
+        if lines[i, 2] * (lines[i, 1] - ry) - lines[i, 3] * (lines[i, 0] - rx) > 0.0:
+            ok, x, y = _lp1(lines, i, radius, opt_x, opt_y, direction_opt)
+            if not ok:
+                return i, rx, ry
+            rx = x
+            ry = y
+    return n_lines, rx, ry
+
+
+@numba.njit(cache=True)
+def _lp3(lines, n_lines, n_hard, begin, radius, rx, ry, proj):
+    """Minimise the largest violation of lines [n_hard, n_lines) keeping [0, n_hard) hard.
+
+    RVO2's linearProgram3; ``proj`` is a work buffer with at least n_lines rows.
+
+    Returns:
+        (x, y).
+    """
+    distance = 0.0
+    for i in range(begin, n_lines):
+        pix = lines[i, 0]
+        piy = lines[i, 1]
+        eix = lines[i, 2]
+        eiy = lines[i, 3]
+        if eix * (piy - ry) - eiy * (pix - rx) > distance:
+            # Result does not satisfy constraint of line i.
+            for k in range(n_hard):
+                proj[k, 0] = lines[k, 0]
+                proj[k, 1] = lines[k, 1]
+                proj[k, 2] = lines[k, 2]
+                proj[k, 3] = lines[k, 3]
+            m = n_hard
+            for j in range(n_hard, i):
+                ejx = lines[j, 2]
+                ejy = lines[j, 3]
+                determinant = eix * ejy - eiy * ejx
+                if abs(determinant) <= LP_EPSILON:
+                    # Line i and line j are parallel.
+                    if eix * ejx + eiy * ejy > 0.0:
+                        # Same direction.
+                        continue
+                    # Opposite direction.
+                    qx = 0.5 * (pix + lines[j, 0])
+                    qy = 0.5 * (piy + lines[j, 1])
+                else:
+                    s = (ejx * (piy - lines[j, 1]) - ejy * (pix - lines[j, 0])) / determinant
+                    qx = pix + s * eix
+                    qy = piy + s * eiy
+                dx = ejx - eix
+                dy = ejy - eiy
+                dl = math.sqrt(dx * dx + dy * dy)
+                if dl == 0.0:
+                    continue
+                proj[m, 0] = qx
+                proj[m, 1] = qy
+                proj[m, 2] = dx / dl
+                proj[m, 3] = dy / dl
+                m += 1
+            fail, x, y = _lp2(proj, m, radius, -eiy, eix, True)
+            if fail >= m:
+                # Otherwise (floating point only) the current result is kept, as in RVO2.
+                rx = x
+                ry = y
+            distance = eix * (piy - ry) - eiy * (pix - rx)
+    return rx, ry
+
+
+@numba.njit(cache=True)
+def _max_violation(lines, start, stop, x, y):
+    """max over lines [start, stop) of normal . (point - v); -inf for no lines."""
+    worst = -np.inf
+    for k in range(start, stop):
+        viol = lines[k, 2] * (lines[k, 1] - y) - lines[k, 3] * (lines[k, 0] - x)
+        if viol > worst:
+            worst = viol
+    return worst
+
+
+@numba.njit(cache=True)
+def _relax(lines, start, stop, amount):
+    """Shift lines [start, stop) by ``amount`` toward their forbidden side (widen them)."""
+    for k in range(start, stop):
+        # point -= amount * normal, normal = (-e_y, e_x).
+        lines[k, 0] += amount * lines[k, 3]
+        lines[k, 1] -= amount * lines[k, 2]
+
+
+@numba.njit(cache=True)
+def _solve_agent(lines, n_area, n_hard, n_total, radius, pref_x, pref_y, proj):
+    """New velocity (2.29) of one agent from its hard lines and ORCA lines.
+
+    Lines [0, n_area) are area lines, [n_area, n_hard) actuator lines, [n_hard, n_total) ORCA
+    lines. May relax (shift) hard lines in place when they are infeasible.
+
+    Returns:
+        (x, y, fallback, saturated).
+    """
+    fail, x, y = _lp2(lines, n_total, radius, pref_x, pref_y, False)
+    if fail >= n_total:
+        return x, y, False, False
+    saturated = False
+    if fail < n_hard:
+        # The hard lines alone are empty in D(0, v_max): satisfy the area lines first, then
+        # the actuator lines, each as well as possible, and report saturation.
+        saturated = True
+        hx = x
+        hy = y
+        for attempt in range(4):
+            slack_rel = 1e-9 * 1000.0**attempt
+            if n_area > 0:
+                fa, ax, ay = _lp2(lines, n_area, radius, pref_x, pref_y, False)
+                if fa < n_area:
+                    ax, ay = _lp3(lines, n_area, 0, fa, radius, ax, ay, proj)
+                    t = _max_violation(lines, 0, n_area, ax, ay)
+                    if t > 0.0:
+                        _relax(lines, 0, n_area, t + slack_rel * (t + radius))
+                hx = ax
+                hy = ay
+            if n_hard > n_area:
+                fb, bx, by = _lp2(lines, n_hard, radius, pref_x, pref_y, False)
+                if fb < n_hard:
+                    if fb >= n_area:
+                        bx, by = _lp3(lines, n_hard, n_area, fb, radius, bx, by, proj)
+                        t = _max_violation(lines, n_area, n_hard, bx, by)
+                        if t > 0.0:
+                            _relax(lines, n_area, n_hard, t + slack_rel * (t + radius))
+                    else:
+                        # Rounding left the relaxed area lines empty: widen them further.
+                        _relax(lines, 0, n_area, slack_rel * radius)
+                        continue
+                hx = bx
+                hy = by
+            fail, x, y = _lp2(lines, n_total, radius, pref_x, pref_y, False)
+            if fail >= n_total:
+                return x, y, False, True
+            if fail >= n_hard:
+                break
+        else:
+            # Rounding only: keep the best hard point; the ORCA lines are reported violated.
+            return hx, hy, True, True
+    # The ORCA lines are infeasible with the hard lines: minimise the largest violation.
+    x, y = _lp3(lines, n_total, n_hard, fail, radius, x, y, proj)
+    return x, y, True, saturated
+
+
+# --------------------------------------------------------------------------------------------
+# Validation (compiled: it sits on the env's hot path)
+# --------------------------------------------------------------------------------------------
+
+
+@numba.njit(cache=True)
+def _first_nonfinite(a):
+    flat = a.ravel()
+    for k in range(flat.size):
+        if not np.isfinite(flat[k]):
+            return k
+    return -1
+
+
+@numba.njit(cache=True)
+def _validate_values(positions, radii, prefs, others, max_speeds, S, area, act_c, act_l):
+    """Return (code, index) of the first bad value; code 0 when all is well."""
+    k = _first_nonfinite(positions)
+    if k >= 0:
+        return 1, k // 2
+    k = _first_nonfinite(radii)
+    if k >= 0:
+        return 2, k
+    k = _first_nonfinite(prefs)
+    if k >= 0:
+        return 3, k // 2
+    k = _first_nonfinite(others)
+    if k >= 0:
+        return 4, k // 2
+    k = _first_nonfinite(max_speeds)
+    if k >= 0:
+        return 5, k
+    k = _first_nonfinite(S)
+    if k >= 0:
+        return 6, k // 4
+    k = _first_nonfinite(area)
+    if k >= 0:
+        return 7, k // 2
+    k = _first_nonfinite(act_c)
+    if k >= 0:
+        return 8, k // 2
+    k = _first_nonfinite(act_l)
+    if k >= 0:
+        return 9, k
+    for i in range(radii.size):
+        if radii[i] < 0.0:
+            return 10, i
+    for i in range(max_speeds.size):
+        if max_speeds[i] <= 0.0:
+            return 11, i
+    for i in range(act_l.size):
+        if act_l[i] < 0.0:
+            return 12, i
+    for i in range(S.shape[0]):
+        a = S[i, 0, 0]
+        b = S[i, 0, 1]
+        c = S[i, 1, 0]
+        d = S[i, 1, 1]
+        scale = abs(a) + abs(b) + abs(c) + abs(d)
+        if abs(b - c) > 1e-12 * scale:
+            return 13, i
+        tol = 1e-12 * scale
+        if a < -tol or d < -tol or a * d - b * c < -tol * scale:
+            return 14, i
+    return _OK, -1
+
+
+@numba.njit(cache=True)
+def _area_check(area):
+    """0: convex and counter-clockwise; 1: clockwise (convex); 2: degenerate; 3: non-convex."""
+    k = area.shape[0]
+    xmin = area[:, 0].min()
+    xmax = area[:, 0].max()
+    ymin = area[:, 1].min()
+    ymax = area[:, 1].max()
+    extent = max(xmax - xmin, ymax - ymin)
+    twice_area = 0.0
+    for a in range(k):
+        b = (a + 1) % k
+        twice_area += area[a, 0] * area[b, 1] - area[b, 0] * area[a, 1]
+        if abs(area[b, 0] - area[a, 0]) + abs(area[b, 1] - area[a, 1]) <= 1e-12 * extent:
+            return 2
+    if not abs(twice_area) > 1e-12 * extent * extent:
+        return 2
+    sign = 1.0 if twice_area > 0.0 else -1.0
+    turning = 0.0
+    for a in range(k):
+        b = (a + 1) % k
+        c = (a + 2) % k
+        e1x = area[b, 0] - area[a, 0]
+        e1y = area[b, 1] - area[a, 1]
+        e2x = area[c, 0] - area[b, 0]
+        e2y = area[c, 1] - area[b, 1]
+        cross = sign * (e1x * e2y - e1y * e2x)
+        if cross < -1e-12 * extent * extent:
+            return 3
+        turning += math.atan2(cross, e1x * e2x + e1y * e2y)
+    # A convex simple polygon turns exactly once; a star polygon turns more.
+    if abs(turning - 2.0 * math.pi) > 1e-6:
+        return 3
+    return 0 if sign > 0.0 else 1
+
+
+# --------------------------------------------------------------------------------------------
+# Hard lines
+# --------------------------------------------------------------------------------------------
+
+
+@numba.njit(cache=True)
+def _fill_area_lines(lines, area_n, area_b, x, y, S, i, has_unc, inv_dt):
+    """Area lines of agent i: m . v <= (b - m . x_A) / dt - h_A(m) for each edge."""
+    for e in range(area_n.shape[0]):
+        mx = area_n[e, 0]
+        my = area_n[e, 1]
+        h = _support(S, i, mx, my) if has_unc else 0.0
+        off = (area_b[e] - (mx * x + my * y)) * inv_dt - h
+        # Permitted normal is -m, so direction = (-m_y, m_x).
+        lines[e, 0] = mx * off
+        lines[e, 1] = my * off
+        lines[e, 2] = -my
+        lines[e, 3] = mx
+
+
+@numba.njit(cache=True)
+def _fill_actuator_lines(lines, start, cx, cy, apothem, poly_n):
+    """Inscribed regular polygon around v_hat: m_k . (v - v_hat) <= apothem for each side."""
+    for k in range(poly_n.shape[0]):
+        mx = poly_n[k, 0]
+        my = poly_n[k, 1]
+        lines[start + k, 0] = cx + apothem * mx
+        lines[start + k, 1] = cy + apothem * my
+        lines[start + k, 2] = -my
+        lines[start + k, 3] = mx
+
+
+# --------------------------------------------------------------------------------------------
+# The per-agent loop
+# --------------------------------------------------------------------------------------------
+
+
+@numba.njit(cache=True)
+def _build_grid(positions, cell):
+    """Counting-sort agents into square cells of side ``cell``."""
+    n = positions.shape[0]
+    xmin = positions[:, 0].min()
+    ymin = positions[:, 1].min()
+    xmax = positions[:, 0].max()
+    ymax = positions[:, 1].max()
+    # Cap the cell count at about 4 n (a huge domain with a tiny reach).
+    span = max(xmax - xmin, ymax - ymin)
+    max_cells_side = max(1.0, 2.0 * math.sqrt(n))
+    if span / cell > max_cells_side:
+        cell = span / max_cells_side
+    nx = int((xmax - xmin) / cell) + 1
+    ny = int((ymax - ymin) / cell) + 1
+    cell_of = np.empty(n, dtype=np.int64)
+    counts = np.zeros(nx * ny + 1, dtype=np.int64)
+    for i in range(n):
+        gx = min(int((positions[i, 0] - xmin) / cell), nx - 1)
+        gy = min(int((positions[i, 1] - ymin) / cell), ny - 1)
+        cell_of[i] = gx * ny + gy
+        counts[cell_of[i] + 1] += 1
+    for c in range(nx * ny):
+        counts[c + 1] += counts[c]
+    order = np.empty(n, dtype=np.int64)
+    fill = counts[:-1].copy()
+    for i in range(n):
+        order[fill[cell_of[i]]] = i
+        fill[cell_of[i]] += 1
+    return xmin, ymin, cell, nx, ny, counts, order
+
+
+@numba.njit(cache=True)
+def _sort_lines_by_other(lines, start, stop, line_j):
+    """Insertion-sort lines [start, stop) by their other agent (line_j[k - start])."""
+    for a in range(start + 1, stop):
+        j = line_j[a - start]
+        r0 = lines[a, 0]
+        r1 = lines[a, 1]
+        r2 = lines[a, 2]
+        r3 = lines[a, 3]
+        b = a
+        while b > start and line_j[b - 1 - start] > j:
+            line_j[b - start] = line_j[b - 1 - start]
+            lines[b, 0] = lines[b - 1, 0]
+            lines[b, 1] = lines[b - 1, 1]
+            lines[b, 2] = lines[b - 1, 2]
+            lines[b, 3] = lines[b - 1, 3]
+            b -= 1
+        line_j[b - start] = j
+        lines[b, 0] = r0
+        lines[b, 1] = r1
+        lines[b, 2] = r2
+        lines[b, 3] = r3
+
+
+@numba.njit(cache=True)
+def _core(
+    positions,
+    radii,
+    prefs,
+    others,
+    max_speeds,
+    S,
+    area_n,
+    area_b,
+    act_c,
+    act_l,
+    poly_n,
+    apothem_factor,
+    time_horizon,
+    time_step,
+    radius_margin,
+    mode,
+    neighbor_dist,
+    max_neighbors,
+):
+    """All agents' new velocities. mode 0: all pairs, 1: exact grid culling, 2: RVO2 limits.
+
+    Every mode runs the same per-pair procedure; modes 0 and 1 visit the same non-redundant
+    lines in the same (index) order, so they return identical arrays.
+    """
+    n = positions.shape[0]
+    has_unc = S.shape[0] > 0
+    n_area = area_n.shape[0]
+    has_act = act_c.shape[0] > 0
+    n_act = poly_n.shape[0] if has_act else 0
+    n_hard = n_area + n_act
+    inv_tau = 1.0 / time_horizon
+    inv_dt = 1.0 / time_step
+    infl = 1.0 + radius_margin
+
+    speeds = np.empty(n)
+    other_speeds = np.empty(n)
+    a1 = np.zeros(n)
+    for i in range(n):
+        speeds[i] = math.sqrt(prefs[i, 0] ** 2 + prefs[i, 1] ** 2)
+        other_speeds[i] = math.sqrt(others[i, 0] ** 2 + others[i, 1] ** 2)
+        if has_unc:
+            a = S[i, 0, 0]
+            d = S[i, 1, 1]
+            b = 0.5 * (S[i, 0, 1] + S[i, 1, 0])
+            lam = 0.5 * (a + d) + math.sqrt(0.25 * (a - d) ** 2 + b * b)
+            a1[i] = math.sqrt(lam) if lam > 0.0 else 0.0
+
+    velocities = np.empty((n, 2))
+    fallback = np.zeros(n, dtype=np.bool_)
+    saturated = np.zeros(n, dtype=np.bool_)
+    max_violation = np.zeros(n)
+    n_neighbors = np.zeros(n, dtype=np.int64)
+    dropped = np.empty((max(16, n), 2), dtype=np.int64)
+    n_dropped = 0
+
+    cap = n_hard + n
+    lines = np.empty((cap, 4))
+    proj = np.empty((cap, 4))
+    line_j = np.empty(n, dtype=np.int64)
+    cand = np.empty(n, dtype=np.int64)
+    nb_j = np.empty(max(1, max_neighbors), dtype=np.int64)
+    nb_d = np.empty(max(1, max_neighbors))
+    kept_stamp = np.full(n, -1, dtype=np.int64)
+
+    r_max = radii.max() if n > 0 else 0.0
+    v_max_all = max_speeds.max() if n > 0 else 0.0
+    p_max = 0.0
+    a1_max = 0.0
+    for i in range(n):
+        p_max = max(p_max, speeds[i], other_speeds[i])
+        a1_max = max(a1_max, a1[i])
+    # Exact culling radius (SPEC section 4): see exact_cull_radius for the proof.
+    rho = time_horizon * (2.0 * v_max_all + 4.0 * p_max + 2.0 * a1_max)
+    if mode == 1:
+        reach = (2.0 * r_max * infl + rho) * (1.0 + _CULL_SAFETY) + 1e-300
+    elif mode == 2:
+        # Candidates for neighbours, and every pair that could touch within tau (reported
+        # when dropped): gap <= tau * (v_max_i + v_max_j + a1_i + a1_j).
+        touch = 2.0 * r_max * infl + time_horizon * (2.0 * v_max_all + 2.0 * a1_max)
+        reach = max(neighbor_dist, touch) * (1.0 + _CULL_SAFETY) + 1e-300
+    else:
+        reach = 1.0
+    use_grid = mode != 0 and n > 1
+    if use_grid:
+        xmin, ymin, cell, gnx, gny, starts, order = _build_grid(positions, 0.5 * reach)
+        k_cells = int(math.ceil(reach / cell))
+    else:
+        xmin, ymin, cell, gnx, gny = 0.0, 0.0, 1.0, 1, 1
+        starts = np.zeros(2, dtype=np.int64)
+        order = np.zeros(0, dtype=np.int64)
+        k_cells = 0
+
+    nd_sq = neighbor_dist * neighbor_dist
+    for i in range(n):
+        xi = positions[i, 0]
+        yi = positions[i, 1]
+        vax = prefs[i, 0]
+        vay = prefs[i, 1]
+        vmax = max_speeds[i]
+
+        if n_area > 0:
+            _fill_area_lines(lines, area_n, area_b, xi, yi, S, i, has_unc, inv_dt)
+        if has_act:
+            _fill_actuator_lines(
+                lines, n_area, act_c[i, 0], act_c[i, 1], act_l[i] * apothem_factor, poly_n
+            )
+
+        # ---- candidate others, in the order their lines enter the LP -------------------
+        n_cand = 0
+        n_nb = 0
+        if not use_grid:
+            for j in range(n):
+                if j != i:
+                    cand[n_cand] = j
+                    n_cand += 1
+        else:
+            gx = min(int((xi - xmin) / cell), gnx - 1)
+            gy = min(int((yi - ymin) / cell), gny - 1)
+            for ux in range(max(0, gx - k_cells), min(gnx, gx + k_cells + 1)):
+                for uy in range(max(0, gy - k_cells), min(gny, gy + k_cells + 1)):
+                    c = ux * gny + uy
+                    for q in range(starts[c], starts[c + 1]):
+                        j = order[q]
+                        if j == i:
+                            continue
+                        cand[n_cand] = j
+                        n_cand += 1
+                        if mode == 2 and max_neighbors > 0:
+                            cx = positions[j, 0] - xi
+                            cy = positions[j, 1] - yi
+                            dsq = cx * cx + cy * cy
+                            if not dsq < nd_sq:
+                                continue
+                            # Keep the max_neighbors nearest, nearest first (RVO2's
+                            # insertAgentNeighbor, ties broken by index).
+                            if n_nb == max_neighbors:
+                                last = n_nb - 1
+                                if dsq > nb_d[last] or (dsq == nb_d[last] and j > nb_j[last]):
+                                    continue
+                                pos = last
+                            else:
+                                pos = n_nb
+                                n_nb += 1
+                            while pos > 0 and (
+                                dsq < nb_d[pos - 1] or (dsq == nb_d[pos - 1] and j < nb_j[pos - 1])
+                            ):
+                                nb_d[pos] = nb_d[pos - 1]
+                                nb_j[pos] = nb_j[pos - 1]
+                                pos -= 1
+                            nb_d[pos] = dsq
+                            nb_j[pos] = j
+
+        if mode == 2 and use_grid:
+            # Report pairs the limits dropped that could touch within tau:
+            # gap <= tau * (v_max_i + v_max_j + a1_i + a1_j) (actual speed <= v_max + a1).
+            for idx in range(n_nb):
+                kept_stamp[nb_j[idx]] = i
+            for idx in range(n_cand):
+                j = cand[idx]
+                if kept_stamp[j] == i:
+                    continue
+                cx = positions[j, 0] - xi
+                cy = positions[j, 1] - yi
+                lim = (radii[i] + radii[j]) * infl + time_horizon * (
+                    vmax + max_speeds[j] + a1[i] + a1[j]
+                ) * (1.0 + _CULL_SAFETY)
+                if cx * cx + cy * cy <= lim * lim:
+                    if n_dropped == dropped.shape[0]:
+                        grown = np.empty((2 * n_dropped, 2), dtype=np.int64)
+                        grown[:n_dropped] = dropped
+                        dropped = grown
+                    dropped[n_dropped, 0] = i
+                    dropped[n_dropped, 1] = j
+                    n_dropped += 1
+            n_lines_list = n_nb
+        else:
+            n_lines_list = n_cand
+
+        m = n_hard
+        for idx in range(n_lines_list):
+            if mode == 2 and use_grid:
+                j = nb_j[idx]
+            else:
+                j = cand[idx]
+            cx = positions[j, 0] - xi
+            cy = positions[j, 1] - yi
+            dist_sq = cx * cx + cy * cy
+            vbx = others[j, 0]
+            vby = others[j, 1]
+            R_true = radii[i] + radii[j]
+            R_infl = R_true * infl
+            # Quick exact rejection (proof in exact_cull_radius): far enough, the half-plane
+            # contains all of D(0, v_max).
+            vx = vax - vbx
+            vy = vay - vby
+            reach_ij = time_horizon * (
+                math.sqrt(vx * vx + vy * vy) + 2.0 * speeds[i] + 2.0 * vmax + a1[i] + a1[j]
+            ) * (1.0 + _CULL_SAFETY)
+            lim = R_infl + reach_ij
+            if dist_sq >= lim * lim and dist_sq > R_infl * R_infl:
+                continue
+            tie = 1.0 if i > j else -1.0
+            dx, dy, nx, ny, branch = _pair_geometry(
+                cx, cy, vx, vy, R_true, R_infl, inv_tau, inv_dt, tie
+            )
+            if has_unc:
+                # (4.37)-(4.39): w = d + (h_A(n) + h_B(n)) n.
+                hsum = _support(S, i, nx, ny) + _support(S, j, nx, ny)
+                dx += hsum * nx
+                dy += hsum * ny
+            px = vax + 0.5 * dx  # (2.26) / (4.40)
+            py = vay + 0.5 * dy
+            if px * nx + py * ny <= -vmax:
+                # The half-plane contains the whole speed disc: it cannot bind.
+                continue
+            lines[m, 0] = px
+            lines[m, 1] = py
+            lines[m, 2] = ny
+            lines[m, 3] = -nx
+            line_j[m - n_hard] = j
+            m += 1
+
+        if mode == 1:
+            # Same line order as the all-pairs loop (by index): bitwise-identical LP.
+            _sort_lines_by_other(lines, n_hard, m, line_j)
+        x, y, fb, sat = _solve_agent(lines, n_area, n_hard, m, vmax, vax, vay, proj)
+        velocities[i, 0] = x
+        velocities[i, 1] = y
+        fallback[i] = fb
+        saturated[i] = sat
+        n_neighbors[i] = m - n_hard
+        if fb and m > n_hard:
+            worst = _max_violation(lines, n_hard, m, x, y)
+            max_violation[i] = worst if worst > 0.0 else 0.0
+    return velocities, fallback, saturated, max_violation, n_neighbors, dropped[:n_dropped].copy()
+
+
+@numba.njit(cache=True)
+def _all_lines(positions, radii, prefs, others, max_speeds, S, time_horizon, time_step, margin):
+    """Every pair's line (no culling), for :func:`orca_lines`."""
+    n = positions.shape[0]
+    has_unc = S.shape[0] > 0
+    m = max(n - 1, 0)
+    out = np.empty((n, m, 4))
+    js = np.empty((n, m), dtype=np.int64)
+    branches = np.empty((n, m), dtype=np.int64)
+    redundant = np.empty((n, m), dtype=np.bool_)
+    inv_tau = 1.0 / time_horizon
+    inv_dt = 1.0 / time_step
+    for i in range(n):
+        k = 0
+        for j in range(n):
+            if j == i:
+                continue
+            cx = positions[j, 0] - positions[i, 0]
+            cy = positions[j, 1] - positions[i, 1]
+            R_true = radii[i] + radii[j]
+            tie = 1.0 if i > j else -1.0
+            dx, dy, nx, ny, branch = _pair_geometry(
+                cx, cy, prefs[i, 0] - others[j, 0], prefs[i, 1] - others[j, 1],
+                R_true, R_true * (1.0 + margin), inv_tau, inv_dt, tie,
+            )
+            if has_unc:
+                hsum = _support(S, i, nx, ny) + _support(S, j, nx, ny)
+                dx += hsum * nx
+                dy += hsum * ny
+            px = prefs[i, 0] + 0.5 * dx
+            py = prefs[i, 1] + 0.5 * dy
+            out[i, k, 0] = px
+            out[i, k, 1] = py
+            out[i, k, 2] = ny
+            out[i, k, 3] = -nx
+            js[i, k] = j
+            branches[i, k] = branch
+            redundant[i, k] = px * nx + py * ny <= -max_speeds[i]
+            k += 1
+    return out, js, branches, redundant
+
+
+# --------------------------------------------------------------------------------------------
+# Public API
+# --------------------------------------------------------------------------------------------
+
+_VALUE_MESSAGES = {
+    1: ("positions", "must be finite (got NaN or inf in row {k})"),
+    2: ("radii", "must be finite (got NaN or inf at index {k})"),
+    3: ("pref_velocities", "must be finite (got NaN or inf in row {k})"),
+    4: ("others_pref_velocities", "must be finite (got NaN or inf in row {k})"),
+    5: ("max_speeds", "must be finite (got NaN or inf at index {k})"),
+    6: ("uncertainty", "must be finite (got NaN or inf in matrix {k})"),
+    7: ("area", "must be finite (got NaN or inf in vertex {k})"),
+    8: ("actuator_centers", "must be finite (got NaN or inf in row {k})"),
+    9: ("actuator_limits", "must be finite (got NaN or inf at index {k})"),
+    10: ("radii", "must be >= 0 (index {k} is negative)"),
+    11: ("max_speeds", "must be > 0 (index {k} is not)"),
+    12: ("actuator_limits", "must be >= 0 (index {k} is negative)"),
+    13: ("uncertainty", "must hold symmetric 2x2 shape matrices S (matrix {k} is not symmetric)"),
+    14: (
+        "uncertainty",
+        "must hold positive semi-definite shape matrices S (matrix {k} has a negative eigenvalue)",
+    ),
+}
+
+
+def _as_array(name, value, shape_tail, n=None):
+    """float64 C-contiguous array with shape (n, *shape_tail); ValueError naming ``name``."""
+    try:
+        arr = np.ascontiguousarray(value, dtype=np.float64)
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"{name} must be a numeric array, got {type(value).__name__}") from exc
+    expect_ndim = 1 + len(shape_tail)
+    if arr.ndim != expect_ndim or arr.shape[1:] != shape_tail or (n is not None and arr.shape[0] != n):
+        lead = "n" if n is None else str(n)
+        want = "(" + ", ".join([lead, *map(str, shape_tail)]) + (",)" if not shape_tail else ")")
+        raise ValueError(f"{name} must have shape {want}, got {arr.shape}")
+    return arr
+
+
+@numba.njit(cache=True)
+def _prepare_area(area):
+    """(code, normals, offsets): outward unit normals m and offsets b (m . x <= b inside).
+
+    code: 0 fine, 2 degenerate, 3 non-convex, 7 non-finite; clockwise input is re-oriented.
+    """
+    k = area.shape[0]
+    normals = np.empty((k, 2))
+    offsets = np.empty(k)
+    if _first_nonfinite(area) >= 0:
+        return 7, normals, offsets
+    code = _area_check(area)
+    if code >= 2:
+        return code, normals, offsets
+    for e in range(k):
+        if code == 0:
+            a = e
+            b = (e + 1) % k
+        else:
+            a = k - 1 - e
+            b = (2 * k - 2 - e) % k
+        ex = area[b, 0] - area[a, 0]
+        ey = area[b, 1] - area[a, 1]
+        length = math.sqrt(ex * ex + ey * ey)
+        normals[e, 0] = ey / length
+        normals[e, 1] = -ex / length
+        offsets[e] = normals[e, 0] * area[a, 0] + normals[e, 1] * area[a, 1]
+    return 0, normals, offsets
+
+
+def _area_normals(area):
+    """(k, 2) outward unit normals and (k,) offsets of a convex polygon, or ValueError."""
+    area = _as_array("area", area, (2,))
+    if area.shape[0] < 3:
+        raise ValueError(f"area must have at least 3 vertices, got {area.shape[0]}")
+    code, normals, offsets = _prepare_area(area)
+    if code == 7:
+        raise ValueError("area must be finite (got NaN or inf in a vertex)")
+    if code == 2:
+        raise ValueError("area is degenerate (repeated vertices or zero area)")
+    if code == 3:
+        raise ValueError("area must be a convex, non-self-intersecting polygon")
+    return normals, offsets
+
+
+_POLY_CACHE: dict[int, np.ndarray] = {}
+
+
+def _polygon_normals(sides):
+    """(sides, 2) outward unit normals of the inscribed regular polygon's edges."""
+    normals = _POLY_CACHE.get(sides)
+    if normals is None:
+        if not isinstance(sides, (int, np.integer)) or sides < 3:
+            raise ValueError(f"actuator_sides must be an integer >= 3, got {sides!r}")
+        angles = (np.arange(sides) + 0.5) * (2.0 * np.pi / sides)
+        normals = np.ascontiguousarray(np.column_stack((np.cos(angles), np.sin(angles))))
+        _POLY_CACHE[int(sides)] = normals
+    return normals
+
+
+def _apothem_factor(sides):
+    # Vertices at u_max (1 - 1e-12): rounding can never push a command beyond u_max.
+    return math.cos(math.pi / sides) * (1.0 - 1e-12)
+
+
+def safe_velocities(
+    positions,
+    radii,
+    pref_velocities,
+    max_speeds,
+    *,
+    time_horizon,
+    time_step,
+    uncertainty=None,
+    area=None,
+    neighbor_dist=None,
+    max_neighbors=None,
+    others_pref_velocities=None,
+    actuator_centers=None,
+    actuator_limits=None,
+    actuator_sides=16,
+    radius_margin=1e-8,
+    candidate_search="auto",
+    validate=True,
+):
+    """Collision-avoiding velocities for all agents: ORCA (2.22)-(2.29) with (4.37)-(4.39).
+
+    For every agent A and every other agent B: c = x_B - x_A, R = r_A + r_B (inflated by
+    ``radius_margin`` relative), v_AB = v_A^pref - v_B^pref (2.24) with v_B^pref taken from
+    ``others_pref_velocities``; p, n = the nearest point of the boundary of the truncated VO
+    (2.22) to v_AB and its outward normal (2.25)/(4.32); d = p - v_AB (4.33);
+    w = d + (h_A(n) + h_B(n)) n (4.37)-(4.39); A's half-plane
+    {v : (v - (v_A^pref + w / 2)) . n >= 0} (2.26)/(4.40). The new velocity is the point of
+    D(0, v_max) ∩ (all half-planes) ∩ (hard lines) nearest to v_A^pref (2.28)-(2.29), by the
+    exact incremental 2-D LP of van den Berg et al. (RVO2's linearProgram1/2), hand-written and
+    compiled with numba (no library solves this small nearest-point LP on a disc exactly and in
+    microseconds; its loop is sequential, which numpy cannot vectorise). When the set is empty,
+    RVO2's linearProgram3 minimises the largest violation of the ORCA lines, never relaxing the
+    hard lines, and ``fallback`` is set.
+
+    Overlapping pairs (||c|| <= r_A + r_B, TRUE radius) use the cut-off disc of horizon
+    ``time_step``; a pair with r_A + r_B < ||c|| <= inflated R uses a combined radius halfway
+    between the true radius and ||c||.
+
+    Hard lines (listed first in the LP, never relaxed by the fallback):
+      * area: for each edge with outward unit normal m and offset b (m . x <= b inside),
+        m . v <= (b - m . x_A) / time_step - h_A(m): the centre stays in the area after one
+        step for any wind error in the ellipse;
+      * actuator: ||v - v_hat|| <= u_max as an inscribed regular polygon with
+        ``actuator_sides`` sides, so that u = v_new - v_hat never exceeds u_max.
+    If the hard lines have no common point in D(0, v_max), the area lines are satisfied as well
+    as possible first (smallest largest violation), then the actuator lines, the remaining
+    violation is relaxed, ``saturated`` is set, and the ORCA LP runs on the relaxed hard set.
+
+    Args:
+        positions: (n, 2) x_A.
+        radii: (n,) r_A >= 0.
+        pref_velocities: (n, 2) v_A^pref (what each agent wants for itself).
+        max_speeds: (n,) v_A^max > 0, the radius of the speed disc.
+        time_horizon: tau > 0. The guarantee needs tau >= time_step (the velocity is held for
+            one step); smaller values are accepted but only protect up to tau.
+        time_step: dt > 0, the step the velocity is held for.
+        uncertainty: None, or (n, 2, 2) symmetric PSD ellipse shape matrices S
+            (eps = {z : z^T S^-1 z <= 1}, support h(n) = sqrt(n^T S n)).
+        area: None, or (k, 2) vertices of a convex polygon (either orientation).
+        neighbor_dist, max_neighbors: None (default) for exact culling, the same answer as
+            all pairs. Either set: RVO2-style limits (centre distance < neighbor_dist, the
+            max_neighbors nearest, lines nearest first); pairs they drop that could touch within
+            tau are listed in ``dropped_pairs``.
+        others_pref_velocities: (n, 2) what the others assume each agent prefers (used as
+            v_B^pref); default ``pref_velocities``. A uses its own row of
+            ``pref_velocities`` for itself.
+        actuator_centers, actuator_limits: (n, 2) v_hat and (n,) u_max >= 0, both or neither.
+        actuator_sides: sides of the inscribed polygon (>= 3, default 16).
+        radius_margin: relative inflation of R, in [0, 1e-7] (default 1e-8).
+        candidate_search: "auto" | "grid" | "all_pairs": how exact mode finds candidate pairs.
+            All give identical arrays ("all_pairs" is the reference the tests compare with);
+            "auto" uses the grid above 64 agents.
+        validate: False skips the value checks (NaN/inf, signs, ellipses) for internal callers
+            that already validated; shapes are always checked.
+
+    Returns:
+        SafeVelocities(velocities, fallback, saturated, max_violation, n_neighbors,
+        dropped_pairs).
+
+    Raises:
+        ValueError: naming the argument, for wrong shapes, NaN/inf, negative radii, non-positive
+            speeds, horizons or steps, bad ellipses, a bad area or a margin outside [0, 1e-7].
+    """
+    positions = _as_array("positions", positions, (2,))
+    n = positions.shape[0]
+    radii = _as_array("radii", radii, (), n)
+    pref_velocities = _as_array("pref_velocities", pref_velocities, (2,), n)
+    max_speeds = _as_array("max_speeds", max_speeds, (), n)
+    if others_pref_velocities is None:
+        others = pref_velocities
+    else:
+        others = _as_array("others_pref_velocities", others_pref_velocities, (2,), n)
+    S = _EMPTY_22 if uncertainty is None else _as_array("uncertainty", uncertainty, (2, 2), n)
+    if (actuator_centers is None) != (actuator_limits is None):
+        raise ValueError("actuator_centers and actuator_limits must be given together")
+    if actuator_centers is None:
+        act_c, act_l, poly_n, apothem = _EMPTY_2, _EMPTY_1, _EMPTY_2, 1.0
+    else:
+        act_c = _as_array("actuator_centers", actuator_centers, (2,), n)
+        act_l = _as_array("actuator_limits", actuator_limits, (), n)
+        poly_n = _polygon_normals(actuator_sides)
+        apothem = _apothem_factor(actuator_sides)
+    if area is None:
+        area_n, area_b = _EMPTY_2, _EMPTY_1
+    else:
+        area_n, area_b = _area_normals(area)
+    time_horizon = float(time_horizon)
+    time_step = float(time_step)
+    radius_margin = float(radius_margin)
+    if not time_horizon > 0.0 or not math.isfinite(time_horizon):
+        raise ValueError(f"time_horizon must be finite and > 0, got {time_horizon}")
+    if not time_step > 0.0 or not math.isfinite(time_step):
+        raise ValueError(f"time_step must be finite and > 0, got {time_step}")
+    if not 0.0 <= radius_margin <= 1e-7:
+        raise ValueError(f"radius_margin must lie in [0, 1e-7], got {radius_margin}")
+    if validate:
+        code, k = _validate_values(
+            positions, radii, pref_velocities, others, max_speeds, S, _EMPTY_2, act_c, act_l
+        )
+        if code:
+            name, what = _VALUE_MESSAGES[code]
+            raise ValueError(f"{name} {what.format(k=k)}")
+
+    if neighbor_dist is None and max_neighbors is None:
+        if candidate_search == "auto":
+            mode = 1 if n > 64 else 0
+        elif candidate_search == "grid":
+            mode = 1
+        elif candidate_search == "all_pairs":
+            mode = 0
+        else:
+            raise ValueError(
+                f"candidate_search must be 'auto', 'grid' or 'all_pairs', got {candidate_search!r}"
+            )
+        nd, mn = 0.0, 0
+    else:
+        mode = 2
+        nd = math.inf if neighbor_dist is None else float(neighbor_dist)
+        if not nd > 0.0:
+            raise ValueError(f"neighbor_dist must be > 0, got {neighbor_dist}")
+        if max_neighbors is None:
+            mn = max(n - 1, 0)
+        else:
+            if int(max_neighbors) != max_neighbors or max_neighbors < 0:
+                raise ValueError(f"max_neighbors must be an integer >= 0, got {max_neighbors!r}")
+            mn = min(int(max_neighbors), max(n - 1, 0))
+    if n == 0:
+        return SafeVelocities(
+            np.zeros((0, 2)), np.zeros(0, bool), np.zeros(0, bool), np.zeros(0),
+            np.zeros(0, np.int64), np.zeros((0, 2), np.int64),
+        )
+    return SafeVelocities(
+        *_core(
+            positions, radii, pref_velocities, others, max_speeds, S, area_n, area_b,
+            act_c, act_l, poly_n, apothem, time_horizon, time_step, radius_margin,
+            mode, nd, mn,
+        )
+    )
