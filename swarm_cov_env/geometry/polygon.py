@@ -75,10 +75,10 @@ def as_convex_polygon(vertices, name: str = "area") -> np.ndarray:
     if not np.all(np.isfinite(v)):
         raise ValueError(f"{name} must be finite, got NaN or inf in its vertices")
     # 1. Exact repeats (consecutive, cyclic: also the closing vertex).
-    keep = np.any(v != np.roll(v, 1, axis=0), axis=1)
-    if not np.any(keep):  # all equal
-        keep[0] = True
+    keep = np.concatenate([[True], np.any(v[1:] != v[:-1], axis=1)])
     v = v[keep]
+    while v.shape[0] > 1 and np.array_equal(v[-1], v[0]):
+        v = v[:-1]
     if v.shape[0] < 3:
         raise ValueError(
             f"{name} must have at least 3 distinct vertices, got {v.shape[0]} after removing repeats"

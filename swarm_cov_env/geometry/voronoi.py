@@ -48,7 +48,7 @@ __all__ = [
 TIE_REL_TOL = 1e-12
 #: Pieces per edge of each fan triangle in the non-uniform quadrature (see
 #: :func:`swarm_cell_moments`).
-DEFAULT_QUADRATURE_ORDER = 6
+DEFAULT_QUADRATURE_ORDER = 5
 _GOLDEN_ANGLE = math.pi * (3.0 - math.sqrt(5.0))
 
 _KIND_UNIFORM = 0
@@ -424,10 +424,14 @@ def swarm_cell_moments(
     formulas. :class:`GaussianMixtureDensity`: a fixed, non-adaptive quadrature. Each cell is
     fan-triangulated from its first vertex, each triangle is cut into
     ``quadrature_order**2`` congruent sub-triangles and each of those is integrated with
-    Dunavant's 16-point degree-8 rule. With the default order (6) a Gaussian of standard
-    deviation 1/10 of the area's extent, anywhere in the area, gets masses, centroids and
-    costs to about 1e-6 relative (see tests/geometry/test_voronoi.py); the error falls like
-    ``order**-10`` until round-off. Cost: ``16 * order**2`` density evaluations per triangle.
+    Dunavant's 16-point degree-8 rule. Tolerance: with the default order (5) a Gaussian of
+    standard deviation 1/10 of the area's extent, centred anywhere in the area, gets every
+    mass, cost and mass-weighted centroid to about 1e-6 of the swarm's total (measured
+    <= 6e-7 on the thesis area with one and with four agents per swarm; checked in
+    tests/geometry/test_voronoi.py). Order 4 gives about 5e-6, order 8 about 1e-9; the
+    error falls roughly like ``order**-10`` until round-off. A cell that carries little of
+    the mass has a larger error relative to its own mass. Cost: ``16 * order**2`` density
+    evaluations per fan triangle (about 80 us for the thesis's 8 agents at order 5).
 
     Args:
         positions: (n, 2), n >= 1; may lie outside the area.
