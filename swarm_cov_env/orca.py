@@ -638,6 +638,82 @@ def _sort_lines_by_other(lines, start, stop, line_j):
 
 
 @numba.njit(cache=True)
+def _insertion_sort_1d(a):
+    """Sort a short 1-D int array in place."""
+    for k in range(1, a.shape[0]):
+        v = a[k]
+        b = k
+        while b > 0 and a[b - 1] > v:
+            a[b] = a[b - 1]
+            b -= 1
+        a[b] = v
+
+
+@numba.njit(cache=True)
+def _dropped_sweep(
+    positions, radii, max_speeds, a1, time_horizon, infl, kept, kept_n,
+    xmin, ymin, cell, gnx, gny, starts, order, k_cells, out, fill,
+):
+    """Count (fill False) or write (fill True) the rows of :func:`_dropped_pairs`."""
+    n = positions.shape[0]
+    stamp = np.full(n, -1, dtype=np.int64)
+    count = 0
+    for i in range(n):
+        xi = positions[i, 0]
+        yi = positions[i, 1]
+        for idx in range(kept_n[i]):
+            stamp[kept[i, idx]] = i
+        stamp[i] = i
+        row_start = count
+        gx = min(int((xi - xmin) / cell), gnx - 1)
+        gy = min(int((yi - ymin) / cell), gny - 1)
+        for ux in range(max(0, gx - k_cells), min(gnx, gx + k_cells + 1)):
+            for uy in range(max(0, gy - k_cells), min(gny, gy + k_cells + 1)):
+                c = ux * gny + uy
+                for q in range(starts[c], starts[c + 1]):
+                    j = order[q]
+                    if stamp[j] == i:
+                        continue
+                    cx = positions[j, 0] - xi
+                    cy = positions[j, 1] - yi
+                    lim = (radii[i] + radii[j]) * infl + time_horizon * (
+                        max_speeds[i] + max_speeds[j] + a1[i] + a1[j]
+                    ) * (1.0 + _CULL_SAFETY)
+                    if cx * cx + cy * cy <= lim * lim:
+                        if fill:
+                            out[count, 0] = i
+                            out[count, 1] = j
+                        count += 1
+        if fill:
+            # Rows sorted by j: the report does not depend on the grid's visiting order.
+            _insertion_sort_1d(out[row_start:count, 1])
+    return count
+
+
+@numba.njit(cache=True)
+def _dropped_pairs(
+    positions, radii, max_speeds, a1, time_horizon, infl, kept, kept_n,
+    xmin, ymin, cell, gnx, gny, starts, order, k_cells,
+):
+    """Rows (i, j): j is not among i's kept neighbours, yet the two could touch within tau.
+
+    Could touch: gap <= tau * (v_max_i + v_max_j + a1_i + a1_j), since an agent's ground speed
+    is at most v_max + a1 (v_new minus a wind error inside its ellipse).
+    """
+    dummy = np.empty((0, 2), dtype=np.int64)
+    total = _dropped_sweep(
+        positions, radii, max_speeds, a1, time_horizon, infl, kept, kept_n,
+        xmin, ymin, cell, gnx, gny, starts, order, k_cells, dummy, False,
+    )
+    out = np.empty((total, 2), dtype=np.int64)
+    _dropped_sweep(
+        positions, radii, max_speeds, a1, time_horizon, infl, kept, kept_n,
+        xmin, ymin, cell, gnx, gny, starts, order, k_cells, out, True,
+    )
+    return out
+
+
+@numba.njit(cache=True)
 def _core(
     positions,
     radii,
@@ -691,8 +767,6 @@ def _core(
     saturated = np.zeros(n, dtype=np.bool_)
     max_violation = np.zeros(n)
     n_neighbors = np.zeros(n, dtype=np.int64)
-    dropped = np.empty((max(16, n), 2), dtype=np.int64)
-    n_dropped = 0
 
     cap = n_hard + n
     lines = np.empty((cap, 4))
@@ -701,7 +775,13 @@ def _core(
     cand = np.empty(n, dtype=np.int64)
     nb_j = np.empty(max(1, max_neighbors), dtype=np.int64)
     nb_d = np.empty(max(1, max_neighbors))
-    kept_stamp = np.full(n, -1, dtype=np.int64)
+    kept = np.empty((n if mode == 2 else 0, max(1, max_neighbors)), dtype=np.int64)
+    kept_n = np.zeros(n, dtype=np.int64)
+    stamp = np.full(n, -1, dtype=np.int64)
+    cand_d = np.empty(n)
+    drop_cap = 64 * n if mode == 2 else 0
+    drop_buf = np.empty((drop_cap, 2), dtype=np.int64)
+    n_dropped = 0
 
     r_max = radii.max() if n > 0 else 0.0
     v_max_all = max_speeds.max() if n > 0 else 0.0
@@ -765,11 +845,13 @@ def _core(
                         if j == i:
                             continue
                         cand[n_cand] = j
-                        n_cand += 1
-                        if mode == 2 and max_neighbors > 0:
+                        if mode == 2:
                             cx = positions[j, 0] - xi
                             cy = positions[j, 1] - yi
                             dsq = cx * cx + cy * cy
+                            cand_d[n_cand] = dsq
+                        n_cand += 1
+                        if mode == 2 and max_neighbors > 0:
                             if not dsq < nd_sq:
                                 continue
                             # Keep the max_neighbors nearest, nearest first (RVO2's
@@ -792,27 +874,26 @@ def _core(
                             nb_j[pos] = j
 
         if mode == 2 and use_grid:
-            # Report pairs the limits dropped that could touch within tau:
-            # gap <= tau * (v_max_i + v_max_j + a1_i + a1_j) (actual speed <= v_max + a1).
             for idx in range(n_nb):
-                kept_stamp[nb_j[idx]] = i
+                kept[i, idx] = nb_j[idx]
+                stamp[nb_j[idx]] = i
+            kept_n[i] = n_nb
+            # Pairs the limits dropped that could touch within tau (see _dropped_pairs).
+            row_start = n_dropped
             for idx in range(n_cand):
                 j = cand[idx]
-                if kept_stamp[j] == i:
+                if stamp[j] == i:
                     continue
-                cx = positions[j, 0] - xi
-                cy = positions[j, 1] - yi
                 lim = (radii[i] + radii[j]) * infl + time_horizon * (
                     vmax + max_speeds[j] + a1[i] + a1[j]
                 ) * (1.0 + _CULL_SAFETY)
-                if cx * cx + cy * cy <= lim * lim:
-                    if n_dropped == dropped.shape[0]:
-                        grown = np.empty((2 * n_dropped, 2), dtype=np.int64)
-                        grown[:n_dropped] = dropped
-                        dropped = grown
-                    dropped[n_dropped, 0] = i
-                    dropped[n_dropped, 1] = j
+                if cand_d[idx] <= lim * lim:
+                    if n_dropped < drop_cap:
+                        drop_buf[n_dropped, 0] = i
+                        drop_buf[n_dropped, 1] = j
                     n_dropped += 1
+            if n_dropped <= drop_cap:
+                _insertion_sort_1d(drop_buf[row_start:n_dropped, 1])
             n_lines_list = n_nb
         else:
             n_lines_list = n_cand
@@ -873,7 +954,18 @@ def _core(
         if fb and m > n_hard:
             worst = _max_violation(lines, n_hard, m, x, y)
             max_violation[i] = worst if worst > 0.0 else 0.0
-    return velocities, fallback, saturated, max_violation, n_neighbors, dropped[:n_dropped].copy()
+    if mode == 2 and use_grid:
+        if n_dropped <= drop_cap:
+            dropped = drop_buf[:n_dropped].copy()
+        else:
+            # The buffer overflowed: redo the report in two exact passes.
+            dropped = _dropped_pairs(
+                positions, radii, max_speeds, a1, time_horizon, infl, kept, kept_n,
+                xmin, ymin, cell, gnx, gny, starts, order, k_cells,
+            )
+    else:
+        dropped = np.empty((0, 2), dtype=np.int64)
+    return velocities, fallback, saturated, max_violation, n_neighbors, dropped
 
 
 @numba.njit(cache=True)
