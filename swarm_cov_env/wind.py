@@ -1,0 +1,493 @@
+"""Wind disturbance fields and the measurement-uncertainty model (thesis section 4.2).
+
+Dynamics (4.1): ``x' = u + v_d(x, t)``. An agent measures ``v_meas = v_d + b + e(t)`` (4.2),
+subtracts a bias estimate ``b_hat`` (4.4) and so knows ``v_hat = v_d + xi`` (4.10) with
+``xi = (b - b_hat) + e(t)`` (4.7) inside an origin-centred ellipse eps (4.8)-(4.9). With the
+command ``u = v_pref - v_hat`` (4.12) the actual velocity is ``v = v_pref - xi`` (4.14).
+
+An ellipse is stored as its shape matrix S, ``eps = {z : z^T S^-1 z <= 1}`` (singular S: the
+degenerate ellipse ``E(unit disc)`` with ``E E^T = S``), support ``h(d) = sqrt(d^T S d)``.
+
+Differs from the thesis: (4.9) writes the ellipse with a 3x3 matrix P acting on
+``[v_x, v_y, 1]``; for the origin-centred ellipses of Example 4.1 this is the 2x2 ``S^-1``,
+and the shape-matrix form also allows zero wind (S = 0) without dividing by zero.
+
+All functions are vectorised numpy, pure, and take randomness only from a
+``np.random.Generator`` argument.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Callable
+
+import numpy as np
+
+__all__ = [
+    "THESIS_WIND_DIRECTION_DEG",
+    "thesis_wind",
+    "uniform_wind",
+    "no_wind",
+    "wind_field",
+    "uncertainty_ellipses",
+    "ellipse_support",
+    "ellipse_map",
+    "bias_estimate",
+    "draw_bias_directions",
+    "sample_measurement_errors",
+    "measured_wind",
+    "wind_estimate",
+    "nearest_other_directions",
+    "ERROR_MODES",
+]
+
+#: Example 4.1: the wind blows 30 degrees from east (counter-clockwise).
+THESIS_WIND_DIRECTION_DEG = 30.0
+_THESIS_DIR = np.array(
+    [math.cos(math.radians(THESIS_WIND_DIRECTION_DEG)), math.sin(math.radians(THESIS_WIND_DIRECTION_DEG))]
+)
+#: Error-sampling modes of :func:`sample_measurement_errors` (SPEC section 2).
+ERROR_MODES = ("uniform", "boundary", "adversarial")
+
+WindFunction = Callable[[np.ndarray, float], np.ndarray]
+
+
+# --- validation helpers ------------------------------------------------------------------
+
+
+def _points(points, name="points") -> np.ndarray:
+    p = np.asarray(points, dtype=np.float64)
+    if p.ndim != 2 or p.shape[1] != 2:
+        raise ValueError(f"{name} must have shape (m, 2), got shape {p.shape}")
+    if not np.all(np.isfinite(p)):
+        raise ValueError(f"{name} must be finite, got NaN or inf in {name}")
+    return p
+
+
+def _nonneg(value, name) -> float:
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be a finite float >= 0, got {value!r}") from None
+    if not math.isfinite(v) or v < 0.0:
+        raise ValueError(f"{name} must be a finite float >= 0, got {v}")
+    return v
+
+
+def _time(t) -> float:
+    try:
+        v = float(t)
+    except (TypeError, ValueError):
+        raise ValueError(f"t must be a finite float, got {t!r}") from None
+    if not math.isfinite(v):
+        raise ValueError(f"t must be a finite float, got {v}")
+    return v
+
+
+def _velocity(velocity) -> np.ndarray:
+    v = np.asarray(velocity, dtype=np.float64)
+    if v.shape != (2,):
+        raise ValueError(f"velocity must have shape (2,), got shape {v.shape}")
+    if not np.all(np.isfinite(v)):
+        raise ValueError(f"velocity must be finite, got {v.tolist()}")
+    return v
+
+
+def _shape_matrices(S, name="S", tol=1e-12) -> np.ndarray:
+    s = np.asarray(S, dtype=np.float64)
+    if s.ndim != 3 or s.shape[1:] != (2, 2):
+        raise ValueError(f"{name} must have shape (n, 2, 2), got shape {s.shape}")
+    if not np.all(np.isfinite(s)):
+        raise ValueError(f"{name} must be finite, got NaN or inf in {name}")
+    scale = np.maximum(np.abs(s).max(axis=(1, 2)), 1e-300)
+    if np.any(np.abs(s[:, 0, 1] - s[:, 1, 0]) > tol * scale):
+        i = int(np.argmax(np.abs(s[:, 0, 1] - s[:, 1, 0]) > tol * scale))
+        raise ValueError(f"{name}[{i}] must be symmetric, got {s[i].tolist()}")
+    det = s[:, 0, 0] * s[:, 1, 1] - s[:, 0, 1] * s[:, 1, 0]
+    bad = (s[:, 0, 0] < -tol * scale) | (s[:, 1, 1] < -tol * scale) | (det < -tol * scale * scale)
+    if np.any(bad):
+        i = int(np.argmax(bad))
+        raise ValueError(f"{name}[{i}] must be positive semi-definite, got {s[i].tolist()}")
+    return s
+
+
+# --- fields ------------------------------------------------------------------------------
+
+
+def thesis_wind(points, t: float = 0.0) -> np.ndarray:
+    """Example 4.1's field: direction 30 deg from east, speed ``0.05 (x + y) + 0.1``.
+
+    Time-invariant (t is accepted for the common field signature). Where ``x + y < -2``
+    the formula's "speed" is negative and the wind reverses; that lies outside any
+    sensible use of the thesis area.
+
+    Args:
+        points: (m, 2) positions (x east, y north).
+        t: time (unused).
+    Returns:
+        (m, 2) wind velocities v_d.
+    """
+    p = _points(points)
+    _time(t)
+    return _thesis_wind_unchecked(p)
+
+
+def _thesis_wind_unchecked(p: np.ndarray) -> np.ndarray:
+    speed = 0.05 * (p[:, 0] + p[:, 1]) + 0.1
+    return speed[:, None] * _THESIS_DIR
+
+
+def uniform_wind(points, t: float, velocity) -> np.ndarray:
+    """Constant wind ``velocity`` everywhere.
+
+    Args:
+        points: (m, 2). t: time (unused). velocity: (2,).
+    Returns:
+        (m, 2), each row equal to velocity.
+    """
+    p = _points(points)
+    _time(t)
+    v = _velocity(velocity)
+    return np.broadcast_to(v, p.shape).copy()
+
+
+def no_wind(points, t: float = 0.0) -> np.ndarray:
+    """Zero wind. Args: points (m, 2), t. Returns: (m, 2) zeros."""
+    p = _points(points)
+    _time(t)
+    return np.zeros_like(p)
+
+
+def wind_field(kind, *, velocity=None) -> WindFunction:
+    """A wind field ``f(points (m, 2), t) -> (m, 2)`` by name or from a callable.
+
+    Args:
+        kind: ``"none"``, ``"uniform"`` (needs ``velocity``), ``"thesis"`` (Example 4.1),
+            or a callable ``f(points, t)``; its output is checked on every call (shape
+            (m, 2), finite) and returned as float64.
+        velocity: (2,) for ``"uniform"`` only.
+    Returns:
+        The field function.
+    """
+    if callable(kind):
+        if velocity is not None:
+            raise ValueError("velocity is only used with kind='uniform', got a callable kind and a velocity")
+        user = kind
+
+        def checked(points, t=0.0):
+            p = _points(points)
+            out = np.asarray(user(p, t), dtype=np.float64)
+            if out.shape != p.shape:
+                raise ValueError(f"wind field output must have shape {p.shape}, got shape {out.shape}")
+            if not np.all(np.isfinite(out)):
+                raise ValueError("wind field output must be finite, got NaN or inf")
+            return out
+
+        checked.__name__ = getattr(user, "__name__", "wind")
+        checked.__doc__ = getattr(user, "__doc__", None)
+        return checked
+    if not isinstance(kind, str):
+        raise ValueError(f"kind must be 'none', 'uniform', 'thesis' or a callable, got {type(kind).__name__}")
+    if kind == "uniform":
+        if velocity is None:
+            raise ValueError("kind='uniform' needs velocity (2,), got None")
+        v = _velocity(velocity)
+
+        def uniform(points, t=0.0):
+            return uniform_wind(points, t, v)
+
+        return uniform
+    if velocity is not None:
+        raise ValueError(f"velocity is only used with kind='uniform', got kind={kind!r}")
+    if kind == "none":
+        return no_wind
+    if kind == "thesis":
+        return thesis_wind
+    raise ValueError(f"kind must be 'none', 'uniform', 'thesis' or a callable, got {kind!r}")
+
+
+# --- uncertainty ellipses ----------------------------------------------------------------
+
+
+def uncertainty_ellipses(wind, along: float = 0.05 / 2, across: float = 0.02 / 2, floor: float = 0.0) -> np.ndarray:
+    """Shape matrices of the uncertainty ellipses eps (4.8)-(4.9), Example 4.1 (4.71)-(4.72).
+
+    Semi-axis ``a1 = max(along ||v_d||, floor)`` along the wind and
+    ``a2 = max(across ||v_d||, floor)`` across it; ``S = a1^2 d d^T + a2^2 d_perp d_perp^T``.
+    Zero wind gives ``S = floor^2 I`` (zeros by default: xi = 0, the point ellipse).
+
+    Args:
+        wind: (n, 2) wind velocities v_d at the agents.
+        along, across: semi-axes per unit wind speed (defaults: (4.71), (4.72)).
+        floor: minimum semi-axis, >= 0.
+    Returns:
+        (n, 2, 2) symmetric positive semi-definite S.
+    """
+    v = _points(wind, "wind")
+    along = _nonneg(along, "along")
+    across = _nonneg(across, "across")
+    floor = _nonneg(floor, "floor")
+    return _uncertainty_ellipses_unchecked(v, along, across, floor)
+
+
+def _uncertainty_ellipses_unchecked(v, along, across, floor):
+    speed = np.hypot(v[:, 0], v[:, 1])
+    a1_sq = np.maximum(along * speed, floor) ** 2  # (4.71)
+    a2_sq = np.maximum(across * speed, floor) ** 2  # (4.72)
+    safe = np.where(speed > 0.0, speed, 1.0)
+    c = np.where(speed > 0.0, v[:, 0] / safe, 1.0)
+    s = np.where(speed > 0.0, v[:, 1] / safe, 0.0)
+    out = np.empty((v.shape[0], 2, 2))
+    out[:, 0, 0] = a1_sq * c * c + a2_sq * s * s
+    out[:, 1, 1] = a1_sq * s * s + a2_sq * c * c
+    out[:, 0, 1] = out[:, 1, 0] = (a1_sq - a2_sq) * c * s
+    return out
+
+
+def ellipse_support(S, directions) -> np.ndarray:
+    """Support function ``h(d) = max_{z in eps} d . z = sqrt(d^T S d)`` (used in (4.37)-(4.39)).
+
+    Args:
+        S: (n, 2, 2) shape matrices.
+        directions: (n, 2) or (2,) (broadcast to every ellipse); need not be unit.
+    Returns:
+        (n,) >= 0 (tiny negative round-off is clipped to 0).
+    """
+    s = _shape_matrices(S)
+    d = np.asarray(directions, dtype=np.float64)
+    if d.shape == (2,):
+        d = np.broadcast_to(d, (s.shape[0], 2))
+    if d.shape != (s.shape[0], 2):
+        raise ValueError(f"directions must have shape ({s.shape[0]}, 2) or (2,), got shape {d.shape}")
+    if not np.all(np.isfinite(d)):
+        raise ValueError("directions must be finite, got NaN or inf")
+    return _ellipse_support_unchecked(s, d)
+
+
+def _ellipse_support_unchecked(s, d):
+    q = s[:, 0, 0] * d[:, 0] ** 2 + 2.0 * s[:, 0, 1] * d[:, 0] * d[:, 1] + s[:, 1, 1] * d[:, 1] ** 2
+    return np.sqrt(np.maximum(q, 0.0))
+
+
+def ellipse_map(S) -> np.ndarray:
+    """Symmetric square root E of S: ``E E^T = S``, so ``eps = E(unit disc)``.
+
+    Closed form for 2x2 positive semi-definite matrices (the same result as ``eigh``):
+    ``sqrt(S) = (S + sqrt(det S) I) / sqrt(tr S + 2 sqrt(det S))``, and 0 for S = 0.
+    Singular S (a segment) is handled exactly.
+
+    Args:
+        S: (n, 2, 2).
+    Returns:
+        (n, 2, 2) symmetric positive semi-definite E.
+    """
+    return _ellipse_map_unchecked(_shape_matrices(S))
+
+
+def _ellipse_map_unchecked(s):
+    # Scale to unit size first so that det does not underflow for tiny ellipses.
+    scale = np.maximum(np.abs(s[:, 0, 0]), np.abs(s[:, 1, 1]))
+    pos = scale > 0.0
+    scale = np.where(pos, scale, 1.0)
+    u = s / scale[:, None, None]
+    det = u[:, 0, 0] * u[:, 1, 1] - u[:, 0, 1] * u[:, 1, 0]
+    root_det = np.sqrt(np.maximum(det, 0.0))
+    denom_sq = u[:, 0, 0] + u[:, 1, 1] + 2.0 * root_det  # >= 1 where S != 0
+    inv = np.where(pos, np.sqrt(scale) / np.sqrt(np.where(pos, denom_sq, 1.0)), 0.0)
+    e = u * inv[:, None, None]
+    e[:, 0, 0] += root_det * inv
+    e[:, 1, 1] += root_det * inv
+    e[:, 1, 0] = e[:, 0, 1]  # exact symmetry
+    return e
+
+
+# --- bias and errors ---------------------------------------------------------------------
+
+
+def bias_estimate(wind, fraction: float = 0.01) -> np.ndarray:
+    """Bias estimate ``b_hat = fraction * v_d`` (4.70).
+
+    Args:
+        wind: (n, 2) v_d. fraction: finite float.
+    Returns:
+        (n, 2).
+    """
+    v = _points(wind, "wind")
+    f = float(fraction)
+    if not math.isfinite(f):
+        raise ValueError(f"fraction must be finite, got {f}")
+    return f * v
+
+
+def _unit_disc(rng: np.random.Generator, n: int) -> np.ndarray:
+    radius = np.sqrt(rng.random(n))
+    angle = 2.0 * math.pi * rng.random(n)
+    return np.column_stack([radius * np.cos(angle), radius * np.sin(angle)])
+
+
+def _check_rng(rng):
+    if not isinstance(rng, np.random.Generator):
+        raise ValueError(f"rng must be a numpy.random.Generator, got {type(rng).__name__}")
+
+
+def draw_bias_directions(rng: np.random.Generator, n: int) -> np.ndarray:
+    """Points beta uniform in the unit disc, drawn once per episode (the bias part of xi).
+
+    Args:
+        rng: the env's generator. n: number of agents, >= 0.
+    Returns:
+        (n, 2), each ``||beta|| <= 1``.
+    """
+    _check_rng(rng)
+    if not isinstance(n, (int, np.integer)) or isinstance(n, bool) or n < 0:
+        raise ValueError(f"n must be an int >= 0, got {n!r}")
+    return _unit_disc(rng, int(n))
+
+
+def sample_measurement_errors(
+    rng: np.random.Generator,
+    S,
+    mode: str = "uniform",
+    *,
+    bias_directions=None,
+    mix: float = 0.5,
+    toward=None,
+) -> np.ndarray:
+    """Estimation errors ``xi = v_hat - v_d`` (4.7), (4.11), always inside eps (4.8).
+
+    * ``"uniform"``: ``xi = E (mix beta + (1 - mix) eta_t)`` with beta = ``bias_directions``
+      (fixed per episode, :func:`draw_bias_directions`) and eta_t uniform in the unit disc,
+      drawn from ``rng`` on each call. The combination lies in the unit disc, so xi is in
+      eps; xi is not uniformly distributed on eps (the name says eta is uniform).
+    * ``"boundary"``: as uniform, then the unit-disc point is scaled onto the unit circle,
+      so xi lies on the edge of eps (if the combination is exactly 0: beta's direction,
+      or (1, 0) when beta is 0 too).
+    * ``"adversarial"``: ``xi = -S g / sqrt(g^T S g)`` with g = ``toward`` (unit direction
+      from each agent to its nearest other agent, :func:`nearest_other_directions`). As
+      ``v = v_pref - xi`` (4.14), this maximises the drift ``-xi . g`` toward the neighbour
+      over eps (its value is ``h(g)``); 0 where ``g = 0`` or ``g^T S g = 0``. Does not use
+      ``rng`` or ``bias_directions``.
+
+    Args:
+        rng: numpy Generator (unused in adversarial mode).
+        S: (n, 2, 2) shape matrices, e.g. from :func:`uncertainty_ellipses`.
+        mode: one of ``ERROR_MODES``.
+        bias_directions: (n, 2) points of the unit disc; required for uniform and boundary.
+        mix: lam in [0, 1], weight of the bias part.
+        toward: (n, 2); required for adversarial.
+    Returns:
+        (n, 2) xi.
+    """
+    s = _shape_matrices(S)
+    n = s.shape[0]
+    if mode not in ERROR_MODES:
+        raise ValueError(f"mode must be one of {ERROR_MODES}, got {mode!r}")
+    if mode == "adversarial":
+        if toward is None:
+            raise ValueError("mode='adversarial' needs toward (n, 2), got None")
+        g = _points(toward, "toward")
+        if g.shape[0] != n:
+            raise ValueError(f"toward must have shape ({n}, 2), got shape {g.shape}")
+        return _adversarial_unchecked(s, g)
+    _check_rng(rng)
+    if bias_directions is None:
+        raise ValueError(f"mode={mode!r} needs bias_directions (n, 2) from draw_bias_directions, got None")
+    beta = _points(bias_directions, "bias_directions")
+    if beta.shape[0] != n:
+        raise ValueError(f"bias_directions must have shape ({n}, 2), got shape {beta.shape}")
+    norms = np.hypot(beta[:, 0], beta[:, 1])
+    if np.any(norms > 1.0 + 1e-12):
+        raise ValueError(f"bias_directions must lie in the unit disc, got a norm of {norms.max():.6g}")
+    mix = float(mix)
+    if not 0.0 <= mix <= 1.0:
+        raise ValueError(f"mix must be in [0, 1], got {mix}")
+    return _sample_unchecked(rng, s, mode, beta, mix)
+
+
+def _sample_unchecked(rng, s, mode, beta, mix):
+    z = mix * beta + (1.0 - mix) * _unit_disc(rng, s.shape[0])
+    # Guard the convex combination against round-off just outside the unit disc.
+    r = np.hypot(z[:, 0], z[:, 1])
+    if mode == "boundary":
+        zero = r == 0.0
+        if np.any(zero):
+            b_norm = np.hypot(beta[:, 0], beta[:, 1])
+            fallback = np.where((b_norm > 0.0)[:, None], beta / np.where(b_norm > 0.0, b_norm, 1.0)[:, None], [1.0, 0.0])
+            z = np.where(zero[:, None], fallback, z)
+            r = np.where(zero, 1.0, r)
+        z = z / r[:, None]
+    else:
+        z = z / np.maximum(r, 1.0)[:, None]
+    e = _ellipse_map_unchecked(s)
+    return np.einsum("nij,nj->ni", e, z)
+
+
+def _adversarial_unchecked(s, g):
+    sg = np.einsum("nij,nj->ni", s, g)
+    h_sq = np.einsum("ni,ni->n", g, sg)
+    pos = h_sq > 0.0
+    inv_h = np.where(pos, 1.0 / np.sqrt(np.where(pos, h_sq, 1.0)), 0.0)
+    return -sg * inv_h[:, None]
+
+
+def measured_wind(true_wind, xi, b_hat) -> np.ndarray:
+    """The raw measurement ``v_meas = v_d + b + e = v_d + b_hat + xi`` (4.2)-(4.6).
+
+    With ``xi = (b - b_hat) + e`` (4.7), ``b + e = b_hat + xi``. The env should form the
+    estimate as ``v_hat = v_d + xi`` (:func:`wind_estimate`, (4.10)), not as
+    ``v_meas - b_hat``, so that ``v_hat - v_d`` is exactly the sampled xi.
+
+    Args:
+        true_wind: (n, 2) v_d. xi: (n, 2). b_hat: (n, 2).
+    Returns:
+        (n, 2) v_meas.
+    """
+    v = _points(true_wind, "true_wind")
+    x = _points(xi, "xi")
+    b = _points(b_hat, "b_hat")
+    if x.shape != v.shape or b.shape != v.shape:
+        raise ValueError(f"xi and b_hat must have shape {v.shape}, got shapes {x.shape} and {b.shape}")
+    return v + b + x
+
+
+def wind_estimate(true_wind, xi) -> np.ndarray:
+    """The estimate ``v_hat = v_d + xi`` (4.10).
+
+    Args:
+        true_wind: (n, 2) v_d. xi: (n, 2).
+    Returns:
+        (n, 2) v_hat.
+    """
+    v = _points(true_wind, "true_wind")
+    x = _points(xi, "xi")
+    if x.shape != v.shape:
+        raise ValueError(f"xi must have shape {v.shape}, got shape {x.shape}")
+    return v + x
+
+
+def nearest_other_directions(positions) -> np.ndarray:
+    """Unit vector from each agent to its nearest other agent (all swarms).
+
+    Args:
+        positions: (n, 2).
+    Returns:
+        (n, 2); zeros for an agent with no other agent (n = 1) or whose nearest other agent
+        is at the same point. Ties go to the lower index.
+    """
+    p = _points(positions, "positions")
+    return _nearest_other_unchecked(p)
+
+
+def _nearest_other_unchecked(p):
+    n = p.shape[0]
+    if n < 2:
+        return np.zeros_like(p)
+    diff = p[None, :, :] - p[:, None, :]  # diff[i, j] = p_j - p_i
+    d_sq = np.einsum("ijk,ijk->ij", diff, diff)
+    np.fill_diagonal(d_sq, np.inf)
+    j = np.argmin(d_sq, axis=1)
+    rows = np.arange(n)
+    vec = diff[rows, j]
+    dist = np.sqrt(d_sq[rows, j])
+    pos = dist > 0.0
+    return np.where(pos[:, None], vec / np.where(pos, dist, 1.0)[:, None], 0.0)
