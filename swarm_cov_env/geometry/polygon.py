@@ -41,11 +41,34 @@ def _as_points(points, name: str, expected: str = "(m, 2)") -> np.ndarray:
     return arr
 
 
-def _signed_area(v: np.ndarray) -> float:
+@njit(cache=True)
+def _signed_area(v):  # pragma: no cover - jitted
     """Shoelace signed area (positive for counter-clockwise), computed about v[0]."""
-    d = v - v[0]
-    x, y = d[:, 0], d[:, 1]
-    return 0.5 * float(np.sum(x * np.roll(y, -1) - np.roll(x, -1) * y))
+    k = v.shape[0]
+    a2 = 0.0
+    for i in range(k):
+        j = (i + 1) % k
+        a2 += (v[i, 0] - v[0, 0]) * (v[j, 1] - v[0, 1]) - (v[j, 0] - v[0, 0]) * (v[i, 1] - v[0, 1])
+    return 0.5 * a2
+
+
+@njit(cache=True)
+def _corners(v):  # pragma: no cover - jitted
+    """Per vertex: cross and dot of the incoming and outgoing edges, and |e_in| |e_out|."""
+    k = v.shape[0]
+    cross = np.empty(k)
+    dot = np.empty(k)
+    scale = np.empty(k)
+    for i in range(k):
+        a = v[(i - 1) % k]
+        b = v[i]
+        c = v[(i + 1) % k]
+        ix, iy = b[0] - a[0], b[1] - a[1]
+        ox, oy = c[0] - b[0], c[1] - b[1]
+        cross[i] = ix * oy - iy * ox
+        dot[i] = ix * ox + iy * oy
+        scale[i] = math.sqrt(ix * ix + iy * iy) * math.sqrt(ox * ox + oy * oy)
+    return cross, dot, scale
 
 
 def as_convex_polygon(vertices, name: str = "area") -> np.ndarray:
@@ -72,54 +95,80 @@ def as_convex_polygon(vertices, name: str = "area") -> np.ndarray:
     v = np.asarray(vertices, dtype=np.float64)
     if v.ndim != 2 or v.shape[1] != 2 or v.shape[0] < 3:
         raise ValueError(f"{name} must have shape (k, 2) with k >= 3, got shape {v.shape}")
-    if not np.all(np.isfinite(v)):
+    if not np.isfinite(v).all():
         raise ValueError(f"{name} must be finite, got NaN or inf in its vertices")
-    # 1. Exact repeats (consecutive, cyclic: also the closing vertex).
-    keep = np.concatenate([[True], np.any(v[1:] != v[:-1], axis=1)])
-    v = v[keep]
-    while v.shape[0] > 1 and np.array_equal(v[-1], v[0]):
-        v = v[:-1]
-    if v.shape[0] < 3:
+    v = np.ascontiguousarray(v)
+    code, out, index, value, extent = _normalise(v)
+    if code == _OK:
+        return out
+    if code == _TOO_FEW:
         raise ValueError(
-            f"{name} must have at least 3 distinct vertices, got {v.shape[0]} after removing repeats"
+            f"{name} must have at least 3 distinct, non-collinear vertices, got {index} after removing repeats"
         )
-    extent = float(np.max(np.ptp(v, axis=0)))
-    area = _signed_area(v)
-    if abs(area) <= DEGENERATE_AREA_TOL * extent * extent:
+    if code == _DEGENERATE:
         raise ValueError(
-            f"{name} is degenerate: area {abs(area):.3g} is ~0 relative to its bounding box "
+            f"{name} is degenerate: area {value:.3g} is ~0 relative to its bounding box "
             f"extent {extent:.3g}, expected a polygon with positive area"
         )
-    # 2. Orientation.
-    if area < 0.0:
-        v = v[::-1].copy()
-    # 3. Collinear vertices: remove one at a time until every vertex is a corner.
-    while True:
-        k = v.shape[0]
-        e_in = v - np.roll(v, 1, axis=0)  # edge into vertex i
-        e_out = np.roll(v, -1, axis=0) - v  # edge out of vertex i
-        cross = e_in[:, 0] * e_out[:, 1] - e_in[:, 1] * e_out[:, 0]
-        dot = np.sum(e_in * e_out, axis=1)
-        scale = np.linalg.norm(e_in, axis=1) * np.linalg.norm(e_out, axis=1)
-        straight = (np.abs(cross) <= COLLINEAR_TOL * scale) & (dot > 0.0)
-        if not np.any(straight) or k <= 3:
-            break
-        v = np.delete(v, int(np.argmax(straight)), axis=0)
-    if v.shape[0] < 3:
-        raise ValueError(f"{name} must have at least 3 non-collinear vertices, got {v.shape[0]}")
-    if np.any(cross <= COLLINEAR_TOL * scale):
-        i = int(np.argmax(cross <= COLLINEAR_TOL * scale))
+    if code == _NOT_CONVEX:
         raise ValueError(
-            f"{name} is not convex: vertex {i} at {v[i].tolist()} turns clockwise or folds back, "
+            f"{name} is not convex: vertex {index} at {out[index].tolist()} turns clockwise or folds back, "
             "expected a convex polygon"
         )
-    turning = float(np.sum(np.arctan2(cross, dot)))
+    raise ValueError(
+        f"{name} is self-intersecting: its total turning is {value / math.pi:.3f} pi, "
+        "expected 2 pi for a simple convex polygon (a star polygon turns 4 pi)"
+    )
+
+
+_OK, _TOO_FEW, _DEGENERATE, _NOT_CONVEX, _SELF_INTERSECTING = 0, 1, 2, 3, 4
+
+
+@njit(cache=True)
+def _normalise(v):  # pragma: no cover - jitted
+    """Steps 1-3 of as_convex_polygon; returns (code, polygon, index, value, extent)."""
+    k = v.shape[0]
+    # 1. Exact repeats: keep the first of each run, then drop closing copies of v[0].
+    keep = np.empty((k, 2))
+    m = 0
+    for i in range(k):
+        if m == 0 or v[i, 0] != keep[m - 1, 0] or v[i, 1] != keep[m - 1, 1]:
+            keep[m] = v[i]
+            m += 1
+    while m > 1 and keep[m - 1, 0] == keep[0, 0] and keep[m - 1, 1] == keep[0, 1]:
+        m -= 1
+    w = keep[:m].copy()
+    if m < 3:
+        return _TOO_FEW, w, m, 0.0, 0.0
+    extent = max(w[:, 0].max() - w[:, 0].min(), w[:, 1].max() - w[:, 1].min())
+    area = _signed_area(w)
+    if abs(area) <= DEGENERATE_AREA_TOL * extent * extent:
+        return _DEGENERATE, w, 0, abs(area), extent
+    # 2. Orientation.
+    if area < 0.0:
+        w = w[::-1].copy()
+    # 3. Collinear vertices (going straight on): remove one at a time.
+    while True:
+        cross, dot, scale = _corners(w)
+        victim = -1
+        for i in range(w.shape[0]):
+            if abs(cross[i]) <= COLLINEAR_TOL * scale[i] and dot[i] > 0.0:
+                victim = i
+                break
+        if victim < 0 or w.shape[0] <= 3:
+            break
+        nw = np.empty((w.shape[0] - 1, 2))
+        nw[:victim] = w[:victim]
+        nw[victim:] = w[victim + 1 :]
+        w = nw
+    turning = 0.0
+    for i in range(w.shape[0]):
+        if cross[i] <= COLLINEAR_TOL * scale[i]:
+            return _NOT_CONVEX, w, i, 0.0, extent
+        turning += math.atan2(cross[i], dot[i])
     if abs(turning - 2.0 * math.pi) > TURNING_TOL:
-        raise ValueError(
-            f"{name} is self-intersecting: its total turning is {turning / math.pi:.3f} pi, "
-            "expected 2 pi for a simple convex polygon (a star polygon turns 4 pi)"
-        )
-    return v
+        return _SELF_INTERSECTING, w, 0, turning, extent
+    return _OK, w, 0, 0.0, extent
 
 
 def polygon_area(vertices) -> float:
