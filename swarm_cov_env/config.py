@@ -1,0 +1,400 @@
+"""Frozen, validated configuration of a multi-swarm coverage world (SPEC sections 1, 2, 5).
+
+A configuration is plain data: the area Q, the swarms that share it, the wind and its
+measurement model, the density, the step length, and the reward and observation settings. The
+env (:mod:`swarm_cov_env.multiswarm_coverage_v0`) reads it; named configurations live in
+:mod:`swarm_cov_env.scenarios`. Every dataclass validates itself in ``__post_init__`` and raises a
+``ValueError`` that names the field and says what is allowed, so that a typo never passes
+silently::
+
+    import dataclasses
+    from swarm_cov_env import scenarios
+    cfg = dataclasses.replace(scenarios.get("thesis_wind"), max_cycles=200)
+
+Sequences given as lists are stored as tuples so that configurations stay hashable and frozen.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from typing import Union
+
+import numpy as np
+
+from swarm_cov_env.geometry import (
+    GaussianMixtureDensity,
+    UniformDensity,
+    as_convex_polygon,
+    points_in_convex_polygon,
+)
+
+__all__ = [
+    "SwarmConfig",
+    "WindConfig",
+    "RewardConfig",
+    "ObservationConfig",
+    "EnvConfig",
+    "Density",
+]
+
+Density = Union[UniformDensity, GaussianMixtureDensity]
+Points = tuple[tuple[float, float], ...]
+
+WIND_FIELDS = ("none", "uniform", "thesis")
+WIND_ERRORS = ("uniform", "boundary", "adversarial")
+REWARD_KINDS = ("energy", "swarm_cost")
+
+
+def _finite_positive(name: str, value: float, *, allow_zero: bool = False) -> float:
+    try:
+        value = float(value)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be a number, got {value!r}") from None
+    if not math.isfinite(value) or value < 0 or (value == 0 and not allow_zero):
+        bound = ">= 0" if allow_zero else "> 0"
+        raise ValueError(f"{name} must be finite and {bound}, got {value!r}")
+    return value
+
+
+def _as_points(name: str, points, *, min_count: int = 1) -> Points:
+    array = np.asarray(points, dtype=float)
+    if array.ndim != 2 or array.shape[1] != 2 or array.shape[0] < min_count:
+        raise ValueError(
+            f"{name} must be a sequence of (x, y) pairs with at least {min_count} entries, "
+            f"got shape {array.shape}"
+        )
+    if not np.all(np.isfinite(array)):
+        raise ValueError(f"{name} must contain only finite numbers, got {array.tolist()}")
+    return tuple((float(x), float(y)) for x, y in array)
+
+
+def _per_agent(name: str, value, n_agents: int) -> tuple[float, ...]:
+    """A scalar or one value per agent, returned as an n-tuple of floats."""
+    array = np.atleast_1d(np.asarray(value, dtype=float))
+    if array.ndim != 1 or array.shape[0] not in (1, n_agents):
+        raise ValueError(
+            f"{name} must be a number or a sequence of {n_agents} numbers (one per agent), "
+            f"got shape {array.shape}"
+        )
+    array = np.broadcast_to(array, (n_agents,))
+    return tuple(float(v) for v in array)
+
+
+@dataclass(frozen=True)
+class SwarmConfig:
+    """One swarm: its size, its agents' bodies and limits, its coverage gains and its starts.
+
+    Args:
+        n_agents: m_j >= 1 agents.
+        radius: safety-disc radius r of each agent (a number, or one per agent), > 0.
+        max_speed: v_max, the largest ground speed the shield lets an agent plan (the disc
+            D(0, v_max) of (2.28)), > 0.
+        max_thrust: u_max, the actuator limit on the control input ``||u|| <= u_max`` (thesis
+            assumption 7). ``None`` means equal to ``max_speed``. Actions beyond it are clipped
+            radially onto the disc and reported in ``infos[a]["action_clipped"]``.
+        coverage_weight: s of (2.10), >= 0.
+        energy_weight: r_e of (2.10), > 0.
+        gain: k of plain Lloyd (2.9) used by ``LloydPolicy(energy_efficient=False)``; ``None``
+            means sqrt(s / r_e), the thesis's (3.41).
+        starts: fixed start positions, one per agent, inside the area and pairwise more than
+            r_A + r_B apart. Exclusive with ``start_region``.
+        start_region: any simple polygon; starts are drawn uniformly from its intersection
+            with the area on each reset, from the env's own generator. ``None`` with no
+            ``starts`` means: drawn from the whole area.
+        name: display name (legends); defaults to ``"swarm{j}"``.
+    """
+
+    n_agents: int
+    radius: float | tuple[float, ...] = 0.2
+    max_speed: float = 1.0
+    max_thrust: float | None = None
+    coverage_weight: float = 1.0
+    energy_weight: float = 1.0
+    gain: float | None = None
+    starts: Points | None = None
+    start_region: Points | None = None
+    name: str | None = None
+
+    def __post_init__(self) -> None:
+        set_ = object.__setattr__
+        if isinstance(self.n_agents, bool) or not isinstance(self.n_agents, (int, np.integer)):
+            raise ValueError(f"SwarmConfig.n_agents must be an int >= 1, got {self.n_agents!r}")
+        if self.n_agents < 1:
+            raise ValueError(f"SwarmConfig.n_agents must be >= 1, got {self.n_agents}")
+        set_(self, "n_agents", int(self.n_agents))
+        radii = _per_agent("SwarmConfig.radius", self.radius, self.n_agents)
+        if any(not math.isfinite(r) or r <= 0 for r in radii):
+            raise ValueError(f"SwarmConfig.radius must be finite and > 0, got {self.radius!r}")
+        set_(self, "radius", radii[0] if len(set(radii)) == 1 else radii)
+        set_(self, "max_speed", _finite_positive("SwarmConfig.max_speed", self.max_speed))
+        if self.max_thrust is not None:
+            set_(self, "max_thrust", _finite_positive("SwarmConfig.max_thrust", self.max_thrust))
+        set_(
+            self,
+            "coverage_weight",
+            _finite_positive("SwarmConfig.coverage_weight", self.coverage_weight, allow_zero=True),
+        )
+        set_(self, "energy_weight", _finite_positive("SwarmConfig.energy_weight", self.energy_weight))
+        if self.gain is not None:
+            set_(self, "gain", _finite_positive("SwarmConfig.gain", self.gain))
+        if self.starts is not None and self.start_region is not None:
+            raise ValueError("SwarmConfig: give either starts or start_region, not both")
+        if self.starts is not None:
+            starts = _as_points("SwarmConfig.starts", self.starts)
+            if len(starts) != self.n_agents:
+                raise ValueError(
+                    f"SwarmConfig.starts must have one position per agent "
+                    f"({self.n_agents}), got {len(starts)}"
+                )
+            set_(self, "starts", starts)
+        if self.start_region is not None:
+            set_(self, "start_region", _as_points("SwarmConfig.start_region", self.start_region, min_count=3))
+
+    @property
+    def radii(self) -> tuple[float, ...]:
+        """One radius per agent."""
+        return _per_agent("radius", self.radius, self.n_agents)
+
+    @property
+    def thrust_limit(self) -> float:
+        """u_max: ``max_thrust``, or ``max_speed`` when not given."""
+        return self.max_speed if self.max_thrust is None else self.max_thrust
+
+    @property
+    def lloyd_gain(self) -> float:
+        """k of (2.9): ``gain``, or sqrt(s / r_e) (3.41) when not given."""
+        if self.gain is not None:
+            return self.gain
+        return math.sqrt(self.coverage_weight / self.energy_weight)
+
+
+@dataclass(frozen=True)
+class WindConfig:
+    """The disturbance field v_d and its measurement model (thesis section 4.2, SPEC section 2).
+
+    Args:
+        field: ``"none"``, ``"uniform"`` (constant ``velocity``), ``"thesis"`` (Example 4.1:
+            30 deg from east, speed 0.05 (x + y) + 0.1) or a callable
+            ``f(points (m, 2), t) -> (m, 2)``.
+        velocity: the uniform field's velocity (only for ``field="uniform"``).
+        error: how xi = v_hat - v_d (4.11) is drawn inside its ellipse each step:
+            ``"uniform"`` (bias fixed per episode plus noise per step, uniform in the unit
+            disc mapped onto the ellipse), ``"boundary"`` (on the ellipse edge) or
+            ``"adversarial"`` (on the ellipse, pushing each agent toward its nearest other agent:
+            the worst case the guarantee must survive).
+        bias_fraction: b_hat = bias_fraction * v_d (4.70).
+        along, across: semi-axes a1 = along * ||v_d|| (along the wind) and
+            a2 = across * ||v_d|| (across it) of the uncertainty ellipse (4.71)-(4.72).
+        bias_mix: lam in xi = E (lam * beta + (1 - lam) * eta_t): the share of the ellipse
+            spent on the per-episode bias part beta; the rest is per-step noise.
+        uncertainty_floor: smallest semi-axis of every ellipse (0: none); lets a user model a
+            sensor error that does not vanish where the wind does.
+    """
+
+    field: str | Callable = "none"
+    velocity: tuple[float, float] = (0.0, 0.0)
+    error: str = "uniform"
+    bias_fraction: float = 0.01
+    along: float = 0.05 / 2
+    across: float = 0.02 / 2
+    bias_mix: float = 0.5
+    uncertainty_floor: float = 0.0
+
+    def __post_init__(self) -> None:
+        set_ = object.__setattr__
+        if not callable(self.field) and self.field not in WIND_FIELDS:
+            raise ValueError(
+                f"WindConfig.field must be one of {WIND_FIELDS} or a callable "
+                f"f(points, t) -> (m, 2), got {self.field!r}"
+            )
+        if self.error not in WIND_ERRORS:
+            raise ValueError(f"WindConfig.error must be one of {WIND_ERRORS}, got {self.error!r}")
+        velocity = np.asarray(self.velocity, dtype=float)
+        if velocity.shape != (2,) or not np.all(np.isfinite(velocity)):
+            raise ValueError(f"WindConfig.velocity must be a finite (vx, vy) pair, got {self.velocity!r}")
+        set_(self, "velocity", (float(velocity[0]), float(velocity[1])))
+        for name in ("bias_fraction", "along", "across", "uncertainty_floor"):
+            set_(self, name, _finite_positive(f"WindConfig.{name}", getattr(self, name), allow_zero=True))
+        mix = float(self.bias_mix)
+        if not 0.0 <= mix <= 1.0:
+            raise ValueError(f"WindConfig.bias_mix must be in [0, 1], got {self.bias_mix!r}")
+        set_(self, "bias_mix", mix)
+
+    @property
+    def is_calm(self) -> bool:
+        """True when there is no wind and no measurement error at all."""
+        return self.field == "none" and self.uncertainty_floor == 0.0
+
+
+@dataclass(frozen=True)
+class RewardConfig:
+    """Per-agent reward; swarms are non-cooperative, so each agent gets its own.
+
+    ``kind="energy"`` (default) is the integrand of the energy-efficient criterion (2.10) over
+    one step, at the state reached: ``-dt * (s ||M_V (x - CM_V)||^2 + r_e ||u||^2)``.
+    ``kind="swarm_cost"`` gives every agent of swarm j ``-dt * H_j`` (2.3). Both subtract
+    ``collision_penalty`` for each step in which the agent touches another agent, and the
+    result is multiplied by ``scale``.
+    """
+
+    kind: str = "energy"
+    collision_penalty: float = 1.0
+    scale: float = 1.0
+
+    def __post_init__(self) -> None:
+        if self.kind not in REWARD_KINDS:
+            raise ValueError(f"RewardConfig.kind must be one of {REWARD_KINDS}, got {self.kind!r}")
+        object.__setattr__(
+            self,
+            "collision_penalty",
+            _finite_positive("RewardConfig.collision_penalty", self.collision_penalty, allow_zero=True),
+        )
+        object.__setattr__(self, "scale", _finite_positive("RewardConfig.scale", self.scale))
+
+
+@dataclass(frozen=True)
+class ObservationConfig:
+    """Observation settings.
+
+    Args:
+        n_neighbors: how many nearest other agents each observation lists (padded with zeros,
+            with a ``present`` flag of 0). ``None``: all others, at most 8.
+    """
+
+    n_neighbors: int | None = None
+
+    def __post_init__(self) -> None:
+        if self.n_neighbors is not None and (
+            isinstance(self.n_neighbors, bool)
+            or not isinstance(self.n_neighbors, (int, np.integer))
+            or self.n_neighbors < 0
+        ):
+            raise ValueError(
+                f"ObservationConfig.n_neighbors must be None or an int >= 0, got {self.n_neighbors!r}"
+            )
+
+    def neighbor_count(self, n_agents: int) -> int:
+        if self.n_neighbors is None:
+            return min(n_agents - 1, 8)
+        return int(self.n_neighbors)
+
+
+@dataclass(frozen=True)
+class EnvConfig:
+    """A whole world: area, swarms, wind, density, time and the learning interface.
+
+    Args:
+        area: vertices of the convex area Q (stored counter-clockwise; clockwise input is
+            re-oriented; non-convex, self-intersecting or degenerate input is rejected).
+        swarms: one :class:`SwarmConfig` per swarm, N >= 1.
+        wind: :class:`WindConfig`.
+        density: ``None`` or :class:`~swarm_cov_env.geometry.UniformDensity` (phi = 1, the
+            thesis), or a :class:`~swarm_cov_env.geometry.GaussianMixtureDensity`.
+        dt: Euler step (4.1), > 0 (thesis: 0.01).
+        max_cycles: episode length in steps; the episode is truncated after it.
+        reward: :class:`RewardConfig`.
+        observation: :class:`ObservationConfig`.
+        start_clearance: smallest distance from a drawn start to the area's boundary;
+            ``None`` means the agent's own radius (its disc starts inside Q).
+        name: scenario name (recorded in metrics).
+    """
+
+    area: Points
+    swarms: tuple[SwarmConfig, ...]
+    wind: WindConfig = field(default_factory=WindConfig)
+    density: Density | None = None
+    dt: float = 0.01
+    max_cycles: int = 1000
+    reward: RewardConfig = field(default_factory=RewardConfig)
+    observation: ObservationConfig = field(default_factory=ObservationConfig)
+    start_clearance: float | None = None
+    name: str = "custom"
+
+    def __post_init__(self) -> None:
+        set_ = object.__setattr__
+        area = as_convex_polygon(self.area, name="EnvConfig.area")
+        set_(self, "area", tuple((float(x), float(y)) for x, y in area))
+        swarms = tuple(self.swarms) if isinstance(self.swarms, Sequence) else None
+        if not swarms or not all(isinstance(s, SwarmConfig) for s in swarms):
+            raise ValueError(
+                f"EnvConfig.swarms must be a non-empty sequence of SwarmConfig, got {self.swarms!r}"
+            )
+        set_(self, "swarms", swarms)
+        for name, kind in (("wind", WindConfig), ("reward", RewardConfig), ("observation", ObservationConfig)):
+            if not isinstance(getattr(self, name), kind):
+                raise ValueError(f"EnvConfig.{name} must be a {kind.__name__}, got {getattr(self, name)!r}")
+        if self.density is not None and not isinstance(self.density, (UniformDensity, GaussianMixtureDensity)):
+            raise ValueError(
+                "EnvConfig.density must be None, UniformDensity or GaussianMixtureDensity, "
+                f"got {self.density!r}"
+            )
+        set_(self, "dt", _finite_positive("EnvConfig.dt", self.dt))
+        if isinstance(self.max_cycles, bool) or not isinstance(self.max_cycles, (int, np.integer)) or self.max_cycles < 1:
+            raise ValueError(f"EnvConfig.max_cycles must be an int >= 1, got {self.max_cycles!r}")
+        set_(self, "max_cycles", int(self.max_cycles))
+        if self.start_clearance is not None:
+            set_(
+                self,
+                "start_clearance",
+                _finite_positive("EnvConfig.start_clearance", self.start_clearance, allow_zero=True),
+            )
+        self._validate_fixed_starts(area)
+
+    def _validate_fixed_starts(self, area: np.ndarray) -> None:
+        """Fixed starts must lie in Q and be pairwise more than r_A + r_B apart (2.21)."""
+        fixed = [
+            (j, i, np.array(p), r)
+            for j, s in enumerate(self.swarms)
+            if s.starts is not None
+            for i, (p, r) in enumerate(zip(s.starts, s.radii))
+        ]
+        if not fixed:
+            return
+        points = np.array([p for _, _, p, _ in fixed])
+        inside = points_in_convex_polygon(points, area, tol=1e-12)
+        for (j, i, p, _), ok in zip(fixed, inside):
+            if not ok:
+                raise ValueError(
+                    f"EnvConfig.swarms[{j}].starts[{i}] = {tuple(p)} lies outside the area; "
+                    "fixed starts must be inside Q"
+                )
+        radii = np.array([r for *_, r in fixed])
+        gaps = np.linalg.norm(points[:, None] - points[None], axis=-1) - (radii[:, None] + radii[None])
+        np.fill_diagonal(gaps, np.inf)
+        a, b = np.unravel_index(np.argmin(gaps), gaps.shape)
+        if gaps[a, b] <= 0:
+            (ja, ia, pa, _), (jb, ib, pb, _) = fixed[a], fixed[b]
+            raise ValueError(
+                f"EnvConfig: fixed starts swarms[{ja}].starts[{ia}] = {tuple(pa)} and "
+                f"swarms[{jb}].starts[{ib}] = {tuple(pb)} overlap (distance "
+                f"{np.linalg.norm(pa - pb):.6g} <= r_A + r_B = {radii[a] + radii[b]:.6g}); "
+                "starts must be more than r_A + r_B apart"
+            )
+
+    # Derived per-agent arrays, in possible_agents order (swarm by swarm).
+    @property
+    def n_agents(self) -> int:
+        return sum(s.n_agents for s in self.swarms)
+
+    @property
+    def n_swarms(self) -> int:
+        return len(self.swarms)
+
+    def agent_names(self) -> list[str]:
+        """``"swarm{j}_{i}"`` for every agent, swarm by swarm."""
+        return [f"swarm{j}_{i}" for j, s in enumerate(self.swarms) for i in range(s.n_agents)]
+
+    def per_agent(self, attribute: str) -> np.ndarray:
+        """One value of a swarm attribute (``radii``, ``max_speed``, ...) per agent, (n,)."""
+        values = []
+        for s in self.swarms:
+            value = getattr(s, attribute)
+            values.extend(value if isinstance(value, tuple) else [value] * s.n_agents)
+        return np.asarray(values, dtype=float)
+
+    def replace(self, **changes) -> "EnvConfig":
+        """``dataclasses.replace`` as a method."""
+        return dataclasses.replace(self, **changes)

@@ -1,0 +1,121 @@
+"""The registry of named configurations: the thesis's simulations as data (SPEC section 5).
+
+========================  ==============================================================
+name                      what it is
+========================  ==============================================================
+``"thesis"``              Examples 3.1 / 3.3: area Q, two swarms of four, r = 0.2,
+                          dt = 0.01, no wind. Unshielded it is Example 3.1, under
+                          :class:`~swarm_cov_env.wrappers.OrcaShield` Example 3.3.
+``"thesis_wind"``         Example 4.1: ``"thesis"`` plus the wind field of (4.70)-(4.72).
+``"thesis_montecarlo"``   Section 3.6: starts drawn on every reset from the regions
+                          [(1,0),(6,0),(2.5,6),(0,4)] and [(0,6),(8,5),(5,8),(2.5,6)], each
+                          intersected with Q.
+``"thesis_montecarlo_wind"`` The section 3.6 Monte Carlo in the wind of Example 4.1.
+========================  ==============================================================
+
+Choices the thesis leaves open (documented in ``docs/results.md``):
+
+- ``max_speed = max_thrust = 1``: the thesis states no v_max. With v_max <= 1 the two swarms of
+  Example 3.1 end on the same points, as its Figure 3.1 shows (with v_max = 2 they settle in
+  mirror-image layouts instead); see SPEC section 5.
+- ``max_cycles = 1000`` (10 time units): Lloyd settles (every agent within 1e-2 of its
+  centroid) after a few hundred steps of 0.01.
+
+Add your own with :func:`register`; :func:`get` returns a fresh, validated
+:class:`~swarm_cov_env.config.EnvConfig`.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+from swarm_cov_env.config import EnvConfig, SwarmConfig, WindConfig
+
+__all__ = ["get", "register", "names", "THESIS_AREA", "THESIS_STARTS", "MONTECARLO_REGIONS"]
+
+THESIS_AREA = ((1.0, 0.0), (6.0, 0.0), (8.0, 5.0), (5.0, 8.0), (0.0, 4.0))
+THESIS_STARTS = (
+    ((2.0, 1.0), (2.0, 1.5), (2.5, 1.0), (2.5, 1.5)),
+    ((5.0, 6.0), (5.0, 6.5), (5.5, 6.0), (5.5, 6.5)),
+)
+MONTECARLO_REGIONS = (
+    ((1.0, 0.0), (6.0, 0.0), (2.5, 6.0), (0.0, 4.0)),
+    # Not convex, and its corner (0, 6) lies outside Q: regions are any simple polygon,
+    # intersected with the area.
+    ((0.0, 6.0), (8.0, 5.0), (5.0, 8.0), (2.5, 6.0)),
+)
+THESIS_RADIUS = 0.2
+THESIS_MAX_SPEED = 1.0
+THESIS_DT = 0.01
+THESIS_MAX_CYCLES = 1000
+THESIS_WIND = WindConfig(field="thesis", error="uniform", bias_fraction=0.01, along=0.05 / 2, across=0.02 / 2)
+
+_REGISTRY: dict[str, Callable[[], EnvConfig]] = {}
+
+
+def register(name: str, factory: Callable[[], EnvConfig], *, overwrite: bool = False) -> None:
+    """Add a named scenario: ``factory()`` must return an :class:`EnvConfig`."""
+    if not isinstance(name, str) or not name:
+        raise ValueError(f"scenario name must be a non-empty string, got {name!r}")
+    if name in _REGISTRY and not overwrite:
+        raise ValueError(f"scenario {name!r} is already registered; pass overwrite=True to replace it")
+    _REGISTRY[name] = factory
+
+
+def names() -> list[str]:
+    """The registered scenario names, sorted."""
+    return sorted(_REGISTRY)
+
+
+def get(name: str) -> EnvConfig:
+    """The :class:`EnvConfig` of a named scenario (a fresh object each call)."""
+    try:
+        factory = _REGISTRY[name]
+    except (KeyError, TypeError):
+        raise ValueError(f"unknown scenario {name!r}; known scenarios: {', '.join(names())}") from None
+    config = factory()
+    if not isinstance(config, EnvConfig):
+        raise ValueError(f"scenario {name!r} factory returned {type(config).__name__}, expected EnvConfig")
+    return config
+
+
+def _thesis_swarm(j: int, *, starts=None, start_region=None) -> SwarmConfig:
+    return SwarmConfig(
+        n_agents=4,
+        radius=THESIS_RADIUS,
+        max_speed=THESIS_MAX_SPEED,
+        max_thrust=THESIS_MAX_SPEED,
+        coverage_weight=1.0,
+        energy_weight=1.0,
+        starts=starts,
+        start_region=start_region,
+        name=f"S{j + 1}",
+    )
+
+
+def _thesis(wind: WindConfig = WindConfig(), name: str = "thesis") -> EnvConfig:
+    return EnvConfig(
+        area=THESIS_AREA,
+        swarms=tuple(_thesis_swarm(j, starts=s) for j, s in enumerate(THESIS_STARTS)),
+        wind=wind,
+        dt=THESIS_DT,
+        max_cycles=THESIS_MAX_CYCLES,
+        name=name,
+    )
+
+
+def _thesis_montecarlo(wind: WindConfig = WindConfig(), name: str = "thesis_montecarlo") -> EnvConfig:
+    return EnvConfig(
+        area=THESIS_AREA,
+        swarms=tuple(_thesis_swarm(j, start_region=r) for j, r in enumerate(MONTECARLO_REGIONS)),
+        wind=wind,
+        dt=THESIS_DT,
+        max_cycles=THESIS_MAX_CYCLES,
+        name=name,
+    )
+
+
+register("thesis", _thesis)
+register("thesis_wind", lambda: _thesis(THESIS_WIND, "thesis_wind"))
+register("thesis_montecarlo", _thesis_montecarlo)
+register("thesis_montecarlo_wind", lambda: _thesis_montecarlo(THESIS_WIND, "thesis_montecarlo_wind"))

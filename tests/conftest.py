@@ -1,0 +1,35 @@
+"""Shared fixtures: scenarios and a custom three-swarm world with unequal swarm sizes."""
+
+import os
+
+import matplotlib
+import pytest
+
+matplotlib.use("Agg")  # headless: render_test's "human" mode draws to an Agg canvas
+os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
+
+from swarm_cov_env.config import EnvConfig, SwarmConfig, WindConfig  # noqa: E402
+
+HEXAGON = ((0.0, 0.0), (6.0, 0.0), (9.0, 4.0), (6.0, 8.0), (0.0, 8.0), (-2.0, 4.0))
+
+
+def three_swarm_config(**changes) -> EnvConfig:
+    """Three swarms of 2, 3 and 5 agents with different radii and limits, uniform wind."""
+    config = EnvConfig(
+        area=HEXAGON,
+        swarms=(
+            SwarmConfig(n_agents=2, radius=0.25, max_speed=1.5, max_thrust=1.2, starts=((1.0, 1.0), (1.0, 2.0))),
+            SwarmConfig(n_agents=3, radius=0.15, max_speed=1.0, start_region=((4.0, 4.0), (8.0, 4.0), (6.0, 7.5))),
+            SwarmConfig(n_agents=5, radius=(0.1, 0.2, 0.2, 0.3, 0.1), max_speed=0.8, coverage_weight=2.0, energy_weight=0.5),
+        ),
+        wind=WindConfig(field="uniform", velocity=(0.2, -0.1), error="boundary", uncertainty_floor=0.01),
+        dt=0.02,
+        max_cycles=120,
+        name="three_swarms",
+    )
+    return config.replace(**changes) if changes else config
+
+
+@pytest.fixture
+def three_swarms() -> EnvConfig:
+    return three_swarm_config()

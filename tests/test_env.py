@@ -1,0 +1,316 @@
+"""The env: dynamics (4.1), walls, continuous collisions, rewards, starts, bad input, determinism."""
+
+import dataclasses
+import pickle
+
+import numpy as np
+import pytest
+
+from swarm_cov_env import multiswarm_coverage_v0 as msc
+from swarm_cov_env import scenarios
+from swarm_cov_env.config import EnvConfig, SwarmConfig, WindConfig
+from swarm_cov_env.geometry import points_in_convex_polygon, swarm_cell_moments
+
+from conftest import three_swarm_config
+
+
+def zero_actions(env):
+    return {a: np.zeros(2, np.float32) for a in env.agents}
+
+
+def test_thesis_setup_matches_spec():
+    env = msc.parallel_env("thesis")
+    env.reset(seed=0)
+    u = env.unwrapped
+    assert env.possible_agents == [f"swarm{j}_{i}" for j in range(2) for i in range(4)]
+    np.testing.assert_array_equal(u.positions[:4], [(2, 1), (2, 1.5), (2.5, 1), (2.5, 1.5)])
+    np.testing.assert_array_equal(u.positions[4:], [(5, 6), (5, 6.5), (5.5, 6), (5.5, 6.5)])
+    np.testing.assert_array_equal(u.radii, 0.2)
+    np.testing.assert_array_equal(u.swarm_ids, [0, 0, 0, 0, 1, 1, 1, 1])
+    assert u.dt == 0.01
+    np.testing.assert_array_equal(u.area, [(1, 0), (6, 0), (8, 5), (5, 8), (0, 4)])
+    assert u.positions.dtype == np.float64 and u.positions.shape == (8, 2)
+
+
+def test_euler_step_with_uniform_wind():
+    cfg = dataclasses.replace(scenarios.get("thesis"), wind=WindConfig(field="uniform", velocity=(0.3, -0.2)))
+    env = msc.parallel_env(config=cfg)
+    env.reset(seed=0)
+    u = env.unwrapped
+    x0 = u.positions.copy()
+    actions = {a: np.array([0.5, 0.25], np.float32) for a in env.agents}
+    env.step(actions)
+    np.testing.assert_allclose(u.positions, x0 + 0.01 * (np.array([0.5, 0.25]) + [0.3, -0.2]), rtol=0, atol=1e-15)  # (4.1)
+
+
+def test_observation_layout_matches_state():
+    env = msc.parallel_env("thesis_wind")
+    obs, _ = env.reset(seed=3)
+    u = env.unwrapped
+    layout = dict(u.observation_layout)
+    for i, a in enumerate(env.possible_agents):
+        o = obs[a]
+        np.testing.assert_allclose(o[layout["position"]], u.positions[i], rtol=1e-6)
+        assert o[layout["swarm_one_hot"]].tolist() == [float(u.swarm_ids[i] == j) for j in range(2)]
+        np.testing.assert_allclose(o[layout["wind_estimate"]], u.wind_estimates[i], rtol=1e-6)
+        np.testing.assert_allclose(o[layout["centroid_offset"]], u.cell_centroids[i] - u.positions[i], rtol=1e-5, atol=1e-6)
+        np.testing.assert_allclose(o[layout["cell_mass"]], u.cell_masses[i], rtol=1e-6)
+        # nearest first, with correct same-swarm flags
+        d = np.linalg.norm(u.positions - u.positions[i], axis=1)
+        d[i] = np.inf
+        j = int(np.argmin(d))
+        nb = o[layout["neighbor0"]]
+        np.testing.assert_allclose(nb[:2], u.positions[j] - u.positions[i], rtol=1e-6)
+        assert nb[4] == float(u.swarm_ids[j] == u.swarm_ids[i]) and nb[5] == 1.0
+
+
+def test_padding_rows_are_zero_when_fewer_agents_than_slots():
+    cfg = three_swarm_config(observation=dataclasses.replace(three_swarm_config().observation, n_neighbors=12))
+    env = msc.parallel_env(config=cfg)
+    obs, _ = env.reset(seed=0)
+    layout = dict(env.unwrapped.observation_layout)
+    o = obs["swarm0_0"]
+    assert o[layout["neighbor8"]][5] == 1.0  # 9 others
+    np.testing.assert_array_equal(o[layout["neighbor9"]], 0.0)
+
+
+def test_wall_puts_agent_on_boundary_and_reports_it():
+    env = msc.parallel_env("thesis")
+    env.reset(seed=0)
+    actions = zero_actions(env)
+    actions["swarm0_0"] = np.array([0.0, -1.0], np.float32)  # (2, 1) heads for the edge y = 0
+    u = env.unwrapped
+    for _ in range(150):
+        _, _, _, _, infos = env.step(actions)
+        if infos["swarm0_0"]["boundary_contact"]:
+            break
+    assert infos["swarm0_0"]["boundary_contact"]
+    assert u.positions[0, 1] == pytest.approx(0.0, abs=1e-12)
+    assert points_in_convex_polygon(u.positions, u.area, tol=1e-12).all()
+    assert not infos["swarm0_1"]["boundary_contact"]
+
+
+def test_continuous_collision_detects_pass_through():
+    """Two agents that swap sides within one step touch mid-step although both ends are apart."""
+    cfg = EnvConfig(
+        area=((0, 0), (10, 0), (10, 10), (0, 10)),
+        swarms=(SwarmConfig(1, radius=0.1, max_speed=200.0, starts=((4.0, 5.0),)),
+                SwarmConfig(1, radius=0.1, max_speed=200.0, starts=((6.0, 5.0),))),
+        dt=0.01, max_cycles=5,
+    )
+    env = msc.parallel_env(config=cfg)
+    env.reset(seed=0)
+    _, rewards, _, _, infos = env.step({"swarm0_0": np.array([150.0, 0], np.float32), "swarm1_0": np.array([-150.0, 0], np.float32)})
+    x = env.unwrapped.positions
+    assert np.linalg.norm(x[0] - x[1]) - 0.2 > 0  # apart at both ends of the step
+    assert infos["swarm0_0"]["collision"] and infos["swarm1_0"]["collision"]
+    assert infos["swarm0_0"]["min_separation"] == pytest.approx(-0.2)
+    assert env.unwrapped.metrics["collisions"] == 1
+    assert rewards["swarm0_0"] < -0.99  # the collision penalty
+
+
+def test_collision_onsets_versus_contact_steps():
+    cfg = EnvConfig(
+        area=((0, 0), (10, 0), (10, 10), (0, 10)),
+        swarms=(SwarmConfig(1, radius=0.5, starts=((4.0, 5.0),)), SwarmConfig(1, radius=0.5, starts=((5.5, 5.0),))),
+        max_cycles=100,
+    )
+    env = msc.parallel_env(config=cfg)
+    env.reset(seed=0)
+    push = {"swarm0_0": np.array([1.0, 0], np.float32), "swarm1_0": np.array([-1.0, 0], np.float32)}
+    for _ in range(40):
+        env.step(push)
+    m = env.unwrapped.metrics
+    assert m["collisions"] == 1  # one onset, then continued contact
+    assert m["contact_steps"] > 10
+    assert m["min_separation"] < 0
+
+
+def test_actions_beyond_the_actuator_disc_are_clipped_and_reported():
+    env = msc.parallel_env("thesis")
+    env.reset(seed=0)
+    actions = zero_actions(env)
+    actions["swarm0_0"] = np.array([1.0, 1.0], np.float32)  # in the Box, outside ||u|| <= 1
+    x0 = env.unwrapped.positions[0].copy()
+    _, _, _, _, infos = env.step(actions)
+    assert infos["swarm0_0"]["action_clipped"] and not infos["swarm0_1"]["action_clipped"]
+    np.testing.assert_allclose(env.unwrapped.positions[0] - x0, 0.01 * np.array([1, 1]) / np.sqrt(2), atol=1e-12)
+    assert np.linalg.norm(env.unwrapped.commands[0]) == pytest.approx(1.0)
+
+
+@pytest.mark.parametrize(
+    "bad, message",
+    [
+        ({"swarm9_0": [0.0, 0.0]}, "unknown agent"),
+        ({"swarm0_0": [np.nan, 0.0]}, "swarm0_0 must be finite"),
+        ({"swarm0_0": [np.inf, 0.0]}, "swarm0_0 must be finite"),
+        ({"swarm0_0": [0.0, 0.0, 0.0]}, "swarm0_0 must have shape"),
+        ({"swarm0_0": "left"}, "swarm0_0"),
+    ],
+)
+def test_bad_actions_raise_and_leave_state_unchanged(bad, message):
+    env = msc.parallel_env("thesis")
+    env.reset(seed=0)
+    before = env.unwrapped.positions.copy()
+    actions = zero_actions(env)
+    actions.update(bad)
+    with pytest.raises(ValueError, match=message):
+        env.step(actions)
+    np.testing.assert_array_equal(env.unwrapped.positions, before)
+    assert env.unwrapped.num_steps == 0
+    env.step(zero_actions(env))  # the next valid step works
+    assert env.unwrapped.num_steps == 1
+
+
+def test_missing_agent_raises():
+    env = msc.parallel_env("thesis")
+    env.reset(seed=0)
+    actions = zero_actions(env)
+    del actions["swarm1_2"]
+    with pytest.raises(ValueError, match="swarm1_2"):
+        env.step(actions)
+
+
+def test_rewards_energy_and_swarm_cost():
+    env = msc.parallel_env("thesis")
+    env.reset(seed=0)
+    actions = {a: np.array([0.3, -0.4], np.float32) for a in env.agents}
+    _, rewards, _, _, infos = env.step(actions)
+    u = env.unwrapped
+    i = 2
+    m = u.cell_masses[i] * (u.positions[i] - u.cell_centroids[i])
+    expected = -0.01 * (1.0 * m @ m + 1.0 * 0.25)  # (2.10) integrand, s = r_e = 1, ||u||^2 = 0.25
+    assert rewards["swarm0_2"] == pytest.approx(expected, rel=1e-6)
+    cfg = dataclasses.replace(scenarios.get("thesis"), reward=dataclasses.replace(scenarios.get("thesis").reward, kind="swarm_cost"))
+    env2 = msc.parallel_env(config=cfg)
+    env2.reset(seed=0)
+    _, rewards2, _, _, infos2 = env2.step(actions)
+    assert rewards2["swarm1_0"] == pytest.approx(-0.01 * infos2["swarm1_0"]["coverage_cost"])
+    assert infos2["swarm1_0"]["coverage_cost"] == pytest.approx(env2.unwrapped.coverage_costs[1])
+
+
+def test_coverage_cost_info_is_the_swarms_H():
+    env = msc.parallel_env("thesis")
+    _, infos = env.reset(seed=0)
+    u = env.unwrapped
+    cells = swarm_cell_moments(u.positions, u.swarm_ids, u.area)
+    for j in range(2):
+        h = cells.costs[u.swarm_ids == j].sum()
+        assert infos[f"swarm{j}_0"]["coverage_cost"] == pytest.approx(h)
+
+
+def test_same_seed_same_episode_bit_for_bit():
+    def episode(seed):
+        env = msc.parallel_env("thesis_montecarlo")
+        obs, _ = env.reset(seed=seed)
+        rng = np.random.default_rng(123)
+        traj = [env.unwrapped.positions.copy()]
+        for _ in range(60):
+            actions = {a: rng.uniform(-1, 1, 2).astype(np.float32) for a in env.agents}
+            obs, rewards, *_ = env.step(actions)
+            traj.append(env.unwrapped.positions.copy())
+        return np.array(traj), np.stack(list(obs.values())), np.array(list(rewards.values()))
+
+    a, b, c = episode(7), episode(7), episode(8)
+    for x, y in zip(a, b):
+        np.testing.assert_array_equal(x, y)
+    assert not np.array_equal(a[0][0], c[0][0])  # another seed, other starts
+
+
+def test_wind_errors_follow_the_seed():
+    def errors(seed):
+        env = msc.parallel_env("thesis_wind")
+        env.reset(seed=seed)
+        out = [env.unwrapped.measurement_errors.copy()]
+        for _ in range(5):
+            env.step(zero_actions(env))
+            out.append(env.unwrapped.measurement_errors.copy())
+        return np.array(out)
+
+    np.testing.assert_array_equal(errors(1), errors(1))
+    assert not np.array_equal(errors(1), errors(2))
+
+
+def test_random_starts_respect_regions_clearance_and_separation():
+    env = msc.parallel_env("thesis_montecarlo")
+    import shapely
+
+    cfg = env.unwrapped.config
+    q = shapely.Polygon(cfg.area)
+    for seed in range(20):
+        env.reset(seed=seed)
+        x, r = env.unwrapped.positions, env.unwrapped.radii
+        d = np.linalg.norm(x[:, None] - x[None], axis=-1) - (r[:, None] + r[None])
+        np.fill_diagonal(d, np.inf)
+        assert d.min() > 0
+        for j, swarm in enumerate(cfg.swarms):
+            region = shapely.Polygon(swarm.start_region).intersection(q)
+            for p, rr in zip(x[env.unwrapped.swarm_ids == j], r[env.unwrapped.swarm_ids == j]):
+                pt = shapely.Point(p)
+                assert region.buffer(1e-9).contains(pt)
+                assert q.exterior.distance(pt) >= rr - 1e-9
+
+
+def test_reset_positions_option():
+    env = msc.parallel_env("thesis")
+    pos = np.array([(2, 1), (2, 2), (3, 1), (3, 2), (5, 5), (5, 6), (6, 5), (6, 6)], float)
+    env.reset(seed=0, options={"positions": pos})
+    np.testing.assert_array_equal(env.unwrapped.positions, pos)
+    with pytest.raises(ValueError, match="outside"):
+        env.reset(options={"positions": pos + 10})
+    with pytest.raises(ValueError, match="unknown reset options"):
+        env.reset(options={"speed": 3})
+
+
+def test_truncation_after_max_cycles_empties_agents():
+    env = msc.parallel_env("thesis", max_cycles=3)
+    env.reset(seed=0)
+    for k in range(3):
+        _, _, terms, truncs, _ = env.step(zero_actions(env))
+        assert all(type(v) is bool for v in truncs.values()) and not any(terms.values())
+    assert all(truncs.values()) and env.agents == []
+    with pytest.raises(RuntimeError, match="reset"):
+        env.step({})
+
+
+def test_state_space_contains_state():
+    env = msc.parallel_env("thesis_wind")
+    env.reset(seed=0)
+    s = env.state()
+    assert s.dtype == np.float32 and env.state_space.contains(s)
+    np.testing.assert_allclose(s[:16], env.unwrapped.positions.ravel(), rtol=1e-6)
+
+
+def test_env_pickles_for_vector_wrappers():
+    env = msc.parallel_env("thesis_wind")
+    clone = pickle.loads(pickle.dumps(env))
+    clone.reset(seed=4)
+    env.reset(seed=4)
+    np.testing.assert_array_equal(clone.unwrapped.positions, env.unwrapped.positions)
+
+
+def test_unknown_scenario_and_render_mode():
+    with pytest.raises(ValueError, match="unknown scenario 'nope'.*thesis"):
+        msc.parallel_env("nope")
+    with pytest.raises(ValueError, match="render_mode"):
+        msc.parallel_env("thesis", render_mode="ascii")
+
+
+def test_aec_env_exposes_unwrapped_state():
+    aec = msc.env(scenario="thesis")
+    aec.reset(seed=0)
+    assert aec.unwrapped.positions.shape == (8, 2)
+    raw = msc.raw_env(scenario="thesis")
+    raw.reset(seed=0)
+    assert raw.unwrapped.positions.shape == (8, 2)
+
+
+def test_rgb_array_frame():
+    env = msc.parallel_env("thesis_wind", render_mode="rgb_array")
+    env.reset(seed=0)
+    for _ in range(5):
+        env.step(zero_actions(env))
+    frame = env.render()
+    assert frame.dtype == np.uint8 and frame.ndim == 3 and frame.shape[2] == 3
+    assert frame.std() > 10  # something was drawn
+    env.close()
