@@ -112,11 +112,13 @@ def _max_norm_sq(buf, cnt):  # pragma: no cover - jitted
     return r_sq
 
 
+_SMALL_SWARM = 24
+_LAZY_PICKS = 16
+
+
 @njit(cache=True)
 def _sorted_slots(keys, m, out):  # pragma: no cover - jitted
-    """Indices 0..m-1 ordered by keys[:m]: insertion sort for small m, else argsort."""
-    if m > 24:
-        return np.argsort(keys[:m])
+    """Indices 0..m-1 ordered by keys[:m] (insertion sort, for small m)."""
     for a in range(m):
         key = keys[a]
         b = a
@@ -145,14 +147,37 @@ def _cell(i, rank_i, members, ranks, positions, area, tie_sq, buf_a, buf_b, dist
         dx = positions[j, 0] - px
         dy = positions[j, 1] - py
         dist_sq[s] = dx * dx + dy * dy if j != i else np.inf
-    order = _sorted_slots(dist_sq, m, order_buf)
+    # Nearest first. Small swarms: insertion sort. Large swarms: the first _LAZY_PICKS by
+    # linear scans (the early exit usually comes before that), then one argsort of the rest.
+    small = m <= _SMALL_SWARM
+    if small:
+        order = _sorted_slots(dist_sq, m, order_buf)
+    else:
+        order = order_buf[:0]
+    base = 0
     r_sq = _max_norm_sq(buf_a, cnt)
     src = buf_a
     dst = buf_b
     ui_x = math.cos(rank_i * _GOLDEN_ANGLE)
     ui_y = math.sin(rank_i * _GOLDEN_ANGLE)
-    for s in order[: m - 1]:
-        d_sq = dist_sq[s]
+    for t in range(m - 1):
+        if small:
+            s = order[t]
+            d_sq = dist_sq[s]
+        elif t < _LAZY_PICKS:
+            s = 0
+            d_sq = np.inf
+            for q in range(m):
+                if dist_sq[q] < d_sq:
+                    d_sq = dist_sq[q]
+                    s = q
+            dist_sq[s] = np.inf  # used
+        else:
+            if t == _LAZY_PICKS:
+                order = np.argsort(dist_sq[:m])  # used ones (inf) sort last
+                base = t
+            s = order[t - base]
+            d_sq = dist_sq[s]
         if d_sq > 4.0 * r_sq:  # bisector at distance d/2 > every vertex: exact early exit
             break
         j = members[s]

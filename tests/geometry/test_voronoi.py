@@ -517,3 +517,21 @@ def test_property_cost_is_min_distance_integral(seed, n_agents):
     est = d_sq.mean() * Polygon(area).area
     se = d_sq.std() * Polygon(area).area / math.sqrt(len(q))
     assert abs(H - est) < 5 * se + 1e-12
+
+
+def test_large_swarm_without_early_exit_uses_all_bisectors():
+    # Tall strips: every cell reaches 50 from its generator, so no bisector can be skipped and
+    # the large-swarm path runs past its linear-scan picks into the sorted remainder.
+    n = 40
+    area = as_convex_polygon([(0, 0), (n, 0), (n, 100), (0, 100)])
+    rng = np.random.default_rng(7)
+    gens = np.column_stack([np.arange(n) + 0.5, np.full(n, 50.0)])[rng.permutation(n)]
+    cells = voronoi_cells(gens, area)
+    for g, c in zip(gens, cells):
+        x0 = g[0] - 0.5
+        assert Polygon(c).equals_exact(Polygon([(x0, 0), (x0 + 1, 0), (x0 + 1, 100), (x0, 100)]), 1e-9) or (
+            shapely.symmetric_difference(Polygon(c), shapely.box(x0, 0, x0 + 1, 100), grid_size=1e-12).area < 1e-9
+        )
+    m = swarm_cell_moments(gens, np.zeros(n, int), area)
+    np.testing.assert_allclose(m.masses, 100.0, rtol=1e-12)
+    np.testing.assert_allclose(m.centroids, gens, rtol=1e-12)
