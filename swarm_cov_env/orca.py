@@ -1273,3 +1273,244 @@ def safe_velocities(
             mode, nd, mn,
         )
     )
+
+
+def _vec2(name, value):
+    arr = np.asarray(value, dtype=np.float64)
+    if arr.shape != (2,) or not np.all(np.isfinite(arr)):
+        raise ValueError(f"{name} must be a finite vector of shape (2,), got {value!r}")
+    return arr
+
+
+def _positive(name, value):
+    value = float(value)
+    if not value > 0.0 or not math.isfinite(value):
+        raise ValueError(f"{name} must be finite and > 0, got {value}")
+    return value
+
+
+def velocity_obstacle_boundary_point(rel_position, rel_velocity, combined_radius, time_horizon):
+    """Nearest point p of the boundary of VO^tau (2.22) to v_AB: (2.25) / (4.32)-(4.34).
+
+    VO^tau = union over t in (0, tau] of D(c / t, R / t): the cone of the disc D(c, R) seen
+    from the origin, cut off by the circle D(c / tau, R / tau). The nearest boundary point is
+    on the cut-off circle when the direction of v_AB - c / tau points away from the cone's
+    legs, otherwise on a leg (RVO2's case split, confirmed against brute force).
+
+    Args:
+        rel_position: (2,) c = x_B - x_A, with ||c|| > combined_radius (agents apart).
+        rel_velocity: (2,) v_AB = v_A - v_B (2.24).
+        combined_radius: R = r_A + r_B >= 0.
+        time_horizon: tau > 0.
+    Returns:
+        (p, normal, branch): p (2,) on the boundary, the outward unit normal (2,) of VO at p,
+        and the branch name "cutoff", "left_leg" or "right_leg".
+    Raises:
+        ValueError: for overlapping agents (||c|| <= R), whose VO contains a neighbourhood of
+            the origin; :func:`orca_half_plane` treats them with the time-step disc.
+    """
+    c = _vec2("rel_position", rel_position)
+    v = _vec2("rel_velocity", rel_velocity)
+    R = float(combined_radius)
+    if not R >= 0.0 or not math.isfinite(R):
+        raise ValueError(f"combined_radius must be finite and >= 0, got {combined_radius}")
+    tau = _positive("time_horizon", time_horizon)
+    if c[0] * c[0] + c[1] * c[1] <= R * R:
+        raise ValueError(
+            "velocity_obstacle_boundary_point needs ||rel_position|| > combined_radius "
+            "(overlapping agents: use orca_half_plane with time_step)"
+        )
+    dx, dy, nx, ny, branch = _vo_nearest(c[0], c[1], v[0], v[1], R, 1.0 / tau)
+    return v + np.array([dx, dy]), np.array([nx, ny]), BRANCH_NAMES[branch]
+
+
+def orca_half_plane(
+    rel_position,
+    rel_velocity,
+    combined_radius,
+    time_horizon,
+    support_sum=0.0,
+    *,
+    time_step=None,
+    radius_margin=0.0,
+):
+    """Half-plane of velocities permitted to A by B: (2.26), shifted for uncertainty (4.37)-(4.39).
+
+    Args:
+        rel_position: (2,) c = x_B - x_A.
+        rel_velocity: (2,) v_A^pref - v_B^pref, (2.24).
+        combined_radius: r_A + r_B (the TRUE radius; ``radius_margin`` inflates it).
+        time_horizon: tau > 0.
+        support_sum: h_A(n) + h_B(n) >= 0, the uncertainty ellipses' support along the normal
+            (use :func:`ellipse_support`; it depends on n, so compute n first with 0).
+        time_step: dt, needed only for overlapping agents (cut-off disc of horizon dt).
+        radius_margin: relative inflation of R, as in :func:`safe_velocities`.
+    Returns:
+        (w, normal): A's line passes through v_A^pref + w / 2; the permitted side is
+        (v - v_A^pref - w / 2) . normal >= 0. w = d + support_sum * normal, d = p - v_AB (4.33).
+    """
+    c = _vec2("rel_position", rel_position)
+    v = _vec2("rel_velocity", rel_velocity)
+    R = float(combined_radius)
+    if not R >= 0.0 or not math.isfinite(R):
+        raise ValueError(f"combined_radius must be finite and >= 0, got {combined_radius}")
+    tau = _positive("time_horizon", time_horizon)
+    h = float(support_sum)
+    if not h >= 0.0 or not math.isfinite(h):
+        raise ValueError(f"support_sum must be finite and >= 0, got {support_sum}")
+    if not 0.0 <= radius_margin <= 1e-7:
+        raise ValueError(f"radius_margin must lie in [0, 1e-7], got {radius_margin}")
+    overlapping = c[0] * c[0] + c[1] * c[1] <= R * R
+    if overlapping and time_step is None:
+        raise ValueError("overlapping agents (||rel_position|| <= combined_radius) need time_step")
+    inv_dt = 1.0 / _positive("time_step", time_step) if time_step is not None else 1.0
+    dx, dy, nx, ny, _ = _pair_geometry(
+        c[0], c[1], v[0], v[1], R, R * (1.0 + radius_margin), 1.0 / tau, inv_dt, -1.0
+    )
+    return np.array([dx + h * nx, dy + h * ny]), np.array([nx, ny])
+
+
+def closest_approach_time(rel_position, rel_velocity, time_horizon):
+    """Time t* in [0, tau] minimising ||c - v t|| (the pair's closest approach, Theorem 3.1).
+
+    Args:
+        rel_position: (2,) c = x_B - x_A.
+        rel_velocity: (2,) v = v_A - v_B; the gap vector at time t is c - v t.
+        time_horizon: tau > 0.
+    """
+    c = np.asarray(rel_position, dtype=np.float64)
+    v = np.asarray(rel_velocity, dtype=np.float64)
+    vv = float(v @ v)
+    if vv == 0.0:
+        return 0.0
+    return min(max(float(v @ c) / vv, 0.0), float(time_horizon))
+
+
+def in_velocity_obstacle(v, rel_position, combined_radius, time_horizon):
+    """Exact membership v in VO^tau (2.22), i.e. Theorem 3.1's collision test.
+
+    v is in VO^tau iff there is t in (0, tau] with ||v - c / t|| <= R / t, i.e. with
+    ||c - v t|| <= R: the two straight paths come within R during (0, tau]. Computed from the
+    closest approach of the quadratic ||c - v t||^2 on (0, tau] (t = 0 itself excluded).
+    """
+    v = np.asarray(v, dtype=np.float64)
+    c = np.asarray(rel_position, dtype=np.float64)
+    R = float(combined_radius)
+    tau = float(time_horizon)
+    cc = float(c @ c)
+    vv = float(v @ v)
+    vc = float(v @ c)
+    if vv == 0.0 or vc <= 0.0:
+        # ||c - v t|| does not decrease: the infimum over (0, tau] is the limit t -> 0+,
+        # reached only if c - v t stays within R for small t > 0.
+        if cc < R * R:
+            return True
+        if cc == R * R:
+            return vv == 0.0 or vc > 0.0
+        return False
+    t = min(vc / vv, tau)
+    gap_sq = cc - 2.0 * vc * t + vv * t * t
+    return gap_sq <= R * R
+
+
+def ellipse_support(shape_matrix, normal):
+    """h(n) = sqrt(n^T S n): support function of the ellipse {z : z^T S^-1 z <= 1} (4.39)."""
+    S = np.asarray(shape_matrix, dtype=np.float64)
+    n = np.asarray(normal, dtype=np.float64)
+    return float(np.sqrt(max(float(n @ S @ n), 0.0)))
+
+
+def exact_cull_radius(max_speed, max_pref_speed, max_semi_axis, time_horizon):
+    """Gap beyond which a pair's ORCA half-plane always contains D(0, v_max) (SPEC section 4).
+
+    rho = tau * (2 v_max + 4 P + 2 a1), with P the largest preferred speed (own and assumed)
+    and a1 the largest ellipse semi-axis.
+
+    Proof. Let g = ||c|| - R > rho. Every point of D(c / t, R / t), t in (0, tau], has norm
+    >= (||c|| - R) / t >= g / tau, so VO subset {||v|| >= g / tau}. Since
+    ||v_AB|| <= 2 P < g / tau, v_AB is outside VO, d = p - v_AB = -||d|| n and
+    ||d|| = dist(v_AB, VO) >= g / tau - 2 P. With H = h_A(n) + h_B(n) <= 2 a1, w = (H - ||d||) n
+    and the line point q = v_A^pref + w / 2 has q . n <= P + (H - ||d||) / 2. The half-plane
+    {(v - q) . n >= 0} contains D(0, v_max) iff q . n <= -v_max, which holds when
+    ||d|| >= 2 v_max + 2 P + H, implied by g / tau - 2 P >= 2 v_max + 2 P + 2 a1, i.e. g >= rho.
+    The kernel uses the per-pair version (||v_AB|| and the pair's own speeds and axes in place
+    of the maxima), which is implied by the same argument; a grid query with radius
+    2 r_max + rho therefore visits every pair whose line can bind.
+    """
+    return float(time_horizon) * (2.0 * max_speed + 4.0 * max_pref_speed + 2.0 * max_semi_axis)
+
+
+def orca_lines(
+    positions,
+    radii,
+    pref_velocities,
+    max_speeds,
+    *,
+    time_horizon,
+    time_step,
+    uncertainty=None,
+    others_pref_velocities=None,
+    radius_margin=1e-8,
+):
+    """Every agent's ORCA lines against every other agent (no culling), for plots and tests.
+
+    Same arguments and geometry as :func:`safe_velocities`. Returns a list of n
+    :class:`OrcaLines`, agent j's lines in the order of the other agents' indices;
+    ``redundant`` marks lines that :func:`safe_velocities` drops.
+    """
+    positions = _as_array("positions", positions, (2,))
+    n = positions.shape[0]
+    radii = _as_array("radii", radii, (), n)
+    prefs = _as_array("pref_velocities", pref_velocities, (2,), n)
+    max_speeds = _as_array("max_speeds", max_speeds, (), n)
+    others = prefs if others_pref_velocities is None else _as_array(
+        "others_pref_velocities", others_pref_velocities, (2,), n
+    )
+    S = _EMPTY_22 if uncertainty is None else _as_array("uncertainty", uncertainty, (2, 2), n)
+    tau = _positive("time_horizon", time_horizon)
+    dt = _positive("time_step", time_step)
+    if not 0.0 <= radius_margin <= 1e-7:
+        raise ValueError(f"radius_margin must lie in [0, 1e-7], got {radius_margin}")
+    code, k = _validate_values(positions, radii, prefs, others, max_speeds, S, _EMPTY_2,
+                               _EMPTY_2, _EMPTY_1)
+    if code:
+        name, what = _VALUE_MESSAGES[code]
+        raise ValueError(f"{name} {what.format(k=k)}")
+    out, js, branches, redundant = _all_lines(
+        positions, radii, prefs, others, max_speeds, S, tau, dt, float(radius_margin)
+    )
+    result = []
+    for i in range(n):
+        direction = out[i, :, 2:4].copy()
+        normal = np.column_stack((-direction[:, 1], direction[:, 0]))
+        result.append(OrcaLines(js[i].copy(), out[i, :, 0:2].copy(), direction, normal,
+                                branches[i].copy(), redundant[i].copy()))
+    return result
+
+
+def area_lines(area, position, time_step, shape_matrix=None):
+    """Hard area lines of one agent: m . v <= (b - m . x_A) / dt - h_A(m) per edge.
+
+    Returns:
+        (point, direction): (k, 2) each, permitted side to the left of direction.
+    """
+    normals, offsets = _area_normals(area)
+    x = _vec2("position", position)
+    dt = _positive("time_step", time_step)
+    h = np.zeros(len(normals))
+    if shape_matrix is not None:
+        h = np.array([ellipse_support(shape_matrix, m) for m in normals])
+    off = (offsets - normals @ x) / dt - h
+    return normals * off[:, None], np.column_stack((-normals[:, 1], normals[:, 0]))
+
+
+def actuator_lines(center, limit, sides=16):
+    """Hard actuator lines: the regular polygon with ``sides`` sides inscribed in D(v_hat, u_max).
+
+    Returns:
+        (point, direction): (sides, 2) each, permitted side to the left of direction.
+    """
+    normals = _polygon_normals(sides)
+    c = _vec2("center", center)
+    apothem = float(limit) * _apothem_factor(sides)
+    return c + apothem * normals, np.column_stack((-normals[:, 1], normals[:, 0]))
