@@ -245,8 +245,10 @@ class MultiSwarmCoverageEnv(ParallelEnv, EzPickle):
             self.np_random, self._np_random_seed = seeding.np_random(seed)
         options = dict(options or {})
         positions = options.pop("positions", None)
-        if options:
-            raise ValueError(f"unknown reset options {sorted(options)}; allowed: 'positions'")
+        if options:  # Gymnasium convention: other options are ignored, but never silently
+            import gymnasium
+
+            gymnasium.logger.warn(f"reset ignores unknown options {sorted(options)}; known: 'positions'")
         if positions is None:
             positions = self._initial_positions()
         else:

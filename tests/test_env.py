@@ -258,7 +258,7 @@ def test_reset_positions_option():
     np.testing.assert_array_equal(env.unwrapped.positions, pos)
     with pytest.raises(ValueError, match="outside"):
         env.reset(options={"positions": pos + 10})
-    with pytest.raises(ValueError, match="unknown reset options"):
+    with pytest.warns(UserWarning, match="ignores unknown options"):
         env.reset(options={"speed": 3})
 
 

@@ -1,0 +1,168 @@
+"""``swarm-cov``: run the thesis's simulations from the command line (SPEC section 6).
+
+    swarm-cov demo [--out DIR]
+    swarm-cov run --scenario NAME [--no-shield] [--steps N] [--seed S] [--out DIR]
+    swarm-cov montecarlo --scenario NAME --reps R [--workers W] [--no-shield] --json FILE
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+from swarm_cov_env import __version__
+
+__all__ = ["main", "build_parser"]
+
+
+def _positive_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {value}")
+    return value
+
+
+def _scenario(text: str) -> str:
+    from swarm_cov_env import scenarios
+
+    if text not in scenarios.names():
+        raise argparse.ArgumentTypeError(f"unknown scenario {text!r}; choose from {', '.join(scenarios.names())}")
+    return text
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="swarm-cov",
+        description="Multi-swarm coverage control with an ORCA safety shield (thesis simulations).",
+    )
+    parser.add_argument("--version", action="version", version=f"swarm-cov {__version__}")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+
+    demo = sub.add_parser("demo", help="the shielded Example 4.1 (thesis_wind) with LloydPolicy")
+    demo.add_argument("--out", type=Path, default=Path("out/demo"), help="output folder (default out/demo)")
+    demo.add_argument("--seed", type=int, default=0, help="reset seed (default 0)")
+
+    run = sub.add_parser("run", help="one episode of LloydPolicy on a scenario")
+    run.add_argument("--scenario", type=_scenario, required=True, help="scenario name")
+    run.add_argument("--no-shield", action="store_true", help="run without OrcaShield")
+    run.add_argument("--steps", type=_positive_int, default=None, help="episode length (default: the scenario's max_cycles)")
+    run.add_argument("--seed", type=int, default=0, help="reset seed (default 0)")
+    run.add_argument("--out", type=Path, default=Path("out/run"), help="output folder (default out/run)")
+    run.add_argument("--others", choices=("proposed", "model"), default="proposed", help="shield mode for the others' preferred velocities")
+    run.add_argument("--no-animation", action="store_true", help="skip the GIF")
+
+    mc = sub.add_parser("montecarlo", help="repeated episodes with random starts")
+    mc.add_argument("--scenario", type=_scenario, required=True, help="scenario name (random starts: thesis_montecarlo)")
+    mc.add_argument("--reps", type=_positive_int, required=True, help="number of repetitions")
+    mc.add_argument("--workers", type=_positive_int, default=1, help="worker processes (results do not depend on it)")
+    mc.add_argument("--no-shield", action="store_true", help="run without OrcaShield")
+    mc.add_argument("--steps", type=_positive_int, default=None, help="episode length (default: the scenario's max_cycles)")
+    mc.add_argument("--seed", type=int, default=0, help="root seed; repetition seeds are derived from it (default 0)")
+    mc.add_argument("--json", type=Path, required=True, help="output JSON file")
+    mc.add_argument("--figure", type=Path, default=None, help="start-positions figure (default: beside the JSON)")
+    mc.add_argument("--no-progress", action="store_true", help="no progress bar")
+    return parser
+
+
+def _write_episode(result, out: Path, *, wind=None, animation: bool = True) -> list[Path]:
+    from swarm_cov_env import figures
+
+    out.mkdir(parents=True, exist_ok=True)
+    summary = result.summary()
+    (out / "metrics.json").write_text(json.dumps(summary, indent=2))
+    written = [out / "metrics.json"]
+    written.append(figures.trajectory_panels(result, out / "trajectories.png", wind=wind,
+                                             title=f"{result.scenario}, {'shielded' if result.shielded else 'no shield'}"))
+    written.append(figures.speed_plot(result, out / "speed.png"))
+    if animation:
+        written.append(figures.animation(result, out / "animation.gif", wind=wind))
+    return written
+
+
+def _wind_callable(config):
+    if config.wind.field == "none":
+        return None
+    from swarm_cov_env.wind import wind_field
+
+    f = wind_field(config.wind.field, velocity=config.wind.velocity if config.wind.field == "uniform" else None)
+    return lambda p: f(p, 0.0)
+
+
+def _print_summary(summary: dict, written) -> None:
+    print(
+        f"{summary['scenario']} ({'shielded' if summary['shielded'] else 'no shield'}): "
+        f"{summary['steps']} steps, collisions {summary['collisions']}, "
+        f"min separation {summary['min_separation']:.4f}, "
+        f"final coverage cost {[round(c, 4) for c in summary['final_coverage_cost']]}, "
+        f"steps to converge {summary['steps_to_converge']}, fallback steps {summary['fallback_steps']}"
+    )
+    for path in written:
+        print(f"  wrote {path}")
+
+
+def _cmd_run(scenario: str, *, shield: bool, steps, seed, out: Path, others="proposed", animation=True) -> int:
+    from swarm_cov_env import scenarios
+    from swarm_cov_env.experiments import run_episode
+
+    config = scenarios.get(scenario)
+    started = time.perf_counter()
+    result = run_episode(config, shield=shield, seed=seed, steps=steps, others=others)
+    written = _write_episode(result, out, wind=_wind_callable(config), animation=animation)
+    _print_summary(result.summary(), written)
+    print(f"  took {time.perf_counter() - started:.1f} s")
+    return 0
+
+
+def _cmd_montecarlo(args) -> int:
+    from swarm_cov_env import figures, scenarios
+    from swarm_cov_env.experiments import monte_carlo
+
+    config = scenarios.get(args.scenario)
+    started = time.perf_counter()
+    report = monte_carlo(
+        config, args.reps, shield=not args.no_shield, root_seed=args.seed, steps=args.steps,
+        workers=args.workers, progress=not args.no_progress,
+    )
+    report["workers"] = args.workers
+    report["seconds"] = round(time.perf_counter() - started, 2)
+    args.json.parent.mkdir(parents=True, exist_ok=True)
+    args.json.write_text(json.dumps(report, indent=2))
+    figure = args.figure or args.json.with_suffix(".png")
+    import numpy as np
+
+    starts = np.array([row["start_positions"] for row in report["per_rep"]])
+    swarm_ids = np.repeat(np.arange(config.n_swarms), [s.n_agents for s in config.swarms])
+    regions = [s.start_region for s in config.swarms] if all(s.start_region for s in config.swarms) else None
+    figures.start_positions_plot(config.area, starts, swarm_ids, figure, regions=regions)
+    print(
+        f"{report['scenario']} ({'shielded' if report['shielded'] else 'no shield'}), {report['reps']} reps: "
+        f"collisions {report['collisions']} in {report['collision_episodes']} episodes, "
+        f"min separation {report['min_separation']:.4f}, fallback steps {report['fallback_steps']}, "
+        f"mean final coverage cost {[round(c, 4) for c in report['mean_final_coverage_cost']]}"
+    )
+    print(f"  wrote {args.json}\n  wrote {figure}\n  took {report['seconds']} s")
+    return 0
+
+
+def main(argv=None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if args.command is None:
+        parser.print_help()
+        return 2
+    if args.command == "demo":
+        return _cmd_run("thesis_wind", shield=True, steps=None, seed=args.seed, out=args.out)
+    if args.command == "run":
+        return _cmd_run(args.scenario, shield=not args.no_shield, steps=args.steps, seed=args.seed, out=args.out,
+                        others=args.others, animation=not args.no_animation)
+    return _cmd_montecarlo(args)
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

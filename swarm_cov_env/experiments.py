@@ -1,0 +1,221 @@
+"""Runnable pipelines: one episode of LloydPolicy (shielded or not), and Monte Carlo repetitions.
+
+``run_episode(config, shield=True)`` with LloydPolicy is the thesis's Algorithm 1 (calm) or
+Algorithm 2 (wind with uncertainty); ``shield=False`` is Example 3.1's plain coverage control.
+Monte Carlo repetitions get seeds derived from one root seed with
+``numpy.random.SeedSequence(root).spawn(reps)``, so results do not depend on how many worker
+processes ran them.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from swarm_cov_env import multiswarm_coverage_v0 as msc
+from swarm_cov_env.config import EnvConfig
+from swarm_cov_env.policies import LloydPolicy
+from swarm_cov_env.wrappers import OrcaShield
+
+__all__ = ["EpisodeResult", "run_episode", "repetition_seeds", "monte_carlo", "CONVERGENCE_TOLERANCE"]
+
+# An agent has converged when it is within this distance of its cell's centre of mass
+# (SPEC section 5: Lloyd settles within 1e-2 after a few hundred steps of 0.01).
+CONVERGENCE_TOLERANCE = 1e-2
+
+
+@dataclass
+class EpisodeResult:
+    """What one episode did. Arrays are in ``agents`` order."""
+
+    scenario: str
+    shielded: bool
+    seed: int | None
+    agents: list[str]
+    swarm_ids: np.ndarray
+    radii: np.ndarray
+    area: np.ndarray
+    trajectory: np.ndarray  # (T + 1, n, 2) positions
+    speeds: np.ndarray  # (T, n) ground speeds ||x(t+dt) - x(t)|| / dt
+    coverage_costs: np.ndarray  # (T + 1, N) H_j over time
+    energy: np.ndarray  # (n,) sum ||u||^2 dt
+    metrics: dict = field(default_factory=dict)
+    shield_metrics: dict = field(default_factory=dict)
+
+    def summary(self) -> dict:
+        """JSON-ready metrics (SPEC section 6, ``swarm-cov run``)."""
+        final = self.trajectory[-1]
+        return {
+            "scenario": self.scenario,
+            "shielded": self.shielded,
+            "seed": self.seed,
+            "steps": int(self.metrics["steps"]),
+            "collisions": int(self.metrics["collisions"]),
+            "contact_steps": int(self.metrics["contact_steps"]),
+            "min_separation": float(self.metrics["min_separation"]),
+            "boundary_contacts": int(self.metrics["boundary_contacts"]),
+            "final_coverage_cost": [float(c) for c in self.coverage_costs[-1]],
+            "steps_to_converge": self.metrics.get("steps_to_converge"),
+            "energy": float(self.energy.sum()),
+            "fallback_steps": int(self.shield_metrics.get("fallback_steps", 0)),
+            "saturated_steps": int(self.shield_metrics.get("saturated_steps", 0)),
+            "interventions": int(self.shield_metrics.get("interventions", 0)),
+            "final_positions": {a: [float(x), float(y)] for a, (x, y) in zip(self.agents, final)},
+        }
+
+
+def make_env(config: EnvConfig, *, shield: bool = True, others: str = "proposed", time_horizon: float | None = None):
+    """The env for ``config``, under OrcaShield unless ``shield`` is False."""
+    env = msc.parallel_env(config=config)
+    return OrcaShield(env, time_horizon=time_horizon, others=others) if shield else env
+
+
+def run_episode(
+    config: EnvConfig,
+    *,
+    shield: bool = True,
+    seed: int | None = None,
+    steps: int | None = None,
+    others: str = "proposed",
+    energy_efficient: bool = True,
+    time_horizon: float | None = None,
+    policy=None,
+    stop_when_converged: bool = False,
+) -> EpisodeResult:
+    """Run one episode of ``policy`` (default LloydPolicy) and record it.
+
+    Args:
+        config: the world; ``steps`` overrides its ``max_cycles``.
+        shield: wrap in :class:`OrcaShield` (Algorithms 1-2) or not (Example 3.1).
+        stop_when_converged: end early once every agent is within CONVERGENCE_TOLERANCE of
+            its centroid.
+    """
+    if steps is not None:
+        config = dataclasses.replace(config, max_cycles=int(steps))
+    env = make_env(config, shield=shield, others=others, time_horizon=time_horizon)
+    base = env.unwrapped
+    policy = policy or LloydPolicy(env, energy_efficient=energy_efficient)
+    observations, _ = env.reset(seed=seed)
+    trajectory = [base.positions.copy()]
+    costs = [base.coverage_costs.copy()]
+    speeds, energy = [], np.zeros(base.n_agents)
+    converged_at = None
+    while env.agents:
+        actions = policy(observations)
+        observations, _, _, _, _ = env.step(actions)
+        trajectory.append(base.positions.copy())
+        costs.append(base.coverage_costs.copy())
+        speeds.append(np.linalg.norm(base.velocities, axis=1))
+        energy += np.einsum("ij,ij->i", base.commands, base.commands) * base.dt
+        offsets = np.linalg.norm(base.cell_centroids - base.positions, axis=1)
+        if offsets.max() <= CONVERGENCE_TOLERANCE:
+            if converged_at is None:
+                converged_at = base.num_steps
+            if stop_when_converged:
+                break
+        else:
+            converged_at = None
+    metrics = dict(base.metrics)
+    metrics["steps_to_converge"] = converged_at
+    result = EpisodeResult(
+        scenario=config.name,
+        shielded=shield,
+        seed=seed,
+        agents=list(base.possible_agents),
+        swarm_ids=base.swarm_ids.copy(),
+        radii=base.radii.copy(),
+        area=base.area.copy(),
+        trajectory=np.asarray(trajectory),
+        speeds=np.asarray(speeds).reshape(-1, base.n_agents),
+        coverage_costs=np.asarray(costs),
+        energy=energy,
+        metrics=metrics,
+        shield_metrics=dict(env.shield_metrics) if shield else {},
+    )
+    env.close()
+    return result
+
+
+def repetition_seeds(root_seed: int, reps: int) -> list[int]:
+    """Independent per-repetition seeds derived from one root seed (worker-count independent)."""
+    children = np.random.SeedSequence(int(root_seed)).spawn(int(reps))
+    return [int(c.generate_state(1, dtype=np.uint32)[0]) for c in children]
+
+
+def _one_repetition(args) -> dict:
+    config, shield, seed, steps = args
+    r = run_episode(config, shield=shield, seed=seed, steps=steps)
+    row = r.summary()
+    row.pop("final_positions")
+    row["start_positions"] = r.trajectory[0].tolist()
+    return row
+
+
+def monte_carlo(
+    config: EnvConfig,
+    reps: int,
+    *,
+    shield: bool = True,
+    root_seed: int = 0,
+    steps: int | None = None,
+    workers: int = 1,
+    progress: bool = False,
+) -> dict:
+    """Run ``reps`` episodes with seeds from :func:`repetition_seeds` and aggregate them.
+
+    Returns:
+        A JSON-ready dict (SPEC section 6, ``swarm-cov montecarlo``): ``reps``,
+        ``collisions`` (total onsets), ``collision_episodes``, ``fallback_steps``,
+        ``min_separation`` (over all repetitions), ``mean_final_coverage_cost`` (per swarm),
+        and ``per_rep`` rows in repetition order.
+    """
+    if int(reps) < 1:
+        raise ValueError(f"reps must be >= 1, got {reps}")
+    if int(workers) < 1:
+        raise ValueError(f"workers must be >= 1, got {workers}")
+    seeds = repetition_seeds(root_seed, reps)
+    jobs = [(config, shield, s, steps) for s in seeds]
+    if workers == 1:
+        iterator = map(_one_repetition, jobs)
+        rows = list(_progress(iterator, len(jobs), progress))
+    else:
+        import multiprocessing as mp
+
+        with mp.get_context("spawn").Pool(int(workers)) as pool:
+            rows = list(_progress(pool.imap(_one_repetition, jobs), len(jobs), progress))
+    for i, row in enumerate(rows):
+        row["rep"] = i
+    costs = np.array([row["final_coverage_cost"] for row in rows])
+    return {
+        "scenario": config.name,
+        "shielded": shield,
+        "reps": len(rows),
+        "root_seed": int(root_seed),
+        "collisions": int(sum(r["collisions"] for r in rows)),
+        "collision_episodes": int(sum(r["collisions"] > 0 for r in rows)),
+        "contact_steps": int(sum(r["contact_steps"] for r in rows)),
+        "fallback_steps": int(sum(r["fallback_steps"] for r in rows)),
+        "saturated_steps": int(sum(r["saturated_steps"] for r in rows)),
+        "min_separation": float(min(r["min_separation"] for r in rows)),
+        "mean_final_coverage_cost": costs.mean(axis=0).tolist(),
+        "mean_steps_to_converge": _mean_or_none([r["steps_to_converge"] for r in rows]),
+        "per_rep": rows,
+    }
+
+
+def _mean_or_none(values):
+    values = [v for v in values if v is not None]
+    return float(np.mean(values)) if values else None
+
+
+def _progress(iterator, total: int, enabled: bool):
+    if not enabled:
+        return iterator
+    from tqdm import tqdm
+
+    return tqdm(iterator, total=total, unit="rep")
+
+

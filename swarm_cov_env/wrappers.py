@@ -1,0 +1,188 @@
+"""Wrappers: :class:`OrcaShield`, the collision-avoidance safety shield (thesis Algorithms 1 and 2).
+
+The shield takes ANY proposed actions (a learned policy's, random ones, an adversary's), turns
+each into a preferred velocity ``v_pref = u_prop + v_hat``, projects it into the set of
+velocities that cannot collide within the horizon even when the wind estimate is off by
+anything inside its uncertainty ellipse (:func:`swarm_cov_env.orca.safe_velocities`), and
+steps the env with ``u = v_new - v_hat`` (Algorithm 2, line 23). When the guarantee holds is
+stated in ``docs/safety.md``; every step reports whether it did.
+"""
+
+from __future__ import annotations
+
+import math
+import warnings
+
+import numpy as np
+from pettingzoo.utils.wrappers import BaseParallelWrapper
+
+from swarm_cov_env.coverage import clip_to_disc
+from swarm_cov_env.orca import safe_velocities
+
+__all__ = ["OrcaShield"]
+
+OTHERS_MODES = ("proposed", "model")
+
+
+class OrcaShield(BaseParallelWrapper):
+    """Project proposed actions onto ORCA's permitted set, robust to wind-estimate errors.
+
+    Args:
+        env: a :mod:`~swarm_cov_env.multiswarm_coverage_v0` ParallelEnv (or a wrapper of one).
+        time_horizon: tau of (2.22), > 0; ``None`` means one step ``dt`` (the thesis). The
+            guarantee needs ``tau >= dt``.
+        others: whose preferred velocities enter v_AB (2.24):
+            ``"proposed"`` (default): every agent's proposed action of this step; symmetric,
+            so the guarantee holds for any policy.
+            ``"model"``: each agent assumes the others run their swarm's coverage controller
+            (thesis Algorithm 1 line 10, assumption 2) and estimates their v_pref from their
+            observations with :func:`swarm_cov_env.coverage.observation_commands`. Faithful
+            to the thesis and decentralised, but safe only when the others really run that
+            controller; ``infos[a]["shield"]["model_consistent"]`` says whether agent a did.
+        neighbor_dist, max_neighbors: RVO2-style limits (speed option); ``None`` considers
+            every pair that could meet (exact). Pairs they drop although they could meet within
+            tau are reported, since the guarantee no longer covers them.
+        energy_efficient: the controller assumed in ``"model"`` mode (see LloydPolicy).
+        correction_penalty: lam >= 0; each agent's reward is reduced by
+            ``lam * ||u - u_prop||^2`` (a shaping term for learning under the shield; 0 by
+            default, so rewards are the env's).
+
+    Spaces, agents and observations are the env's. ``infos[a]["shield"]`` holds, per step:
+    ``intervened`` (the applied command differs from the proposal), ``correction``
+    (``||u - u_prop||``), ``fallback`` (ORCA's LP was infeasible: minimum-violation velocity,
+    no guarantee), ``saturated`` (the area and actuator lines had no common point in the speed
+    disc), ``n_neighbors`` (ORCA lines used), ``max_violation``, ``dropped_pairs`` (pairs with
+    this agent that the neighbour limits dropped), ``model_consistent`` and
+    ``guarantee_holds`` (every condition of docs/safety.md held this step for every agent).
+    :attr:`shield_metrics` counts them over the episode.
+    """
+
+    def __init__(
+        self,
+        env,
+        time_horizon: float | None = None,
+        others: str = "proposed",
+        *,
+        neighbor_dist: float | None = None,
+        max_neighbors: int | None = None,
+        energy_efficient: bool = True,
+        correction_penalty: float = 0.0,
+    ):
+        super().__init__(env)
+        base = env.unwrapped
+        if not hasattr(base, "wind_estimates") or not hasattr(base, "max_speeds"):
+            raise ValueError(
+                f"OrcaShield wraps a multiswarm_coverage_v0 env, got {type(base).__name__}"
+            )
+        if others not in OTHERS_MODES:
+            raise ValueError(f"others must be one of {OTHERS_MODES}, got {others!r}")
+        tau = base.dt if time_horizon is None else float(time_horizon)
+        if not math.isfinite(tau) or tau <= 0:
+            raise ValueError(f"time_horizon must be finite and > 0, got {time_horizon!r}")
+        if tau < base.dt:
+            warnings.warn(
+                f"time_horizon {tau} < dt {base.dt}: the collision guarantee needs tau >= dt", stacklevel=2
+            )
+        penalty = float(correction_penalty)
+        if not math.isfinite(penalty) or penalty < 0:
+            raise ValueError(f"correction_penalty must be finite and >= 0, got {correction_penalty!r}")
+        self.metadata = env.metadata
+        self.time_horizon = tau
+        self.others = others
+        self.neighbor_dist = neighbor_dist
+        self.max_neighbors = max_neighbors
+        self.correction_penalty = penalty
+        self._base = base
+        self._last_observations = None
+        self._model = None
+        if others == "model":
+            from swarm_cov_env.policies import LloydPolicy
+
+            self._model = LloydPolicy(base, energy_efficient=energy_efficient)
+        self.last_result = None
+        self.shield_metrics = self._zero_metrics()
+
+    @staticmethod
+    def _zero_metrics() -> dict:
+        return {"steps": 0, "interventions": 0, "fallback_steps": 0, "saturated_steps": 0, "dropped_pairs": 0, "guarantee_violated_steps": 0}
+
+    def reset(self, seed=None, options=None):
+        observations, infos = self.env.reset(seed=seed, options=options)
+        self._last_observations = observations
+        self.shield_metrics = self._zero_metrics()
+        self.last_result = None
+        return observations, infos
+
+    def step(self, actions):
+        base = self._base
+        u_prop, _ = clip_to_disc(base.actions_to_array(actions), base.max_thrusts)
+        v_hat = base.wind_estimates
+        v_pref = u_prop + v_hat  # inverse of (4.12)
+        others_pref = None
+        if self._model is not None:
+            agents = base.possible_agents
+            obs = np.stack([self._last_observations[a] for a in agents])
+            others_pref = self._model.commands(agents, obs).astype(np.float64) + v_hat
+        uncertain = bool(np.any(base.uncertainty))
+        result = safe_velocities(
+            base.positions,
+            base.radii,
+            v_pref,
+            base.max_speeds,
+            time_horizon=self.time_horizon,
+            time_step=base.dt,
+            uncertainty=base.uncertainty if uncertain else None,
+            area=base.area,
+            neighbor_dist=self.neighbor_dist,
+            max_neighbors=self.max_neighbors,
+            others_pref_velocities=others_pref,
+            actuator_centers=v_hat,
+            actuator_limits=base.max_thrusts,
+        )
+        self.last_result = result
+        changed = np.any(result.velocities != v_pref, axis=1)
+        u_new = np.where(changed[:, None], result.velocities - v_hat, u_prop)  # Algorithm 2, line 23
+        correction = np.linalg.norm(u_new - u_prop, axis=1)
+        shielded = {a: u_new[i] for i, a in enumerate(base.possible_agents) if a in actions}
+
+        observations, rewards, terminations, truncations, infos = self.env.step(shielded)
+        self._last_observations = observations
+
+        n = base.n_agents
+        dropped = np.zeros(n, dtype=int)
+        pairs = np.asarray(result.dropped_pairs, dtype=int).reshape(-1, 2)
+        if len(pairs):
+            np.add.at(dropped, pairs.ravel(), 1)
+        consistent = np.ones(n, dtype=bool) if others_pref is None else np.all(others_pref == v_pref, axis=1)
+        holds = bool(
+            self.time_horizon >= base.dt
+            and not result.fallback.any()
+            and not result.saturated.any()
+            and not len(pairs)
+            and consistent.all()
+        )
+        m = self.shield_metrics
+        m["steps"] += 1
+        m["interventions"] += int(changed.sum())
+        m["fallback_steps"] += int(result.fallback.sum())
+        m["saturated_steps"] += int(result.saturated.sum())
+        m["dropped_pairs"] += int(len(pairs))
+        m["guarantee_violated_steps"] += int(not holds)
+        lam = self.correction_penalty
+        for i, a in enumerate(base.possible_agents):
+            if a not in infos:
+                continue
+            infos[a]["shield"] = {
+                "intervened": bool(changed[i]),
+                "correction": float(correction[i]),
+                "fallback": bool(result.fallback[i]),
+                "saturated": bool(result.saturated[i]),
+                "n_neighbors": int(result.n_neighbors[i]),
+                "max_violation": float(result.max_violation[i]),
+                "dropped_pairs": int(dropped[i]),
+                "model_consistent": bool(consistent[i]),
+                "guarantee_holds": holds,
+            }
+            if lam and a in rewards:
+                rewards[a] = rewards[a] - lam * float(correction[i]) ** 2
+        return observations, rewards, terminations, truncations, infos

@@ -1,0 +1,72 @@
+"""swarm-cov: argument errors, JSON fields, worker-count independence."""
+
+import json
+import subprocess
+import sys
+
+import pytest
+
+from swarm_cov_env import cli, scenarios
+from swarm_cov_env.experiments import monte_carlo, repetition_seeds
+
+
+def test_version_and_help(capsys):
+    with pytest.raises(SystemExit) as e:
+        cli.main(["--version"])
+    assert e.value.code == 0 and "swarm-cov" in capsys.readouterr().out
+    assert cli.main([]) == 2
+
+
+@pytest.mark.parametrize(
+    "argv, message",
+    [
+        (["run", "--scenario", "nope"], "unknown scenario 'nope'"),
+        (["run", "--scenario", "thesis", "--steps", "0"], "positive integer"),
+        (["run", "--scenario", "thesis", "--steps", "ten"], "positive integer"),
+        (["montecarlo", "--scenario", "thesis_montecarlo", "--reps", "2"], "--json"),
+        (["montecarlo", "--scenario", "thesis_montecarlo", "--reps", "-1", "--json", "x.json"], "positive integer"),
+    ],
+)
+def test_argument_errors(argv, message, capsys):
+    with pytest.raises(SystemExit) as e:
+        cli.main(argv)
+    assert e.value.code == 2
+    assert message in capsys.readouterr().err
+
+
+def test_run_writes_metrics_and_figures(tmp_path):
+    out = tmp_path / "run"
+    assert cli.main(["run", "--scenario", "thesis", "--steps", "60", "--out", str(out), "--no-animation"]) == 0
+    metrics = json.loads((out / "metrics.json").read_text())
+    for key in ("steps", "collisions", "min_separation", "final_coverage_cost", "final_positions", "scenario"):
+        assert key in metrics
+    assert metrics["steps"] == 60 and metrics["scenario"] == "thesis"
+    assert len(metrics["final_coverage_cost"]) == 2
+    assert set(metrics["final_positions"]) == {f"swarm{j}_{i}" for j in range(2) for i in range(4)}
+    assert (out / "trajectories.png").stat().st_size > 10_000
+    assert (out / "speed.png").stat().st_size > 5_000
+
+
+def test_montecarlo_json_fields(tmp_path):
+    path = tmp_path / "mc.json"
+    assert cli.main(["montecarlo", "--scenario", "thesis_montecarlo", "--reps", "2", "--steps", "40",
+                     "--json", str(path), "--no-progress"]) == 0
+    report = json.loads(path.read_text())
+    for key in ("reps", "collisions", "collision_episodes", "fallback_steps", "min_separation",
+                "mean_final_coverage_cost", "per_rep"):
+        assert key in report
+    assert report["reps"] == 2 and len(report["per_rep"]) == 2
+    assert path.with_suffix(".png").exists()
+
+
+def test_montecarlo_does_not_depend_on_worker_count():
+    cfg = scenarios.get("thesis_montecarlo")
+    one = monte_carlo(cfg, 3, steps=30, workers=1, root_seed=5)
+    two = monte_carlo(cfg, 3, steps=30, workers=2, root_seed=5)
+    assert one["per_rep"] == two["per_rep"]
+    assert repetition_seeds(5, 3) == repetition_seeds(5, 3) != repetition_seeds(6, 3)
+
+
+def test_console_script_entry_point():
+    out = subprocess.run([sys.executable, "-m", "swarm_cov_env.cli", "--help"], capture_output=True, text=True)
+    assert out.returncode == 0 and "montecarlo" in out.stdout

@@ -1,0 +1,191 @@
+"""OrcaShield through the env: adversarial Monte Carlo, walls, reports, modes, bad input."""
+
+import numpy as np
+import pytest
+from scipy.spatial import ConvexHull
+
+from swarm_cov_env import multiswarm_coverage_v0 as msc
+from swarm_cov_env import scenarios
+from swarm_cov_env.config import EnvConfig, SwarmConfig, WindConfig
+from swarm_cov_env.geometry import points_in_convex_polygon
+from swarm_cov_env.policies import LloydPolicy
+from swarm_cov_env.wrappers import OrcaShield
+
+
+def random_convex_area(rng):
+    while True:
+        pts = rng.uniform(0, 10, size=(12, 2))
+        hull = ConvexHull(pts)
+        if hull.volume > 45:
+            return tuple(map(tuple, pts[hull.vertices]))
+
+
+def adversarial_world(rng, max_cycles=150):
+    return EnvConfig(
+        area=random_convex_area(rng),
+        swarms=(
+            SwarmConfig(2, radius=0.3, max_speed=1.0),
+            SwarmConfig(3, radius=0.2, max_speed=1.0),
+            SwarmConfig(5, radius=0.25, max_speed=1.0),
+        ),
+        wind=WindConfig(field="thesis", error="adversarial"),
+        dt=0.01,
+        max_cycles=max_cycles,
+        name="adversarial",
+    )
+
+
+def toward_nearest_rival(env):
+    """Full thrust at every agent's nearest agent of another swarm."""
+    base = env.unwrapped
+
+    def policy(observations):
+        x, s = base.positions, base.swarm_ids
+        out = {}
+        for a in observations:
+            i = base.possible_agents.index(a)
+            d = np.linalg.norm(x - x[i], axis=1)
+            d[s == s[i]] = np.inf
+            j = int(np.argmin(d))
+            g = (x[j] - x[i]) / max(d[j], 1e-12)
+            out[a] = (0.999 * base.max_thrusts[i] * g).astype(np.float32)
+        return out
+
+    return policy
+
+
+def uniform_random(env, seed):
+    rng = np.random.default_rng(seed)
+    return lambda obs: {a: rng.uniform(-1, 1, 2).astype(np.float32) for a in obs}
+
+
+def run(env, policy, seed):
+    """Per step: which pairs touched (continuous check), and which agents had fallback/saturation."""
+    base = env.unwrapped
+    obs, _ = env.reset(seed=seed)
+    unguarded_collisions = collisions = agent_steps = fallback = boundary = 0
+    outside = 0
+    while env.agents:
+        start = base.positions.copy()
+        obs, _, _, _, infos = env.step(policy(obs))
+        end = base.positions
+        shield = [infos[a].get("shield") for a in base.possible_agents]
+        void = np.array([s is not None and (s["fallback"] or s["saturated"]) for s in shield])
+        fallback += int(void.sum())
+        agent_steps += base.n_agents
+        boundary += sum(infos[a]["boundary_contact"] for a in base.possible_agents)
+        outside += int((~points_in_convex_polygon(end, base.area, tol=1e-9)).sum())
+        # Continuous pair check from the recorded segments, independent of the env's metric.
+        for a in range(base.n_agents):
+            for b in range(a + 1, base.n_agents):
+                d0, d1 = start[b] - start[a], end[b] - end[a]
+                e = d1 - d0
+                s = 0.0 if e @ e == 0 else float(np.clip(-(d0 @ e) / (e @ e), 0, 1))
+                if np.linalg.norm(d0 + s * e) <= base.radii[a] + base.radii[b]:
+                    collisions += 1
+                    if not (void[a] or void[b]):
+                        unguarded_collisions += 1
+    return dict(collisions=collisions, unguarded=unguarded_collisions, fallback_rate=fallback / agent_steps,
+                boundary=boundary, outside=outside, metric_collisions=base.metrics["collisions"])
+
+
+@pytest.mark.parametrize("area_seed", range(4))
+@pytest.mark.parametrize("policy_kind", ["rival", "random"])
+def test_adversarial_monte_carlo_has_no_guarded_collision(area_seed, policy_kind):
+    rng = np.random.default_rng(100 + area_seed)
+    cfg = adversarial_world(rng)
+    env = OrcaShield(msc.parallel_env(config=cfg))
+    policy = toward_nearest_rival(env) if policy_kind == "rival" else uniform_random(env, area_seed)
+    report = run(env, policy, seed=area_seed)
+    print(f"area {area_seed} {policy_kind}: fallback rate {report['fallback_rate']:.4f}, collisions {report['collisions']}")
+    assert report["unguarded"] == 0
+    assert report["boundary"] == 0 and report["outside"] == 0  # the shield keeps agents inside Q
+    assert report["fallback_rate"] < 0.5
+
+
+def test_same_monte_carlo_without_shield_collides():
+    total = 0
+    for area_seed in range(4):
+        rng = np.random.default_rng(100 + area_seed)
+        env = msc.parallel_env(config=adversarial_world(rng))
+        report = run(env, toward_nearest_rival(env), seed=area_seed)
+        assert report["metric_collisions"] <= report["collisions"]
+        total += report["collisions"]
+    assert total > 0
+
+
+def test_lloyd_under_shield_thesis_wind_is_collision_free_and_reports():
+    env = OrcaShield(msc.parallel_env("thesis_wind", max_cycles=300))
+    policy = LloydPolicy(env)
+    obs, _ = env.reset(seed=0)
+    intervened = 0
+    while env.agents:
+        obs, rewards, _, _, infos = env.step(policy(obs))
+        s = infos["swarm0_0"]["shield"]
+        assert set(s) >= {"intervened", "correction", "fallback", "saturated", "n_neighbors", "guarantee_holds"}
+        intervened += sum(infos[a]["shield"]["intervened"] for a in infos)
+    assert env.unwrapped.metrics["collisions"] == 0
+    assert env.unwrapped.metrics["min_separation"] > 0
+    assert env.shield_metrics["steps"] == 300
+    assert env.shield_metrics["interventions"] == intervened > 0
+
+
+def test_shield_leaves_safe_proposals_exactly_unchanged():
+    env = OrcaShield(msc.parallel_env("thesis"))
+    env.reset(seed=0)
+    actions = {a: np.array([0.01, 0.02], np.float32) for a in env.agents}  # far apart, slow
+    x0 = env.unwrapped.positions.copy()
+    _, _, _, _, infos = env.step(actions)
+    assert not any(infos[a]["shield"]["intervened"] for a in infos)
+    assert all(infos[a]["shield"]["correction"] == 0.0 for a in infos)
+    u = np.array([0.01, 0.02], np.float32).astype(np.float64)  # the proposal, not a rounded copy
+    np.testing.assert_array_equal(env.unwrapped.positions, x0 + 0.01 * u)
+
+
+def test_correction_penalty_is_subtracted():
+    env = OrcaShield(msc.parallel_env("thesis"), correction_penalty=2.0)
+    bare = msc.parallel_env("thesis")
+    env.reset(seed=0)
+    bare.reset(seed=0)
+    actions = {a: np.array([1.0, 0.0], np.float32) for a in env.agents}
+    actions["swarm0_0"] = np.array([0.0, -1.0], np.float32)  # toward the wall y = 0 at (2, 1): fine
+    _, r, _, _, infos = env.step(actions)
+    for a in env.possible_agents:
+        c = infos[a]["shield"]["correction"]
+        assert np.isfinite(c)
+    # the same command on the bare env gives the base reward; the difference is lam * c^2
+    u = {a: np.asarray(env.unwrapped.commands[i]) for i, a in enumerate(env.possible_agents)}
+    _, r_bare, _, _, _ = bare.step(u)
+    for a in env.possible_agents:
+        assert r[a] == pytest.approx(r_bare[a] - 2.0 * infos[a]["shield"]["correction"] ** 2, rel=1e-9, abs=1e-12)
+
+
+def test_bad_shield_arguments():
+    env = msc.parallel_env("thesis")
+    with pytest.raises(ValueError, match="others"):
+        OrcaShield(env, others="telepathy")
+    with pytest.raises(ValueError, match="time_horizon"):
+        OrcaShield(env, time_horizon=-1)
+    with pytest.raises(ValueError, match="correction_penalty"):
+        OrcaShield(env, correction_penalty=-1)
+    with pytest.warns(UserWarning, match="tau >= dt"):
+        OrcaShield(env, time_horizon=0.001)
+
+
+def test_shield_rejects_bad_actions_without_stepping():
+    env = OrcaShield(msc.parallel_env("thesis"))
+    env.reset(seed=0)
+    actions = {a: np.zeros(2, np.float32) for a in env.agents}
+    actions["swarm1_1"] = np.array([np.nan, 0.0])
+    with pytest.raises(ValueError, match="swarm1_1"):
+        env.step(actions)
+    assert env.unwrapped.num_steps == 0
+
+
+def test_neighbor_limits_report_dropped_pairs():
+    env = OrcaShield(msc.parallel_env("thesis_montecarlo"), time_horizon=2.0, max_neighbors=1)
+    env.reset(seed=3)
+    actions = {a: np.zeros(2, np.float32) for a in env.agents}
+    _, _, _, _, infos = env.step(actions)
+    assert env.shield_metrics["dropped_pairs"] > 0
+    assert not infos["swarm0_0"]["shield"]["guarantee_holds"]
