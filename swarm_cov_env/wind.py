@@ -12,8 +12,10 @@ Differs from the thesis: (4.9) writes the ellipse with a 3x3 matrix P acting on
 ``[v_x, v_y, 1]``; for the origin-centred ellipses of Example 4.1 this is the 2x2 ``S^-1``,
 and the shape-matrix form also allows zero wind (S = 0) without dividing by zero.
 
-All functions are vectorised numpy, pure, and take randomness only from a
-``np.random.Generator`` argument.
+All functions are pure and take randomness only from a ``np.random.Generator`` argument.
+Each public function validates its input, then calls a private ``_*_unchecked`` core
+(numba-compiled: numpy on arrays of 8 rows costs more in call overhead than the arithmetic)
+that the env calls directly on its hot path.
 """
 
 from __future__ import annotations
@@ -22,6 +24,7 @@ import math
 from typing import Callable
 
 import numpy as np
+from numba import njit
 
 __all__ = [
     "THESIS_WIND_DIRECTION_DEG",
@@ -97,18 +100,31 @@ def _shape_matrices(S, name="S", tol=1e-12) -> np.ndarray:
     s = np.asarray(S, dtype=np.float64)
     if s.ndim != 3 or s.shape[1:] != (2, 2):
         raise ValueError(f"{name} must have shape (n, 2, 2), got shape {s.shape}")
-    if not np.all(np.isfinite(s)):
-        raise ValueError(f"{name} must be finite, got NaN or inf in {name}")
-    scale = np.maximum(np.abs(s).max(axis=(1, 2)), 1e-300)
-    if np.any(np.abs(s[:, 0, 1] - s[:, 1, 0]) > tol * scale):
-        i = int(np.argmax(np.abs(s[:, 0, 1] - s[:, 1, 0]) > tol * scale))
+    code, i = _check_shape_matrices(s, tol)
+    if code == 1:
+        raise ValueError(f"{name} must be finite, got NaN or inf in {name}[{i}]")
+    if code == 2:
         raise ValueError(f"{name}[{i}] must be symmetric, got {s[i].tolist()}")
-    det = s[:, 0, 0] * s[:, 1, 1] - s[:, 0, 1] * s[:, 1, 0]
-    bad = (s[:, 0, 0] < -tol * scale) | (s[:, 1, 1] < -tol * scale) | (det < -tol * scale * scale)
-    if np.any(bad):
-        i = int(np.argmax(bad))
+    if code == 3:
         raise ValueError(f"{name}[{i}] must be positive semi-definite, got {s[i].tolist()}")
     return s
+
+
+@njit(cache=True)
+def _check_shape_matrices(s, tol):  # pragma: no cover - jitted
+    """(code, index): 0 fine, 1 not finite, 2 not symmetric, 3 not positive semi-definite."""
+    for i in range(s.shape[0]):
+        a, b, c, d = s[i, 0, 0], s[i, 0, 1], s[i, 1, 0], s[i, 1, 1]
+        if not (math.isfinite(a) and math.isfinite(b) and math.isfinite(c) and math.isfinite(d)):
+            return 1, i
+        scale = max(abs(a), abs(b), abs(c), abs(d), 1e-300)
+        if abs(b - c) > tol * scale:
+            return 2, i
+        # Scaled so that the determinant test cannot underflow.
+        a_, b_, d_ = a / scale, b / scale, d / scale
+        if a_ < -tol or d_ < -tol or a_ * d_ - b_ * b_ < -tol:
+            return 3, i
+    return 0, 0
 
 
 # --- fields ------------------------------------------------------------------------------
@@ -132,9 +148,18 @@ def thesis_wind(points, t: float = 0.0) -> np.ndarray:
     return _thesis_wind_unchecked(p)
 
 
-def _thesis_wind_unchecked(p: np.ndarray) -> np.ndarray:
-    speed = 0.05 * (p[:, 0] + p[:, 1]) + 0.1
-    return speed[:, None] * _THESIS_DIR
+_DIR_X = float(_THESIS_DIR[0])
+_DIR_Y = float(_THESIS_DIR[1])
+
+
+@njit(cache=True)
+def _thesis_wind_unchecked(p):  # pragma: no cover - jitted
+    out = np.empty((p.shape[0], 2))
+    for i in range(p.shape[0]):
+        speed = 0.05 * (p[i, 0] + p[i, 1]) + 0.1
+        out[i, 0] = speed * _DIR_X
+        out[i, 1] = speed * _DIR_Y
+    return out
 
 
 def uniform_wind(points, t: float, velocity) -> np.ndarray:
@@ -230,17 +255,25 @@ def uncertainty_ellipses(wind, along: float = 0.05 / 2, across: float = 0.02 / 2
     return _uncertainty_ellipses_unchecked(v, along, across, floor)
 
 
-def _uncertainty_ellipses_unchecked(v, along, across, floor):
-    speed = np.hypot(v[:, 0], v[:, 1])
-    a1_sq = np.maximum(along * speed, floor) ** 2  # (4.71)
-    a2_sq = np.maximum(across * speed, floor) ** 2  # (4.72)
-    safe = np.where(speed > 0.0, speed, 1.0)
-    c = np.where(speed > 0.0, v[:, 0] / safe, 1.0)
-    s = np.where(speed > 0.0, v[:, 1] / safe, 0.0)
-    out = np.empty((v.shape[0], 2, 2))
-    out[:, 0, 0] = a1_sq * c * c + a2_sq * s * s
-    out[:, 1, 1] = a1_sq * s * s + a2_sq * c * c
-    out[:, 0, 1] = out[:, 1, 0] = (a1_sq - a2_sq) * c * s
+@njit(cache=True)
+def _uncertainty_ellipses_unchecked(v, along, across, floor):  # pragma: no cover - jitted
+    n = v.shape[0]
+    out = np.empty((n, 2, 2))
+    for i in range(n):
+        speed = math.hypot(v[i, 0], v[i, 1])
+        a1_sq = max(along * speed, floor) ** 2  # (4.71)
+        a2_sq = max(across * speed, floor) ** 2  # (4.72)
+        if speed > 0.0:
+            c = v[i, 0] / speed
+            s = v[i, 1] / speed
+        else:
+            c = 1.0
+            s = 0.0
+        out[i, 0, 0] = a1_sq * c * c + a2_sq * s * s
+        out[i, 1, 1] = a1_sq * s * s + a2_sq * c * c
+        off = (a1_sq - a2_sq) * c * s
+        out[i, 0, 1] = off
+        out[i, 1, 0] = off
     return out
 
 
@@ -256,7 +289,7 @@ def ellipse_support(S, directions) -> np.ndarray:
     s = _shape_matrices(S)
     d = np.asarray(directions, dtype=np.float64)
     if d.shape == (2,):
-        d = np.broadcast_to(d, (s.shape[0], 2))
+        d = np.tile(d, (s.shape[0], 1))
     if d.shape != (s.shape[0], 2):
         raise ValueError(f"directions must have shape ({s.shape[0]}, 2) or (2,), got shape {d.shape}")
     if not np.all(np.isfinite(d)):
@@ -264,9 +297,15 @@ def ellipse_support(S, directions) -> np.ndarray:
     return _ellipse_support_unchecked(s, d)
 
 
-def _ellipse_support_unchecked(s, d):
-    q = s[:, 0, 0] * d[:, 0] ** 2 + 2.0 * s[:, 0, 1] * d[:, 0] * d[:, 1] + s[:, 1, 1] * d[:, 1] ** 2
-    return np.sqrt(np.maximum(q, 0.0))
+@njit(cache=True)
+def _ellipse_support_unchecked(s, d):  # pragma: no cover - jitted
+    n = s.shape[0]
+    out = np.empty(n)
+    for i in range(n):
+        x, y = d[i, 0], d[i, 1]
+        q = s[i, 0, 0] * x * x + 2.0 * s[i, 0, 1] * x * y + s[i, 1, 1] * y * y
+        out[i] = math.sqrt(q) if q > 0.0 else 0.0
+    return out
 
 
 def ellipse_map(S) -> np.ndarray:
@@ -284,20 +323,25 @@ def ellipse_map(S) -> np.ndarray:
     return _ellipse_map_unchecked(_shape_matrices(S))
 
 
-def _ellipse_map_unchecked(s):
-    # Scale to unit size first so that det does not underflow for tiny ellipses.
-    scale = np.maximum(np.abs(s[:, 0, 0]), np.abs(s[:, 1, 1]))
-    pos = scale > 0.0
-    scale = np.where(pos, scale, 1.0)
-    u = s / scale[:, None, None]
-    det = u[:, 0, 0] * u[:, 1, 1] - u[:, 0, 1] * u[:, 1, 0]
-    root_det = np.sqrt(np.maximum(det, 0.0))
-    denom_sq = u[:, 0, 0] + u[:, 1, 1] + 2.0 * root_det  # >= 1 where S != 0
-    inv = np.where(pos, np.sqrt(scale) / np.sqrt(np.where(pos, denom_sq, 1.0)), 0.0)
-    e = u * inv[:, None, None]
-    e[:, 0, 0] += root_det * inv
-    e[:, 1, 1] += root_det * inv
-    e[:, 1, 0] = e[:, 0, 1]  # exact symmetry
+@njit(cache=True)
+def _ellipse_map_unchecked(s):  # pragma: no cover - jitted
+    n = s.shape[0]
+    e = np.zeros((n, 2, 2))
+    for i in range(n):
+        # Scale to unit size first so that det does not underflow for tiny ellipses.
+        scale = max(abs(s[i, 0, 0]), abs(s[i, 1, 1]))
+        if scale == 0.0:
+            continue  # S = 0 (PSD with zero diagonal): E = 0
+        a = s[i, 0, 0] / scale
+        b = s[i, 0, 1] / scale
+        d = s[i, 1, 1] / scale
+        det = a * d - b * b
+        root_det = math.sqrt(det) if det > 0.0 else 0.0
+        inv = math.sqrt(scale) / math.sqrt(a + d + 2.0 * root_det)  # a + d >= 1
+        e[i, 0, 0] = (a + root_det) * inv
+        e[i, 1, 1] = (d + root_det) * inv
+        e[i, 0, 1] = b * inv
+        e[i, 1, 0] = b * inv  # exact symmetry
     return e
 
 
@@ -320,9 +364,20 @@ def bias_estimate(wind, fraction: float = 0.01) -> np.ndarray:
 
 
 def _unit_disc(rng: np.random.Generator, n: int) -> np.ndarray:
-    radius = np.sqrt(rng.random(n))
-    angle = 2.0 * math.pi * rng.random(n)
-    return np.column_stack([radius * np.cos(angle), radius * np.sin(angle)])
+    """(n, 2) points uniform in the unit disc, from one (n, 2) draw of rng.random."""
+    return _disc_from_uniforms(rng.random((n, 2)))
+
+
+@njit(cache=True)
+def _disc_from_uniforms(u):  # pragma: no cover - jitted
+    """Map (n, 2) uniforms in [0, 1) to the unit disc: radius sqrt(u0), angle 2 pi u1."""
+    out = np.empty_like(u)
+    for i in range(u.shape[0]):
+        r = math.sqrt(u[i, 0])
+        a = 2.0 * math.pi * u[i, 1]
+        out[i, 0] = r * math.cos(a)
+        out[i, 1] = r * math.sin(a)
+    return out
 
 
 def _check_rng(rng):
@@ -405,29 +460,51 @@ def sample_measurement_errors(
 
 
 def _sample_unchecked(rng, s, mode, beta, mix):
-    z = mix * beta + (1.0 - mix) * _unit_disc(rng, s.shape[0])
-    # Guard the convex combination against round-off just outside the unit disc.
-    r = np.hypot(z[:, 0], z[:, 1])
-    if mode == "boundary":
-        zero = r == 0.0
-        if np.any(zero):
-            b_norm = np.hypot(beta[:, 0], beta[:, 1])
-            fallback = np.where((b_norm > 0.0)[:, None], beta / np.where(b_norm > 0.0, b_norm, 1.0)[:, None], [1.0, 0.0])
-            z = np.where(zero[:, None], fallback, z)
-            r = np.where(zero, 1.0, r)
-        z = z / r[:, None]
-    else:
-        z = z / np.maximum(r, 1.0)[:, None]
+    """Uniform or boundary mode on valid input; eta_t is drawn here from rng."""
+    return _combine(s, beta, rng.random((s.shape[0], 2)), mix, mode == "boundary")
+
+
+@njit(cache=True)
+def _combine(s, beta, uniforms, mix, boundary):  # pragma: no cover - jitted
+    """xi = E(S) z, z = mix beta + (1 - mix) eta (eta from the uniforms), on the circle if boundary."""
     e = _ellipse_map_unchecked(s)
-    return np.einsum("nij,nj->ni", e, z)
+    eta = _disc_from_uniforms(uniforms)
+    n = s.shape[0]
+    out = np.empty((n, 2))
+    for i in range(n):
+        zx = mix * beta[i, 0] + (1.0 - mix) * eta[i, 0]
+        zy = mix * beta[i, 1] + (1.0 - mix) * eta[i, 1]
+        r = math.hypot(zx, zy)
+        if boundary:
+            if r == 0.0:
+                rb = math.hypot(beta[i, 0], beta[i, 1])
+                if rb > 0.0:
+                    zx, zy = beta[i, 0] / rb, beta[i, 1] / rb
+                else:
+                    zx, zy = 1.0, 0.0
+            else:
+                zx, zy = zx / r, zy / r
+        elif r > 1.0:  # round-off just outside the unit disc
+            zx, zy = zx / r, zy / r
+        out[i, 0] = e[i, 0, 0] * zx + e[i, 0, 1] * zy
+        out[i, 1] = e[i, 1, 0] * zx + e[i, 1, 1] * zy
+    return out
 
 
-def _adversarial_unchecked(s, g):
-    sg = np.einsum("nij,nj->ni", s, g)
-    h_sq = np.einsum("ni,ni->n", g, sg)
-    pos = h_sq > 0.0
-    inv_h = np.where(pos, 1.0 / np.sqrt(np.where(pos, h_sq, 1.0)), 0.0)
-    return -sg * inv_h[:, None]
+@njit(cache=True)
+def _adversarial_unchecked(s, g):  # pragma: no cover - jitted
+    """xi = -S g / sqrt(g^T S g), 0 where g^T S g = 0."""
+    n = s.shape[0]
+    out = np.zeros((n, 2))
+    for i in range(n):
+        sgx = s[i, 0, 0] * g[i, 0] + s[i, 0, 1] * g[i, 1]
+        sgy = s[i, 1, 0] * g[i, 0] + s[i, 1, 1] * g[i, 1]
+        h_sq = g[i, 0] * sgx + g[i, 1] * sgy
+        if h_sq > 0.0:
+            inv_h = 1.0 / math.sqrt(h_sq)
+            out[i, 0] = -sgx * inv_h
+            out[i, 1] = -sgy * inv_h
+    return out
 
 
 def measured_wind(true_wind, xi, b_hat) -> np.ndarray:
@@ -478,16 +555,26 @@ def nearest_other_directions(positions) -> np.ndarray:
     return _nearest_other_unchecked(p)
 
 
-def _nearest_other_unchecked(p):
+@njit(cache=True)
+def _nearest_other_unchecked(p):  # pragma: no cover - jitted
     n = p.shape[0]
-    if n < 2:
-        return np.zeros_like(p)
-    diff = p[None, :, :] - p[:, None, :]  # diff[i, j] = p_j - p_i
-    d_sq = np.einsum("ijk,ijk->ij", diff, diff)
-    np.fill_diagonal(d_sq, np.inf)
-    j = np.argmin(d_sq, axis=1)
-    rows = np.arange(n)
-    vec = diff[rows, j]
-    dist = np.sqrt(d_sq[rows, j])
-    pos = dist > 0.0
-    return np.where(pos[:, None], vec / np.where(pos, dist, 1.0)[:, None], 0.0)
+    out = np.zeros((n, 2))
+    for i in range(n):
+        best = np.inf
+        bx = 0.0
+        by = 0.0
+        for j in range(n):
+            if j == i:
+                continue
+            dx = p[j, 0] - p[i, 0]
+            dy = p[j, 1] - p[i, 1]
+            d_sq = dx * dx + dy * dy
+            if d_sq < best:
+                best = d_sq
+                bx = dx
+                by = dy
+        if 0.0 < best < np.inf:
+            inv = 1.0 / math.sqrt(best)
+            out[i, 0] = bx * inv
+            out[i, 1] = by * inv
+    return out
