@@ -304,7 +304,7 @@ def _groups(swarm_ids):  # pragma: no cover - jitted
 @njit(cache=True)
 def _tie_sq(area):  # pragma: no cover - jitted
     ext = max(area[:, 0].max() - area[:, 0].min(), area[:, 1].max() - area[:, 1].min())
-    tol = 1e-12 * ext  # TIE_REL_TOL
+    tol = TIE_REL_TOL * ext
     return tol * tol
 
 

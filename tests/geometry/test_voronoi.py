@@ -323,6 +323,16 @@ def test_many_coincident_generators_get_wedges(n_same):
     assert m.masses.sum() == pytest.approx(THESIS_AREA_SIZE, rel=1e-12)
 
 
+def test_coincident_generators_with_gaussian_density():
+    dens = GaussianMixtureDensity([1.0], [(4.0, 4.0)], [np.eye(2) * 0.5])
+    pos = np.array([(4.0, 4.0), (4.0, 4.0), (4.0, 4.0)])
+    m = swarm_cell_moments(pos, [0, 0, 0], THESIS_AREA, dens)
+    assert np.all(m.masses > 0.1) and np.all(np.isfinite(m.centroids))
+    full = swarm_cell_moments(pos[:1], [0], THESIS_AREA, dens)
+    assert m.masses.sum() == pytest.approx(full.masses[0], rel=1e-6)
+    assert m.costs.sum() == pytest.approx(full.costs[0], rel=1e-5)
+
+
 def test_all_agents_of_a_swarm_coincident_with_other_swarm_present():
     pos = np.vstack([np.full((4, 2), 4.0), S2])
     m = swarm_cell_moments(pos, THESIS_IDS, THESIS_AREA)
@@ -497,6 +507,7 @@ def test_property_cells_tile_random_convex_polygons(seed, n_vertices, n_agents, 
         check_nearest(cells, pos[idx], area, rng, m=100)
         for i, c in zip(idx, cells):
             assert len(c) >= 3, "an agent inside the area lost its cell"
+            assert Polygon(c).exterior.is_ccw or Polygon(c).area < 1e-12
             assert m.masses[i] == pytest.approx(Polygon(c).area, rel=1e-9, abs=1e-12)
             assert points_in_convex_polygon(m.centroids[i : i + 1], c, tol=1e-9)[0]
             assert np.all(points_in_convex_polygon(c, area, tol=1e-9))
