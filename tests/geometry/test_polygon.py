@@ -108,6 +108,12 @@ def test_pentagram_is_rejected_as_self_intersecting(orientation):
         as_convex_polygon(star)
 
 
+def test_square_traversed_twice_is_self_intersecting():
+    sq = [(0, 0), (1, 0), (1, 1), (0, 1)]
+    with pytest.raises(ValueError, match="self-intersecting"):
+        as_convex_polygon(sq + sq)
+
+
 def test_regular_pentagon_accepted():
     angles = np.pi / 2 + 2 * np.pi / 5 * np.arange(5)
     q = as_convex_polygon(np.column_stack([np.cos(angles), np.sin(angles)]))

@@ -546,3 +546,29 @@ def test_large_swarm_without_early_exit_uses_all_bisectors():
     m = swarm_cell_moments(gens, np.zeros(n, int), area)
     np.testing.assert_allclose(m.masses, 100.0, rtol=1e-12)
     np.testing.assert_allclose(m.centroids, gens, rtol=1e-12)
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    seed=st.integers(0, 2**32 - 1),
+    n_agents=st.integers(1, 10),
+    offset=st.sampled_from([0.0, 1e3, -1e6]),
+)
+def test_property_generators_outside_and_far_from_origin(seed, n_agents, offset):
+    # Generators anywhere in a box three times the area's size: cells of the swarm still tile
+    # Q, empty cells have mass 0 and centroid = own position; a far-away area stays accurate.
+    rng = np.random.default_rng(seed)
+    area = random_convex_polygon(rng, 8) + offset
+    lo, hi = area.min(axis=0), area.max(axis=0)
+    pos = rng.uniform(lo - (hi - lo), hi + (hi - lo), size=(n_agents, 2))
+    m = swarm_cell_moments(pos, np.zeros(n_agents, int), area)
+    q_area = Polygon(area - offset).area
+    assert m.masses.sum() == pytest.approx(q_area, rel=1e-8)
+    cells = voronoi_cells(pos, area)
+    check_tiling([c - offset for c in cells], area - offset, atol=1e-7)
+    for i, c in enumerate(cells):
+        if len(c) == 0:
+            assert m.masses[i] == 0.0 and np.array_equal(m.centroids[i], pos[i])
+        else:
+            assert m.masses[i] == pytest.approx(Polygon(c - offset).area, rel=1e-7, abs=1e-9)
+
