@@ -20,7 +20,6 @@ __all__ = ["SWARM_COLORS", "swarm_color", "draw_world", "Renderer"]
 
 # Swarm colours: swarm 0 red and swarm 1 blue, as in the thesis figures; then tab10.
 SWARM_COLORS = ("#d62728", "#1f77b4", "#2ca02c", "#ff7f0e", "#9467bd", "#8c564b", "#e377c2", "#17becf")
-CELL_ALPHA = 0.10  # fill of a swarm's Voronoi cells: faint, so that overlapping partitions stay readable
 TRAIL_WIDTH = 1.0
 WIND_GRID = 7  # wind arrows on a WIND_GRID x WIND_GRID lattice over the area's bounding box
 ELLIPSE_SCALE = 1.0  # uncertainty ellipses are drawn in velocity units, centred on the agent
@@ -72,8 +71,7 @@ def draw_world(
         for j in range(n_swarms):
             members = np.flatnonzero(swarm_ids == j)
             for cell in voronoi_cells(positions[members], area):
-                if len(cell) >= 3:
-                    ax.add_patch(Polygon(cell, closed=True, facecolor=swarm_color(j), alpha=CELL_ALPHA, zorder=1))
+                if len(cell) >= 3:  # edges only: every swarm's cells cover all of Q, so fills would blend
                     ax.add_patch(Polygon(cell, closed=True, fill=False, edgecolor=swarm_color(j), linewidth=0.6, linestyle="--", alpha=0.6, zorder=2))
     if wind is not None:
         lo, hi = area.min(axis=0), area.max(axis=0)
@@ -85,6 +83,7 @@ def draw_world(
         trails = np.asarray(trails, float)
         for i in range(len(positions)):
             ax.plot(trails[:, i, 0], trails[:, i, 1], color=swarm_color(swarm_ids[i]), linewidth=TRAIL_WIDTH, alpha=0.8, zorder=3)
+            ax.plot(*trails[0, i], marker="x", color=swarm_color(swarm_ids[i]), markersize=4, alpha=0.8, zorder=3)
     for i, (p, r) in enumerate(zip(positions, radii)):
         color = swarm_color(swarm_ids[i])
         ax.add_patch(Circle(p, r, facecolor=color, alpha=0.25, edgecolor=color, linewidth=1.0, zorder=4))
