@@ -1,0 +1,218 @@
+"""Speed of the ORCA shield ``swarm_cov_env.orca.safe_velocities`` (one core).
+
+    python benchmarks/bench_orca.py [--repeats 5] [--n 1000]
+
+Cases:
+
+* thesis: the 8 agents of the thesis scenario (two swarms of four, r = 0.2,
+  tau = dt = 0.01, every pair considered), unit preferred velocities in random directions,
+  v_max = 1; plain, with the area lines, with the Example 4.1-sized wind ellipses, and the
+  ``validate=False`` internal path. Microseconds per call including the Python overhead.
+* crowd: n agents (default 1000), radius 0.5, packing fraction 0.35 (square side
+  sqrt(n pi r^2 / 0.35)), non-overlapping random placement, |v_pref| = v_max = 1 in random
+  directions, tau = 2, time step 0.25; RVO2-style limits (neighbor_dist 2.5,
+  max_neighbors 10, with the dropped-pair report) and the exact mode (every pair that can
+  bind, identical to all pairs). Microseconds per agent-step.
+* peer: if the PyPI package ``pyrvo`` (Python bindings of the RVO2 C++ library) is installed,
+  ``RVOSimulator.do_step`` on the same crowd layout and parameters (state reset outside the
+  timed region, so only the library's step is timed).
+
+Reference: RVO2's C++ step on the crowd case was measured at 1.06 us per agent-step on the
+project machine; the target is at most 3x that (3.2 us per agent-step).
+"""
+
+from __future__ import annotations
+
+import os
+
+os.environ.setdefault("NUMBA_NUM_THREADS", "1")
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+
+import argparse  # noqa: E402
+import platform  # noqa: E402
+import time  # noqa: E402
+
+import numpy as np  # noqa: E402
+
+from swarm_cov_env.orca import safe_velocities  # noqa: E402
+
+RVO2_CPP_US_PER_AGENT = 1.06
+
+THESIS_AREA = np.array([(1, 0), (6, 0), (8, 5), (5, 8), (0, 4)], dtype=np.float64)
+THESIS_POSITIONS = np.array(
+    [(2, 1), (2, 1.5), (2.5, 1), (2.5, 1.5), (5, 6), (5, 6.5), (5.5, 6), (5.5, 6.5)],
+    dtype=np.float64,
+)
+
+
+def machine() -> str:
+    cpu = "unknown CPU"
+    try:
+        with open("/proc/cpuinfo") as f:
+            for line in f:
+                if line.startswith("model name"):
+                    cpu = line.split(":", 1)[1].strip()
+                    break
+    except OSError:
+        pass
+    return (
+        f"{platform.system()} {platform.machine()}, {cpu}, {os.cpu_count()} cores, "
+        f"Python {platform.python_version()}"
+    )
+
+
+def seconds_per_call(fn, repeats: int, min_time: float = 0.2) -> float:
+    """Best of ``repeats`` timings, each of enough calls to last about ``min_time`` seconds."""
+    fn()  # compile / warm caches
+    n = 1
+    while True:
+        t0 = time.perf_counter()
+        for _ in range(n):
+            fn()
+        if time.perf_counter() - t0 > min_time / 4 or n > 1 << 22:
+            break
+        n *= 4
+    best = np.inf
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        for _ in range(n):
+            fn()
+        best = min(best, (time.perf_counter() - t0) / n)
+    return best
+
+
+def unit_directions(rng, n):
+    th = rng.uniform(0, 2 * np.pi, n)
+    return np.column_stack((np.cos(th), np.sin(th)))
+
+
+def crowd_layout(n, radius=0.5, packing=0.35, seed=1):
+    """Non-overlapping uniform random placement (dart throwing on a cell grid)."""
+    rng = np.random.default_rng(seed)
+    side = np.sqrt(n * np.pi * radius**2 / packing)
+    cell = 2 * radius
+    m = int(np.ceil(side / cell))
+    grid = {}
+    pts = []
+    while len(pts) < n:
+        p = rng.uniform(radius, side - radius, 2)
+        gx, gy = int(p[0] / cell), int(p[1] / cell)
+        ok = True
+        for ux in range(max(0, gx - 1), min(m, gx + 2)):
+            for uy in range(max(0, gy - 1), min(m, gy + 2)):
+                for q in grid.get((ux, uy), ()):
+                    if (p[0] - q[0]) ** 2 + (p[1] - q[1]) ** 2 < (2 * radius) ** 2:
+                        ok = False
+        if ok:
+            pts.append(p)
+            grid.setdefault((gx, gy), []).append(p)
+    return np.array(pts), unit_directions(rng, n), side
+
+
+def bench_thesis(repeats):
+    rng = np.random.default_rng(0)
+    n = 8
+    x = THESIS_POSITIONS.copy()
+    r = np.full(n, 0.2)
+    v = unit_directions(rng, n)
+    vmax = np.ones(n)
+    # Example 4.1 sizes: a1 = 0.05 |v_d| / 2, a2 = 0.02 |v_d| / 2 with |v_d| ~ 0.5
+    S = np.tile(np.diag([0.0125**2, 0.005**2]), (n, 1, 1))
+    kw = dict(time_horizon=0.01, time_step=0.01)
+    rows = []
+    for label, extra in [
+        ("thesis 8 agents, plain", {}),
+        ("thesis 8 agents, + area", dict(area=THESIS_AREA)),
+        ("thesis 8 agents, + area + uncertainty", dict(area=THESIS_AREA, uncertainty=S)),
+        ("thesis 8 agents, + area + uncertainty, validate=False",
+         dict(area=THESIS_AREA, uncertainty=S, validate=False)),
+    ]:
+        t = seconds_per_call(lambda: safe_velocities(x, r, v, vmax, **kw, **extra), repeats)
+        rows.append((label, t * 1e6, "us/call"))
+    return rows
+
+
+def bench_crowd(n, repeats):
+    x, v, _ = crowd_layout(n)
+    r = np.full(n, 0.5)
+    vmax = np.ones(n)
+    kw = dict(time_horizon=2.0, time_step=0.25)
+    out = {}
+    res = safe_velocities(x, r, v, vmax, neighbor_dist=2.5, max_neighbors=10, **kw)
+    t = seconds_per_call(
+        lambda: safe_velocities(x, r, v, vmax, neighbor_dist=2.5, max_neighbors=10, **kw),
+        repeats, min_time=0.5,
+    )
+    out["limits"] = (t, res)
+    res = safe_velocities(x, r, v, vmax, **kw)
+    t = seconds_per_call(lambda: safe_velocities(x, r, v, vmax, **kw), repeats, min_time=0.5)
+    out["exact"] = (t, res)
+    return x, v, out
+
+
+def bench_pyrvo(x, v, repeats, steps=20):
+    try:
+        import pyrvo
+    except ImportError:
+        return None
+    n = len(x)
+    # RVOSimulator(timeStep, neighborDist, maxNeighbors, timeHorizon, timeHorizonObst, radius,
+    #              maxSpeed, velocity)
+    sim = pyrvo.RVOSimulator(0.25, 2.5, 10, 2.0, 2.0, 0.5, 1.0, pyrvo.Vector2(0.0, 0.0))
+    for i in range(n):
+        sim.add_agent(tuple(x[i]))
+    pos = [tuple(p) for p in x]
+    vel = [tuple(q) for q in v]
+    best = np.inf
+    for _ in range(repeats):
+        total = 0.0
+        for _ in range(steps):
+            for i in range(n):
+                sim.set_agent_position(i, pos[i])
+                sim.set_agent_velocity(i, vel[i])
+                sim.set_agent_pref_velocity(i, vel[i])
+            t0 = time.perf_counter()
+            sim.do_step()
+            total += time.perf_counter() - t0
+        best = min(best, total / steps)
+    return best
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--repeats", type=int, default=5)
+    ap.add_argument("--n", type=int, default=1000)
+    args = ap.parse_args()
+
+    print(f"machine: {machine()}")
+    print(f"NUMBA_NUM_THREADS={os.environ['NUMBA_NUM_THREADS']}")
+    print()
+    print(f"{'case':<58} {'time':>10}")
+    for label, t, unit in bench_thesis(args.repeats):
+        print(f"{label:<58} {t:>7.2f} {unit}")
+    print()
+
+    n = args.n
+    x, v, out = bench_crowd(n, args.repeats)
+    peer = bench_pyrvo(x, v, args.repeats)
+    print(f"crowd: n = {n}, r = 0.5, packing 0.35, |v_pref| = v_max = 1, tau = 2, dt = 0.25")
+    print(f"{'mode':<44} {'ms/call':>8} {'us/agent':>9} {'vs 1.06':>8} {'vs pyrvo':>9}"
+          f" {'fallback':>8} {'lines':>6} {'dropped':>8}")
+    for key, label in (("limits", "neighbor_dist 2.5, max_neighbors 10"),
+                       ("exact", "exact culling (= all pairs)")):
+        t, res = out[key]
+        per = t / n * 1e6
+        vs_peer = f"{t / peer:>8.2f}x" if peer else f"{'-':>9}"
+        print(f"{label:<44} {t * 1e3:>8.3f} {per:>9.3f} {per / RVO2_CPP_US_PER_AGENT:>7.2f}x"
+              f" {vs_peer} {int(res.fallback.sum()):>8d} {res.n_neighbors.mean():>6.2f}"
+              f" {len(res.dropped_pairs):>8d}")
+    if peer:
+        per = peer / n * 1e6
+        print(f"{'pyrvo RVOSimulator.do_step (peer, C++)':<44} {peer * 1e3:>8.3f} {per:>9.3f}"
+              f" {per / RVO2_CPP_US_PER_AGENT:>7.2f}x {1.0:>8.2f}x")
+    else:
+        print("pyrvo not installed: peer measurement skipped (pip install pyrvo)")
+
+
+if __name__ == "__main__":
+    main()
