@@ -803,6 +803,13 @@ def _core(
         reach = 1.0
     use_grid = mode != 0 and n > 1
     if use_grid:
+        # Every pair lies within the bounding box's diagonal: never search farther (this also
+        # keeps neighbor_dist = inf finite).
+        diag = math.hypot(
+            positions[:, 0].max() - positions[:, 0].min(),
+            positions[:, 1].max() - positions[:, 1].min(),
+        )
+        reach = min(reach, diag * (1.0 + _CULL_SAFETY) + 1e-9)
         xmin, ymin, cell, gnx, gny, starts, order = _build_grid(positions, 0.5 * reach)
         k_cells = int(math.ceil(reach / cell))
     else:

@@ -580,8 +580,13 @@ def test_neighbor_limits_report_dropped_pairs(seed):
     S = random_psd(rng, n, 0.1) if seed % 2 else None
     a1 = np.zeros(n) if S is None else np.sqrt(np.linalg.eigvalsh(S).max(axis=1))
     nd, mn = float(rng.uniform(0.8, 3)), int(rng.integers(0, 8))
+    if seed == 2:
+        nd = np.inf  # only max_neighbors given
+    if seed == 3:
+        mn = n  # only neighbor_dist given
     res = safe_velocities(pos, radii, prefs, speeds, time_horizon=tau, time_step=0.05,
-                          uncertainty=S, neighbor_dist=nd, max_neighbors=mn)
+                          uncertainty=S, neighbor_dist=None if seed == 2 else nd,
+                          max_neighbors=None if seed == 3 else mn)
     kept, dropped = _brute_neighbors(pos, radii, speeds, nd, mn, tau, a1)
     got = {tuple(map(int, row)) for row in res.dropped_pairs}
     assert got == dropped
