@@ -779,7 +779,7 @@ def _core(
     kept_n = np.zeros(n, dtype=np.int64)
     stamp = np.full(n, -1, dtype=np.int64)
     cand_d = np.empty(n)
-    drop_cap = 64 * n if mode == 2 else 0
+    drop_cap = min(64 * n, 1 << 21) if mode == 2 else 0  # overflow: exact two-pass redo
     drop_buf = np.empty((drop_cap, 2), dtype=np.int64)
     n_dropped = 0
 

@@ -591,6 +591,7 @@ def test_neighbor_limits_report_dropped_pairs(seed):
     got = {tuple(map(int, row)) for row in res.dropped_pairs}
     assert got == dropped
     assert len(got) == len(res.dropped_pairs)  # no duplicates
+    assert [tuple(r) for r in res.dropped_pairs.tolist()] == sorted(dropped)  # rows sorted
     assert (res.n_neighbors <= np.array([len(kept[i]) for i in range(n)])).all()
     # with generous limits nothing that matters is dropped and the answer is exact
     big = safe_velocities(pos, radii, prefs, speeds, time_horizon=tau, time_step=0.05,
@@ -687,3 +688,16 @@ def test_result_types_and_shapes():
     one = safe_velocities(np.zeros((1, 2)), np.ones(1), np.ones((1, 2)), np.ones(1) * 3,
                           time_horizon=1.0, time_step=0.1)
     np.testing.assert_array_equal(one.velocities, [[1.0, 1.0]])
+
+
+def test_dropped_pair_report_survives_buffer_overflow():
+    """More than 64 n dropped pairs: the report is redone in two exact passes."""
+    rng = np.random.default_rng(300)
+    n = 120
+    pos = rng.uniform(0, 10, (n, 2))
+    radii, speeds = np.full(n, 0.1), np.ones(n)
+    res = safe_velocities(pos, radii, rng.normal(size=(n, 2)), speeds, time_horizon=100.0,
+                          time_step=0.1, neighbor_dist=0.5, max_neighbors=2)
+    _, dropped = _brute_neighbors(pos, radii, speeds, 0.5, 2, 100.0, np.zeros(n))
+    assert len(dropped) > 64 * n
+    assert [tuple(r) for r in res.dropped_pairs.tolist()] == sorted(dropped)
