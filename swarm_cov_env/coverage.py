@@ -9,6 +9,7 @@ Algorithm 2 line 11) can never drift apart.
 from __future__ import annotations
 
 import numpy as np
+from numba import njit
 
 __all__ = ["coverage_gains", "preferred_velocities", "clip_to_disc", "coverage_commands"]
 
@@ -51,13 +52,21 @@ def clip_to_disc(vectors, limits):
         (clipped (n, 2), was_clipped (n,) bool). Rows inside their disc are returned unchanged,
         bit for bit.
     """
-    vectors = np.asarray(vectors, dtype=float)
-    limits = np.asarray(limits, dtype=float)
-    norms = np.sqrt(np.einsum("ij,ij->i", vectors, vectors))
-    outside = norms > limits
+    return _clip_to_disc(np.asarray(vectors, dtype=np.float64), np.asarray(limits, dtype=np.float64))
+
+
+@njit(cache=True)
+def _clip_to_disc(vectors, limits):
+    n = vectors.shape[0]
     clipped = vectors.copy()
-    if outside.any():
-        clipped[outside] *= (limits[outside] / norms[outside])[:, None]
+    outside = np.zeros(n, dtype=np.bool_)
+    for i in range(n):
+        norm_sq = vectors[i, 0] * vectors[i, 0] + vectors[i, 1] * vectors[i, 1]
+        if norm_sq > limits[i] * limits[i]:
+            scale = limits[i] / np.sqrt(norm_sq)
+            clipped[i, 0] = vectors[i, 0] * scale
+            clipped[i, 1] = vectors[i, 1] * scale
+            outside[i] = True
     return clipped, outside
 
 
@@ -104,3 +113,27 @@ def observation_commands(observations, *, centroid_slice, mass_slice, wind_slice
     if over.any():
         u32[over] = (u[over] * (1 - 1e-6)).astype(np.float32)
     return u32
+
+
+@njit(cache=True)
+def energy_criterion_rates(masses, positions, centroids, commands, coverage_weights, energy_weights):
+    """The integrand of the energy-efficient criterion (2.10) per agent.
+
+    ``s ||M_V (x - CM_V)||^2 + r_e ||u||^2``, with ``M_V (x - CM_V) = integral over V of
+    (x - q) phi(q) dq`` (2.11).
+
+    Args:
+        masses: (n,); positions, centroids, commands: (n, 2); coverage_weights s,
+        energy_weights r_e: (n,).
+    Returns:
+        (n,) rates; the env's default reward is ``-dt`` times this.
+    """
+    n = masses.shape[0]
+    out = np.empty(n)
+    for i in range(n):
+        mx = masses[i] * (positions[i, 0] - centroids[i, 0])
+        my = masses[i] * (positions[i, 1] - centroids[i, 1])
+        ux = commands[i, 0]
+        uy = commands[i, 1]
+        out[i] = coverage_weights[i] * (mx * mx + my * my) + energy_weights[i] * (ux * ux + uy * uy)  # (2.10)
+    return out

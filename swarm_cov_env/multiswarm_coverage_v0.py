@@ -27,7 +27,7 @@ from pettingzoo.utils.conversions import parallel_to_aec_wrapper, parallel_to_ae
 from swarm_cov_env import scenarios
 from swarm_cov_env.collisions import update_contacts
 from swarm_cov_env.config import EnvConfig
-from swarm_cov_env.coverage import clip_to_disc
+from swarm_cov_env.coverage import clip_to_disc, energy_criterion_rates
 from swarm_cov_env.observations import observation_layout, observation_rows
 from swarm_cov_env.geometry import (
     as_convex_polygon,
@@ -431,11 +431,10 @@ class MultiSwarmCoverageEnv(ParallelEnv, EzPickle):
     def _rewards(self, u: np.ndarray, touched: np.ndarray) -> dict:
         r = self.config.reward
         if r.kind == "energy":
-            moment = self.cell_masses[:, None] * (self.positions - self.cell_centroids)
-            values = -self.dt * (
-                self.coverage_weights * np.einsum("ij,ij->i", moment, moment)
-                + self.energy_weights * np.einsum("ij,ij->i", u, u)
-            )  # (2.10), one step
+            rates = energy_criterion_rates(
+                self.cell_masses, self.positions, self.cell_centroids, u, self.coverage_weights, self.energy_weights
+            )
+            values = -self.dt * rates  # (2.10) over one step
         else:
             values = -self.dt * self.coverage_costs[self.swarm_ids]  # (2.3)
         values = r.scale * (values - r.collision_penalty * touched)

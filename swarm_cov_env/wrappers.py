@@ -138,6 +138,7 @@ class OrcaShield(BaseParallelWrapper):
             others_pref_velocities=others_pref,
             actuator_centers=v_hat,
             actuator_limits=base.max_thrusts,
+            validate=False,  # every input comes from the env, which validated it
         )
         self.last_result = result
         changed = np.any(result.velocities != v_pref, axis=1)
@@ -169,20 +170,19 @@ class OrcaShield(BaseParallelWrapper):
         m["dropped_pairs"] += int(len(pairs))
         m["guarantee_violated_steps"] += int(not holds)
         lam = self.correction_penalty
-        for i, a in enumerate(base.possible_agents):
+        rows = zip(
+            base.possible_agents, changed.tolist(), correction.tolist(), result.fallback.tolist(),
+            result.saturated.tolist(), result.n_neighbors.tolist(), result.max_violation.tolist(),
+            dropped.tolist(), consistent.tolist(),
+        )
+        for a, chg, corr, fb, sat, nn, viol, drop, cons in rows:
             if a not in infos:
                 continue
             infos[a]["shield"] = {
-                "intervened": bool(changed[i]),
-                "correction": float(correction[i]),
-                "fallback": bool(result.fallback[i]),
-                "saturated": bool(result.saturated[i]),
-                "n_neighbors": int(result.n_neighbors[i]),
-                "max_violation": float(result.max_violation[i]),
-                "dropped_pairs": int(dropped[i]),
-                "model_consistent": bool(consistent[i]),
-                "guarantee_holds": holds,
+                "intervened": chg, "correction": corr, "fallback": fb, "saturated": sat,
+                "n_neighbors": nn, "max_violation": viol, "dropped_pairs": drop,
+                "model_consistent": cons, "guarantee_holds": holds,
             }
             if lam and a in rewards:
-                rewards[a] = rewards[a] - lam * float(correction[i]) ** 2
+                rewards[a] = rewards[a] - lam * corr * corr
         return observations, rewards, terminations, truncations, infos
