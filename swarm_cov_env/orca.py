@@ -13,8 +13,8 @@ For an ORCA line ``normal`` is the outward normal n of the velocity obstacle at 
 
 Why a hand-written, numba-compiled LP: the new velocity (2.29) is the nearest point to
 ``v_A^pref`` in an intersection of half-planes and a disc. General LP/QP libraries
-(``scipy.optimize``) are neither exact on the disc nor fast enough for per-step use (a call
-costs ~1 ms per agent); the incremental 2-D LP of van den Berg et al. (RVO2's
+(``scipy.optimize``) do not handle the disc exactly, and a single call costs more than this
+whole module spends on all agents of a step; the incremental 2-D LP of van den Berg et al. (RVO2's
 ``linearProgram1/2/3``) is exact, O(m) expected, but sequential and branchy, which pure numpy
 cannot vectorise. ``numba.njit(cache=True)`` compiles it once to machine code.
 
@@ -448,9 +448,11 @@ def _solve_agent(lines, n_area, n_hard, n_total, radius, pref_x, pref_y, proj):
 
 @numba.njit(cache=True)
 def _first_nonfinite(a):
-    flat = a.ravel()
+    """Flat index of the first NaN/inf of a C-contiguous array, or -1."""
+    flat = a.reshape(a.size)
     for k in range(flat.size):
-        if not np.isfinite(flat[k]):
+        v = flat[k]
+        if v - v != 0.0:  # NaN or +-inf
             return k
     return -1
 
@@ -733,13 +735,29 @@ def _core(
     mode,
     neighbor_dist,
     max_neighbors,
+    validate,
 ):
     """All agents' new velocities. mode 0: all pairs, 1: exact grid culling, 2: RVO2 limits.
 
     Every mode runs the same per-pair procedure; modes 0 and 1 visit the same non-redundant
-    lines in the same (index) order, so they return identical arrays.
+    lines in the same (index) order, so they return identical arrays. With ``validate`` the
+    values are checked first (one compiled call for both); a non-zero code means bad input
+    and the arrays are empty.
+
+    Returns:
+        (code, index, velocities, fallback, saturated, max_violation, n_neighbors, dropped).
     """
     n = positions.shape[0]
+    if validate:
+        code, k = _validate_values(
+            positions, radii, prefs, others, max_speeds, S, area_n, act_c, act_l
+        )
+        if code != _OK:
+            return (
+                code, k, np.empty((0, 2)), np.empty(0, dtype=np.bool_),
+                np.empty(0, dtype=np.bool_), np.empty(0), np.empty(0, dtype=np.int64),
+                np.empty((0, 2), dtype=np.int64),
+            )
     has_unc = S.shape[0] > 0
     n_area = area_n.shape[0]
     has_act = act_c.shape[0] > 0
@@ -972,7 +990,7 @@ def _core(
             )
     else:
         dropped = np.empty((0, 2), dtype=np.int64)
-    return velocities, fallback, saturated, max_violation, n_neighbors, dropped
+    return _OK, -1, velocities, fallback, saturated, max_violation, n_neighbors, dropped
 
 
 @numba.njit(cache=True)
@@ -1237,13 +1255,6 @@ def safe_velocities(
         raise ValueError(f"time_step must be finite and > 0, got {time_step}")
     if not 0.0 <= radius_margin <= 1e-7:
         raise ValueError(f"radius_margin must lie in [0, 1e-7], got {radius_margin}")
-    if validate:
-        code, k = _validate_values(
-            positions, radii, pref_velocities, others, max_speeds, S, _EMPTY_2, act_c, act_l
-        )
-        if code:
-            name, what = _VALUE_MESSAGES[code]
-            raise ValueError(f"{name} {what.format(k=k)}")
 
     if neighbor_dist is None and max_neighbors is None:
         if candidate_search == "auto":
@@ -1273,13 +1284,15 @@ def safe_velocities(
             np.zeros((0, 2)), np.zeros(0, bool), np.zeros(0, bool), np.zeros(0),
             np.zeros(0, np.int64), np.zeros((0, 2), np.int64),
         )
-    return SafeVelocities(
-        *_core(
-            positions, radii, pref_velocities, others, max_speeds, S, area_n, area_b,
-            act_c, act_l, poly_n, apothem, time_horizon, time_step, radius_margin,
-            mode, nd, mn,
-        )
+    code, k, *arrays = _core(
+        positions, radii, pref_velocities, others, max_speeds, S, area_n, area_b,
+        act_c, act_l, poly_n, apothem, time_horizon, time_step, radius_margin,
+        mode, nd, mn, bool(validate),
     )
+    if code:
+        name, what = _VALUE_MESSAGES[code]
+        raise ValueError(f"{name} {what.format(k=k)}")
+    return SafeVelocities(*arrays)
 
 
 def _vec2(name, value):
