@@ -1104,9 +1104,19 @@ def _prepare_area(area):
     return 0, normals, offsets
 
 
+_AREA_CACHE: list = [None, None, None]  # [vertex bytes, normals, offsets] of the last area
+
+
 def _area_normals(area):
-    """(k, 2) outward unit normals and (k,) offsets of a convex polygon, or ValueError."""
+    """(k, 2) outward unit normals and (k,) offsets of a convex polygon, or ValueError.
+
+    The last area's result is cached, keyed by its vertex values (the env passes the same area
+    every step), so the convexity check is not repeated on the hot path.
+    """
     area = _as_array("area", area, (2,))
+    key = area.tobytes()
+    if key == _AREA_CACHE[0]:
+        return _AREA_CACHE[1], _AREA_CACHE[2]
     if area.shape[0] < 3:
         raise ValueError(f"area must have at least 3 vertices, got {area.shape[0]}")
     code, normals, offsets = _prepare_area(area)
@@ -1116,6 +1126,7 @@ def _area_normals(area):
         raise ValueError("area is degenerate (repeated vertices or zero area)")
     if code == 3:
         raise ValueError("area must be a convex, non-self-intersecting polygon")
+    _AREA_CACHE[:] = [key, normals, offsets]  # internal only: never handed to callers
     return normals, offsets
 
 
