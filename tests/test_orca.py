@@ -314,8 +314,8 @@ def test_lp_matches_brute_force(with_unc, with_hard):
             if tight is not None:
                 assert not res.fallback[i] and not res.saturated[i]
                 assert res.max_violation[i] == 0.0
-                np.testing.assert_allclose(res.velocities[i], tight, atol=1e-6)
-                np.testing.assert_allclose(res.velocities[i], loose, atol=1e-6)
+                exact = brute_force_nearest(allP, allE, speeds[i], prefs[i], 0.0)
+                np.testing.assert_allclose(res.velocities[i], exact, atol=1e-9)
                 n_feasible += 1
             elif loose is None:
                 assert res.fallback[i]
@@ -347,7 +347,8 @@ def test_lp_on_random_lines_matches_brute_force():
         loose = brute_force_nearest(P, E, radius, target, 1e-9)
         if tight is not None:
             assert not fb
-            np.testing.assert_allclose([x, y], tight, atol=1e-7)
+            exact = brute_force_nearest(P, E, radius, target, 0.0)
+            np.testing.assert_allclose([x, y], exact, atol=1e-9)
             n_feas += 1
         elif loose is None:
             assert fb
