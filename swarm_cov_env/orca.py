@@ -1071,6 +1071,10 @@ def _as_array(name, value, shape_tail, n=None):
         lead = "n" if n is None else str(n)
         want = "(" + ", ".join([lead, *map(str, shape_tail)]) + (",)" if not shape_tail else ")")
         raise ValueError(f"{name} must have shape {want}, got {arr.shape}")
+    if not arr.flags.writeable:
+        # Read-only input (e.g. an env's protected view): copy, so the compiled kernels see
+        # one array type and are not compiled again for read-only variants.
+        arr = arr.copy()
     return arr
 
 
@@ -1486,7 +1490,7 @@ def orca_lines(
     """Every agent's ORCA lines against every other agent (no culling), for plots and tests.
 
     Same arguments and geometry as :func:`safe_velocities`. Returns a list of n
-    :class:`OrcaLines`, agent j's lines in the order of the other agents' indices;
+    :class:`OrcaLines`, agent i's lines in the order of the other agents' indices;
     ``redundant`` marks lines that :func:`safe_velocities` drops.
     """
     positions = _as_array("positions", positions, (2,))

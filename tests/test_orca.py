@@ -702,3 +702,27 @@ def test_dropped_pair_report_survives_buffer_overflow():
     _, dropped = _brute_neighbors(pos, radii, speeds, 0.5, 2, 100.0, np.zeros(n))
     assert len(dropped) > 64 * n
     assert [tuple(r) for r in res.dropped_pairs.tolist()] == sorted(dropped)
+
+
+def test_closest_approach_and_vo_membership_edge_cases():
+    c = np.array([2.0, 0.0])
+    assert orca.closest_approach_time(c, np.array([1.0, 0.0]), 5.0) == 2.0
+    assert orca.closest_approach_time(c, np.array([1.0, 0.0]), 1.0) == 1.0
+    assert orca.closest_approach_time(c, np.array([-1.0, 0.0]), 1.0) == 0.0
+    assert orca.closest_approach_time(c, np.zeros(2), 1.0) == 0.0
+    # just reaching contact at t = tau counts (closed discs, t in (0, tau])
+    assert in_velocity_obstacle(np.array([1.0, 0.0]), c, 1.0, 1.0)
+    assert not in_velocity_obstacle(np.array([1.0, 0.0]), c, 1.0, 1.0 - 1e-9)
+    # touching now and separating: t = 0 is excluded
+    assert not in_velocity_obstacle(np.array([-1.0, 0.0]), np.array([1.0, 0.0]), 1.0, 1.0)
+    # overlapping now: in VO whatever the velocity
+    assert in_velocity_obstacle(np.array([-5.0, 0.0]), np.array([0.5, 0.0]), 1.0, 1.0)
+
+
+def test_read_only_inputs_are_accepted():
+    pos = GOOD["positions"].copy()
+    pos.flags.writeable = False
+    res = safe_velocities(pos, GOOD["radii"], GOOD["pref_velocities"], GOOD["max_speeds"],
+                          time_horizon=1.0, time_step=0.1)
+    ref = _call()
+    np.testing.assert_array_equal(res.velocities, ref.velocities)
