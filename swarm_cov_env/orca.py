@@ -13,10 +13,12 @@ For an ORCA line ``normal`` is the outward normal n of the velocity obstacle at 
 
 Why a hand-written, numba-compiled LP: the new velocity (2.29) is the nearest point to
 ``v_A^pref`` in an intersection of half-planes and a disc. General LP/QP libraries
-(``scipy.optimize``) do not handle the disc exactly, and a single call costs more than this
-whole module spends on all agents of a step; the incremental 2-D LP of van den Berg et al. (RVO2's
-``linearProgram1/2/3``) is exact, O(m) expected, but sequential and branchy, which pure numpy
-cannot vectorise. ``numba.njit(cache=True)`` compiles it once to machine code.
+(``scipy.optimize``) do not handle the disc exactly, and one ``linprog`` call on a 7-line
+problem takes about 1 ms here, some 500x this module's cost per agent. The incremental 2-D
+LP of van den Berg et al. (RVO2's ``linearProgram1/2/3``) is exact, O(m) expected, but
+sequential and branchy, which pure numpy cannot vectorise; ``numba.njit(cache=True)``
+compiles it once to machine code (the first import compiles for ~20 s, later ones load the
+cache).
 
 Departures from the thesis and from RVO2 (each also marked in the code):
 
