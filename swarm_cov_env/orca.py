@@ -17,7 +17,7 @@ Why a hand-written, numba-compiled LP: the new velocity (2.29) is the nearest po
 problem takes about 1 ms here, some 500x this module's cost per agent. The incremental 2-D
 LP of van den Berg et al. (RVO2's ``linearProgram1/2/3``) is exact, O(m) expected, but
 sequential and branchy, which pure numpy cannot vectorise; ``numba.njit(cache=True)``
-compiles it once to machine code (the first import compiles for ~20 s, later ones load the
+compiles it once to machine code (the first call compiles for ~20 s, later runs load the
 cache).
 
 Departures from the thesis and from RVO2 (each also marked in the code):
@@ -1069,7 +1069,8 @@ def _as_array(name, value, shape_tail, n=None):
     except (TypeError, ValueError) as exc:
         raise ValueError(f"{name} must be a numeric array, got {type(value).__name__}") from exc
     expect_ndim = 1 + len(shape_tail)
-    if arr.ndim != expect_ndim or arr.shape[1:] != shape_tail or (n is not None and arr.shape[0] != n):
+    wrong_n = n is not None and arr.shape[:1] != (n,)
+    if arr.ndim != expect_ndim or arr.shape[1:] != shape_tail or wrong_n:
         lead = "n" if n is None else str(n)
         want = "(" + ", ".join([lead, *map(str, shape_tail)]) + (",)" if not shape_tail else ")")
         raise ValueError(f"{name} must have shape {want}, got {arr.shape}")
