@@ -27,8 +27,9 @@ Departures from the thesis and from RVO2 (each also marked in the code):
   checked against brute force in the tests).
 * Differs from the thesis: pairs already overlapping (``||c|| <= r_A + r_B``) use the cut-off
   disc of horizon ``time_step`` (as RVO2 does); the thesis does not treat them.
-* Differs from RVO2: double precision, a much smaller parallel-line tolerance, a relative
-  radius margin, hard (never relaxed) area and actuator lines, uncertainty shifts, and an
+* Differs from RVO2: double precision, a much smaller parallel-line tolerance, the 1-D step
+  parametrised from each line's foot point (RVO2's form loses the speed disc by up to 5e-6
+  relative in the fallback when bisectors are nearly parallel), a relative radius margin, hard (never relaxed) area and actuator lines, uncertainty shifts, and an
   exact neighbour culling that returns bit-for-bit what the all-pairs loop returns.
 """
 
@@ -230,18 +231,21 @@ def _lp1(lines, line_no, radius, opt_x, opt_y, direction_opt):
     Returns:
         (ok, x, y): ok is False when the constraints leave no point on the line.
     """
-    px = lines[line_no, 0]
-    py = lines[line_no, 1]
     ex = lines[line_no, 2]
     ey = lines[line_no, 3]
-    dot = px * ex + py * ey
-    discriminant = dot * dot + radius * radius - (px * px + py * py)
+    # Parametrise from the line's foot point (nearest to the origin), not from its stored
+    # point: differs from RVO2, whose dot^2 + r^2 - |p|^2 cancels catastrophically for the
+    # far-away points of nearly parallel bisectors in the fallback (results left the disc).
+    dot = lines[line_no, 0] * ex + lines[line_no, 1] * ey
+    px = lines[line_no, 0] - dot * ex
+    py = lines[line_no, 1] - dot * ey
+    discriminant = radius * radius - (px * px + py * py)
     if discriminant < 0.0:
         # Max speed circle fully invalidates line line_no.
         return False, 0.0, 0.0
     sqrt_disc = math.sqrt(discriminant)
-    t_left = -dot - sqrt_disc
-    t_right = -dot + sqrt_disc
+    t_left = -sqrt_disc
+    t_right = sqrt_disc
     for i in range(line_no):
         fx = lines[i, 2]
         fy = lines[i, 3]

@@ -321,7 +321,7 @@ def test_lp_matches_brute_force(with_unc, with_hard):
                 assert res.fallback[i]
                 assert res.max_violation[i] > 0
                 n_infeasible += 1
-            assert np.hypot(*res.velocities[i]) <= speeds[i] * (1 + 1e-9)
+            assert np.hypot(*res.velocities[i]) <= speeds[i] * (1 + 1e-12)
     assert n_feasible > 50
     assert n_infeasible > 5 or not with_unc
 
@@ -726,3 +726,63 @@ def test_read_only_inputs_are_accepted():
                           time_horizon=1.0, time_step=0.1)
     ref = _call()
     np.testing.assert_array_equal(res.velocities, ref.velocities)
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_extreme_inputs_never_give_nan(seed):
+    """Coincident agents, agents outside the area, huge/tiny horizons and steps, huge winds."""
+    rng = np.random.default_rng(400 + seed)
+    for _ in range(40):
+        n = int(rng.integers(1, 12))
+        scale = 10.0 ** rng.uniform(-3, 3)
+        pos = rng.uniform(-1, 1, (n, 2)) * scale
+        if n > 1:
+            pos[1] = pos[0]  # coincident pair
+        radii = rng.uniform(0, 0.5, n) * scale
+        prefs = rng.normal(size=(n, 2)) * 10.0 ** rng.uniform(-3, 3)
+        if n > 1:
+            prefs[1] = prefs[0]
+        speeds = 10.0 ** rng.uniform(-3, 2, n)
+        kw = dict(time_horizon=10.0 ** rng.uniform(-4, 4), time_step=10.0 ** rng.uniform(-4, 1))
+        area = np.array([[0, 0], [1, 0], [1, 1], [0, 1.0]]) * scale * rng.uniform(0.1, 2)
+        S = random_psd(rng, n, 10.0 ** rng.uniform(-3, 1))
+        centers = rng.normal(size=(n, 2)) * 10.0 ** rng.uniform(-2, 2)
+        limits = 10.0 ** rng.uniform(-3, 1, n)
+        for extra in ({}, dict(area=area, uncertainty=S, actuator_centers=centers,
+                               actuator_limits=limits),
+                      dict(neighbor_dist=scale, max_neighbors=2, uncertainty=S)):
+            res = safe_velocities(pos, radii, prefs, speeds, **kw, **extra)
+            assert np.all(np.isfinite(res.velocities))
+            assert np.all(np.isfinite(res.max_violation))
+            assert (np.hypot(*res.velocities.T) <= speeds * (1 + 1e-10)).all()
+
+
+def test_fallback_stays_in_speed_disc_with_nearly_parallel_bisectors():
+    """Regression: RVO2's LP1 (dot^2 + r^2 - |p|^2 with far bisector points) left the disc by
+    5e-6 relative here; parametrising from the foot point keeps it to rounding."""
+    pos = np.array([
+        [0.002888833677688742, -0.001570538125737722], [0.002888833677688742, -0.001570538125737722],
+        [0.0025397289458277215, 0.0010294725638737587], [-0.00257175015258688, 0.003394716760334143],
+        [-0.004311483001427296, 0.0002842475080384636], [-0.004194889859750237, 0.0058478305283553],
+        [0.0010258085248492296, 0.004599144349594152], [0.003210188986898173, -0.005123970744016286],
+        [0.00472662248632293, 0.003824077550262683], [0.0016578742923253384, -0.003676967169187217],
+        [-0.0037740954851875103, 0.003914816389083232]])
+    radii = np.array([0.0005216317242956557, 0.002364831220907885, 0.0023660194204168823,
+                      0.002083027250451557, 0.002180150727407984, 0.00018053129559225214,
+                      0.0005159935038252293, 0.0006390083302878126, 0.0026766722967858205,
+                      0.0024081039568860374, 0.0010194088008512372])
+    prefs = np.array([
+        [0.021408551771220835, 0.02393107640494131], [0.021408551771220835, 0.02393107640494131],
+        [0.022338028960073253, -0.05763190461508984], [-0.000788897802109355, 0.0003359312420965349],
+        [0.05272345396430778, -0.031684106007647934], [0.006399184116918177, 0.024667123372599933],
+        [-0.060927523596074624, 0.033837341280631233], [0.004603766928888026, -0.05194748753859361],
+        [-0.015765439759797505, -0.08679585456065253], [0.007255621002563921, 0.006498454901002335],
+        [0.03984246069788843, 0.02948908308778724]])
+    speeds = np.array([0.9546001520133859, 0.3289677048600652, 0.4067567011025173,
+                       0.3344592357596982, 0.007267844630314205, 0.048973014025046814,
+                       0.4835684474364939, 0.2505205995783415, 0.0264191640590931,
+                       0.00661075006743355, 0.032343552597774126])
+    res = safe_velocities(pos, radii, prefs, speeds, time_horizon=79.30181333527523,
+                          time_step=0.16798663797474406)
+    assert res.fallback[9]
+    assert (np.hypot(*res.velocities.T) <= speeds * (1 + 1e-12)).all()

@@ -107,7 +107,7 @@ def test_fallback_violation_no_worse_than_rvo2(cases):
             assert ref_viol.max() == pytest.approx(agent["max_violation"], rel=1e-3, abs=1e-6)
             # Tolerance: the float32 rounding of lines with points up to ~1e3 (tau = 0.01).
             tol = 1e-5 * max(1.0, np.abs(points).max())
-            assert np.hypot(*v) <= agent["max_speed"] * (1 + 1e-9)
+            assert np.hypot(*v) <= agent["max_speed"] * (1 + 1e-12)
             if np.hypot(*ref_v) > agent["max_speed"] * (1 + 1e-6):
                 # RVO2's float32 LP3 left the speed disc (near-parallel bisectors); a smaller
                 # violation outside the disc is no fair target.
