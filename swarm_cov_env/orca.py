@@ -1115,7 +1115,7 @@ def _prepare_area(area):
     return 0, normals, offsets
 
 
-_AREA_CACHE: list = [None, None, None]  # [vertex bytes, normals, offsets] of the last area
+_AREA_CACHE: tuple = (None, None, None)  # (vertex bytes, normals, offsets) of the last area
 
 
 def _area_normals(area):
@@ -1124,10 +1124,12 @@ def _area_normals(area):
     The last area's result is cached, keyed by its vertex values (the env passes the same area
     every step), so the convexity check is not repeated on the hot path.
     """
+    global _AREA_CACHE
     area = _as_array("area", area, (2,))
     key = area.tobytes()
-    if key == _AREA_CACHE[0]:
-        return _AREA_CACHE[1], _AREA_CACHE[2]
+    cached = _AREA_CACHE  # one read: thread-safe against a concurrent replacement
+    if key == cached[0]:
+        return cached[1], cached[2]
     if area.shape[0] < 3:
         raise ValueError(f"area must have at least 3 vertices, got {area.shape[0]}")
     code, normals, offsets = _prepare_area(area)
@@ -1137,7 +1139,7 @@ def _area_normals(area):
         raise ValueError("area is degenerate (repeated vertices or zero area)")
     if code == 3:
         raise ValueError("area must be a convex, non-self-intersecting polygon")
-    _AREA_CACHE[:] = [key, normals, offsets]  # internal only: never handed to callers
+    _AREA_CACHE = (key, normals, offsets)  # internal only: never handed to callers
     return normals, offsets
 
 
