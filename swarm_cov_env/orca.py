@@ -66,6 +66,10 @@ _CUTOFF, _LEFT_LEG, _RIGHT_LEG, _COLLISION = 0, 1, 2, 3
 #: (RVO2 uses 1e-5 in float32; double precision allows a far smaller value).
 LP_EPSILON = 1e-12
 
+#: Share of its remaining gap that a pair inside the margin zone (R < ||c|| <= R (1 + margin))
+#: may close in one step: the combined radius used for it is ||c|| - this * (||c|| - R).
+_MARGIN_ZONE_CLOSING = 1e-6
+
 #: Relative safety factor on culling radii, so that rounding can never turn a pair the proof
 #: says is harmless into one that is not.
 _CULL_SAFETY = 1e-9
@@ -213,8 +217,13 @@ def _pair_geometry(cx, cy, vx, vy, R_true, R_infl, inv_tau, inv_dt, tie):
     R = R_infl
     if dist_sq <= R_infl * R_infl:
         # Closer than the inflated radius but apart: a radius just below the distance, not the
-        # overlap branch (whose chord would let the pair touch mid-step).
-        R = 0.5 * (R_true + math.sqrt(dist_sq))
+        # overlap branch (whose chord would let the pair touch mid-step). "Just below" is
+        # R_ZONE_KEEP of the remaining gap: a pair pressed together (both heading for the
+        # same point) may close at most that share of its gap per step, so it stays apart
+        # for ~1e7 steps in floating point. (Halfway, say, halves the gap every step and
+        # reaches contact in ~30 steps once rounding eats the last bits.)
+        dist = math.sqrt(dist_sq)
+        R = dist - _MARGIN_ZONE_CLOSING * (dist - R_true)
     return _vo_nearest(cx, cy, vx, vy, R, inv_tau)
 
 
@@ -1199,8 +1208,9 @@ def safe_velocities(
     hard lines, and ``fallback`` is set.
 
     Overlapping pairs (||c|| <= r_A + r_B, TRUE radius) use the cut-off disc of horizon
-    ``time_step``; a pair with r_A + r_B < ||c|| <= inflated R uses a combined radius halfway
-    between the true radius and ||c||.
+    ``time_step``; a pair with r_A + r_B < ||c|| <= inflated R uses a combined radius just
+    below ||c|| (``||c|| - 1e-6 (||c|| - r_A - r_B)``), so it may close at most a millionth of
+    its gap per step.
 
     Hard lines (listed first in the LP, never relaxed by the fallback):
       * area: for each edge with outward unit normal m and offset b (m . x <= b inside),

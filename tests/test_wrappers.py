@@ -8,6 +8,7 @@ from swarm_cov_env import multiswarm_coverage_v0 as msc
 from swarm_cov_env import scenarios
 from swarm_cov_env.config import EnvConfig, SwarmConfig, WindConfig
 from swarm_cov_env.geometry import points_in_convex_polygon
+from swarm_cov_env.experiments import run_episode
 from swarm_cov_env.policies import LloydPolicy
 from swarm_cov_env.wrappers import OrcaShield
 
@@ -189,3 +190,15 @@ def test_neighbor_limits_report_dropped_pairs():
     _, _, _, _, infos = env.step(actions)
     assert env.shield_metrics["dropped_pairs"] > 0
     assert not infos["swarm0_0"]["shield"]["guarantee_holds"]
+
+
+def test_example_3_3_pairs_pressed_together_never_touch():
+    """Example 3.3: agents of both swarms head for the same centroids and press on each other.
+
+    Inside the radius margin the shield may let a pair close only a tiny share of its gap per
+    step. Closing a fixed large share (halfway, say) compounds: the gap shrinks geometrically
+    and, once rounding eats it, the pair touches (here at step ~900).
+    """
+    result = run_episode(scenarios.get("thesis"), shield=True, seed=0)
+    assert result.metrics["collisions"] == 0 and result.metrics["contact_steps"] == 0
+    assert 0 < result.metrics["min_separation"] < 1e-7  # they did press together, within the margin
