@@ -27,9 +27,6 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import rollouts  # noqa: E402  (baselines/rollouts.py, beside this script)
 
-COLUMNS = ("final_coverage_cost", "collisions", "min_separation", "interventions", "fallback_rate", "energy")
-
-
 def parse_args(argv=None) -> argparse.Namespace:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0], formatter_class=argparse.ArgumentDefaultsHelpFormatter)
     p.add_argument("--model", type=Path, default=None, help="model.zip or the folder holding it")

@@ -124,7 +124,11 @@ def _episode_curve(rows: list[dict]) -> dict:
     return {"timesteps": steps, "episode_reward": rewards, "final_swarm_coverage_cost": costs}
 
 
-def plot_learning_curve(curve: dict, references: dict, path: Path, title: str) -> None:
+def plot_learning_curve(curve: dict, references: dict, path: Path, title: str, max_cycles: int) -> None:
+    """Episode return and final coverage cost per swarm of the training episodes vs agent-steps.
+
+    ``references``: label -> (value, line style, colour) of horizontal lines (the evaluation).
+    """
     import matplotlib
 
     matplotlib.use("Agg")
@@ -139,7 +143,7 @@ def plot_learning_curve(curve: dict, references: dict, path: Path, title: str) -
     ax1.set_title("training return")
     ax1.legend(loc="lower right")
     c = np.asarray(curve["final_swarm_coverage_cost"])
-    ax2.plot(t, c, "o-", ms=3, color="C1", label="PPO, training episodes (sampled actions)")
+    ax2.plot(t, c, "o-", ms=3, color="C1", label=f"PPO, training episodes (sampled actions, step {max_cycles})")
     for name, (value, style, color) in references.items():
         ax2.axhline(value, linestyle=style, color=color, lw=1, label=name)
     ax2.set_xlabel("agent-steps")
@@ -242,10 +246,8 @@ def main(argv=None) -> dict:
         f"LloydPolicy, eval (step {args.eval_horizon})": (results["lloyd"]["final_coverage_cost"] / n_swarms, "--", "k"),
         f"random, eval (step {args.eval_horizon})": (results["random"]["final_coverage_cost"] / n_swarms, ":", "k"),
     }
-    if hp["max_cycles"] != args.eval_horizon:
-        references = {k.replace("eval", "eval, other horizon"): v for k, v in references.items()}
     plot_learning_curve(curve, references, out / "learning_curve.png",
-                        f"PPO on {args.scenario}, {'shielded' if shield else 'no shield'}, seed {args.seed}")
+                        f"PPO on {args.scenario}, {'shielded' if shield else 'no shield'}, seed {args.seed}", hp["max_cycles"])
 
     print(f"trained in {train_seconds:.1f} s; eval on {args.eval_episodes} held-out seeds, horizon {args.eval_horizon} steps "
           f"(total coverage cost sum_j H_j):")
