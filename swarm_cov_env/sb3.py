@@ -72,8 +72,8 @@ class SwarmVecEnv(VecEnv):
 
     Sub-environment ``c * n + i`` is agent ``possible_agents[i]`` of copy c. Every agent must
     have the same observation and action space (parameter sharing); the swarm id is part of
-    the observation. The copies run in this process, one after the other (the env steps in
-    tens of microseconds, far below the cost of a process hop).
+    the observation. The copies run in this process, one after the other (no subprocesses:
+    on the 2-core machines this project targets, PPO's own work dominates).
 
     Args:
         env_fns: one callable per copy, each returning a ParallelEnv (a
