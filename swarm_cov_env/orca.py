@@ -399,15 +399,28 @@ def _relax(lines, start, stop, amount):
 
 
 @numba.njit(cache=True)
-def _solve_agent(lines, n_area, n_hard, n_total, radius, pref_x, pref_y, proj):
+def _solve_agent(lines, n_area, n_hard, n_total, radius, pref_x, pref_y, proj, act_cx, act_cy, act_lim):
     """New velocity (2.29) of one agent from its hard lines and ORCA lines.
 
     Lines [0, n_area) are area lines, [n_area, n_hard) actuator lines, [n_hard, n_total) ORCA
-    lines. May relax (shift) hard lines in place when they are infeasible.
+    lines. May relax (shift) hard lines in place when they are infeasible. ``act_lim`` is the
+    actuator limit u_max around (act_cx, act_cy), or -1 without actuator lines.
 
     Returns:
         (x, y, fallback, saturated).
     """
+    if (
+        act_lim >= 0.0
+        and pref_x * pref_x + pref_y * pref_y <= radius * radius
+        and (pref_x - act_cx) ** 2 + (pref_y - act_cy) ** 2 <= act_lim * act_lim * (1.0 + 1e-12)
+        and _max_violation(lines, 0, n_area, pref_x, pref_y) <= 0.0
+        and _max_violation(lines, n_hard, n_total, pref_x, pref_y) <= 0.0
+    ):
+        # v_pref meets the exact actuator disc (up to the rounding of v_pref = u + v_hat) and
+        # every other line: it is the optimum of the exact problem, returned as is. The
+        # inscribed polygon, a conservative stand-in for the disc, only applies once the LP
+        # must move v (otherwise a full-thrust proposal would always be cut by ~2%).
+        return pref_x, pref_y, False, False
     fail, x, y = _lp2(lines, n_total, radius, pref_x, pref_y, False)
     if fail >= n_total:
         return x, y, False, False
@@ -985,7 +998,12 @@ def _core(
         if mode == 1:
             # Same line order as the all-pairs loop (by index): bitwise-identical LP.
             _sort_lines_by_other(lines, n_hard, m, line_j)
-        x, y, fb, sat = _solve_agent(lines, n_area, n_hard, m, vmax, vax, vay, proj)
+        if has_act:
+            x, y, fb, sat = _solve_agent(
+                lines, n_area, n_hard, m, vmax, vax, vay, proj, act_c[i, 0], act_c[i, 1], act_l[i]
+            )
+        else:
+            x, y, fb, sat = _solve_agent(lines, n_area, n_hard, m, vmax, vax, vay, proj, 0.0, 0.0, -1.0)
         velocities[i, 0] = x
         velocities[i, 1] = y
         fallback[i] = fb

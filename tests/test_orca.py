@@ -341,7 +341,7 @@ def test_lp_on_random_lines_matches_brute_force():
         target = rng.normal(size=2) * 1.5
         lines = np.hstack([P, E])
         buf[:m] = lines
-        x, y, fb, sat = orca._solve_agent(buf, 0, 0, m, radius, target[0], target[1], proj)
+        x, y, fb, sat = orca._solve_agent(buf, 0, 0, m, radius, target[0], target[1], proj, 0.0, 0.0, -1.0)
         assert not sat
         tight = brute_force_nearest(P, E, radius, target, -1e-9)
         loose = brute_force_nearest(P, E, radius, target, 1e-9)

@@ -202,3 +202,16 @@ def test_example_3_3_pairs_pressed_together_never_touch():
     result = run_episode(scenarios.get("thesis"), shield=True, seed=0)
     assert result.metrics["collisions"] == 0 and result.metrics["contact_steps"] == 0
     assert 0 < result.metrics["min_separation"] < 1e-7  # they did press together, within the margin
+
+
+def test_full_thrust_proposal_far_from_everyone_is_not_cut_by_the_actuator_polygon():
+    """The actuator disc is an inscribed polygon only once the LP must move v."""
+    env = OrcaShield(msc.parallel_env("thesis_wind"))
+    env.reset(seed=0)
+    directions = np.linspace(0, 2 * np.pi, 8, endpoint=False) + 0.1
+    actions = {a: np.array([np.cos(t), np.sin(t)], np.float32) * 0.999 for a, t in zip(env.agents, directions)}
+    # Against the wind (30 deg), so that |v_pref| = |u + v_hat| stays inside the speed disc.
+    actions["swarm0_0"] = (-0.999 * np.array([np.cos(np.pi / 6), np.sin(np.pi / 6)])).astype(np.float32)
+    _, _, _, _, infos = env.step(actions)
+    assert not infos["swarm0_0"]["shield"]["intervened"]
+    assert np.linalg.norm(env.unwrapped.commands[0]) == pytest.approx(0.999, rel=1e-6)
