@@ -309,9 +309,22 @@ def test_lp_matches_brute_force(with_unc, with_hard):
                 if hard_ok is None:
                     assert res.saturated[i]
                     continue
+            pref_kept = False
+            if act is not None:
+                # v_pref inside the EXACT actuator disc and every other line is returned as is;
+                # the inscribed polygon (16 actuator lines, last among the hard lines) only
+                # applies once the LP must move v.
+                keeps = brute_force_nearest(np.vstack([hp[:-16], P]), np.vstack([he[:-16], E]),
+                                            speeds[i], prefs[i], 0.0)
+                pref_kept = (np.linalg.norm(prefs[i] - act[0][i]) <= act[1][i] and keeps is not None
+                             and np.array_equal(keeps, prefs[i]))
             tight = brute_force_nearest(allP, allE, speeds[i], prefs[i], -1e-8)
             loose = brute_force_nearest(allP, allE, speeds[i], prefs[i], 1e-8)
-            if tight is not None:
+            if pref_kept:
+                assert not res.fallback[i] and not res.saturated[i]
+                np.testing.assert_array_equal(res.velocities[i], prefs[i])
+                n_feasible += 1
+            elif tight is not None:
                 assert not res.fallback[i] and not res.saturated[i]
                 assert res.max_violation[i] == 0.0
                 exact = brute_force_nearest(allP, allE, speeds[i], prefs[i], 0.0)
