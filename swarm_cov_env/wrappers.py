@@ -51,8 +51,9 @@ class OrcaShield(BaseParallelWrapper):
     ``intervened`` (the applied command differs from the proposal), ``correction``
     (``||u - u_prop||``), ``fallback`` (ORCA's LP was infeasible: minimum-violation velocity,
     no guarantee), ``saturated`` (the area and actuator lines had no common point in the speed
-    disc), ``n_neighbors`` (ORCA lines used), ``max_violation``, ``dropped_pairs`` (pairs with
-    this agent that the neighbour limits dropped), ``model_consistent`` and
+    disc), ``n_neighbors`` (ORCA lines used), ``max_violation``, ``dropped_pairs`` (other agents
+    this agent ignored because of the neighbour limits although they could meet within tau),
+    ``model_consistent`` and
     ``guarantee_holds`` (every condition of docs/safety.md held this step for every agent).
     :attr:`shield_metrics` counts them over the episode.
     """
@@ -153,7 +154,7 @@ class OrcaShield(BaseParallelWrapper):
         dropped = np.zeros(n, dtype=int)
         pairs = np.asarray(result.dropped_pairs, dtype=int).reshape(-1, 2)
         if len(pairs):
-            np.add.at(dropped, pairs.ravel(), 1)
+            np.add.at(dropped, pairs[:, 0], 1)  # row (i, j): agent i ignored agent j
         consistent = np.ones(n, dtype=bool) if others_pref is None else np.all(others_pref == v_pref, axis=1)
         holds = bool(
             self.time_horizon >= base.dt
