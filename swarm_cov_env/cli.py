@@ -100,7 +100,8 @@ def _print_summary(summary: dict, written) -> None:
         f"{summary['steps']} steps, collisions {summary['collisions']}, "
         f"min separation {summary['min_separation']:.4f}, "
         f"final coverage cost {[round(c, 4) for c in summary['final_coverage_cost']]}, "
-        f"steps to converge {summary['steps_to_converge']}, fallback steps {summary['fallback_steps']}"
+        f"steps to converge {summary['steps_to_converge']}, to settle {summary['steps_to_settle']}, "
+        f"fallback steps {summary['fallback_steps']}"
     )
     for path in written:
         print(f"  wrote {path}")

@@ -25,6 +25,10 @@ __all__ = ["EpisodeResult", "run_episode", "repetition_seeds", "monte_carlo", "C
 # An agent has converged when it is within this distance of its cell's centre of mass
 # (SPEC section 5: Lloyd settles within 1e-2 after a few hundred steps of 0.01).
 CONVERGENCE_TOLERANCE = 1e-2
+# A run has settled when every agent moves slower than this (ground speed). Under the shield,
+# agents of different swarms that want the same point press on each other and stop short of
+# their centroids: they settle without converging.
+SETTLE_SPEED = 1e-2
 
 
 @dataclass
@@ -59,6 +63,7 @@ class EpisodeResult:
             "boundary_contacts": int(self.metrics["boundary_contacts"]),
             "final_coverage_cost": [float(c) for c in self.coverage_costs[-1]],
             "steps_to_converge": self.metrics.get("steps_to_converge"),
+            "steps_to_settle": self.metrics.get("steps_to_settle"),
             "energy": float(self.energy.sum()),
             "fallback_steps": int(self.shield_metrics.get("fallback_steps", 0)),
             "saturated_steps": int(self.shield_metrics.get("saturated_steps", 0)),
@@ -102,7 +107,7 @@ def run_episode(
     trajectory = [base.positions.copy()]
     costs = [base.coverage_costs.copy()]
     speeds, energy = [], np.zeros(base.n_agents)
-    converged_at = None
+    converged_at = settled_at = None
     while env.agents:
         actions = policy(observations)
         observations, _, _, _, _ = env.step(actions)
@@ -111,6 +116,10 @@ def run_episode(
         speeds.append(np.linalg.norm(base.velocities, axis=1))
         energy += np.einsum("ij,ij->i", base.commands, base.commands) * base.dt
         offsets = np.linalg.norm(base.cell_centroids - base.positions, axis=1)
+        if speeds[-1].max() <= SETTLE_SPEED:
+            settled_at = base.num_steps if settled_at is None else settled_at
+        else:
+            settled_at = None
         if offsets.max() <= CONVERGENCE_TOLERANCE:
             if converged_at is None:
                 converged_at = base.num_steps
@@ -119,7 +128,8 @@ def run_episode(
         else:
             converged_at = None
     metrics = dict(base.metrics)
-    metrics["steps_to_converge"] = converged_at
+    metrics["steps_to_converge"] = converged_at  # from then on every agent within tolerance of its centroid
+    metrics["steps_to_settle"] = settled_at  # from then on every agent slower than SETTLE_SPEED
     result = EpisodeResult(
         scenario=config.name,
         shielded=shield,
@@ -202,6 +212,8 @@ def monte_carlo(
         "min_separation": float(min(r["min_separation"] for r in rows)),
         "mean_final_coverage_cost": costs.mean(axis=0).tolist(),
         "mean_steps_to_converge": _mean_or_none([r["steps_to_converge"] for r in rows]),
+        "converged_episodes": int(sum(r["steps_to_converge"] is not None for r in rows)),
+        "mean_steps_to_settle": _mean_or_none([r["steps_to_settle"] for r in rows]),
         "per_rep": rows,
     }
 

@@ -18,8 +18,9 @@ Choices the thesis leaves open (documented in ``docs/results.md``):
 - ``max_speed = max_thrust = 1``: the thesis states no v_max. With v_max <= 1 the two swarms of
   Example 3.1 end on the same points, as its Figure 3.1 shows (with v_max = 2 they settle in
   mirror-image layouts instead); see SPEC section 5.
-- ``max_cycles = 1000`` (10 time units): Lloyd settles (every agent within 1e-2 of its
-  centroid) after a few hundred steps of 0.01.
+- ``max_cycles = 1500`` (15 time units): Lloyd converges (every agent within 1e-2 of its
+  centroid) after ~570 steps of 0.01 in Example 3.1 and ~1050 in the wind of Example 4.1,
+  whose per-episode bias part of the estimation error slows the last approach.
 
 Add your own with :func:`register`; :func:`get` returns a fresh, validated
 :class:`~swarm_cov_env.config.EnvConfig`.
@@ -47,7 +48,7 @@ MONTECARLO_REGIONS = (
 THESIS_RADIUS = 0.2
 THESIS_MAX_SPEED = 1.0
 THESIS_DT = 0.01
-THESIS_MAX_CYCLES = 1000
+THESIS_MAX_CYCLES = 1500
 THESIS_WIND = WindConfig(field="thesis", error="uniform", bias_fraction=0.01, along=0.05 / 2, across=0.02 / 2)
 
 _REGISTRY: dict[str, Callable[[], EnvConfig]] = {}
