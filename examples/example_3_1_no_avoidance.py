@@ -23,7 +23,7 @@ result = run_episode(scenarios.get("thesis"), shield=False, seed=0)
 final = result.trajectory[-1]
 pairing = np.linalg.norm(final[:4, None] - final[None, 4:], axis=-1).min(axis=1)
 print(f"collisions: {result.metrics['collisions']}, min separation {result.metrics['min_separation']:.4f}")
-print(f"distance from each S1 agent to the nearest S2 agent at the end: {np.round(pairing, 5)}")
+print(f"distance from each S1 agent to the nearest S2 agent at the end: {np.array2string(pairing, precision=2)}")
 print(f"final coverage cost per swarm: {np.round(result.coverage_costs[-1], 4)}")
 figures.trajectory_panels(result, args.out / "figure_3_1.png", title="Example 3.1: no collision avoidance")
 print(f"wrote {args.out / 'figure_3_1.png'}")

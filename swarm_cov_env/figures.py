@@ -71,7 +71,8 @@ def speed_plot(result, path, agent: str | int = "swarm0_1", *, dt: float = 0.01,
     ax.plot(t, result.speeds[:, i], color=swarm_color(result.swarm_ids[i]))
     ax.set_xlabel("time")
     ax.set_ylabel("speed")
-    ax.set_title(title or f"speed of {result.agents[i]} (start {tuple(np.round(result.trajectory[0, i], 3))})")
+    x0, y0 = result.trajectory[0, i]
+    ax.set_title(title or f"speed of {result.agents[i]} (start ({x0:.3g}, {y0:.3g}))")
     ax.grid(alpha=0.3)
     fig.tight_layout()
     fig.savefig(path)
