@@ -182,7 +182,8 @@ def test_correction_penalty_reaches_the_rewards():
     plain = make_vec_env("thesis", seed=0, max_cycles=20)
     penalised = make_vec_env("thesis", seed=0, max_cycles=20, correction_penalty=10.0)
     plain.reset(), penalised.reset()
-    push = np.tile(np.float32([1.0, 1.0]), (8, 1))  # full thrust north-east: some of it corrected
+    push = np.zeros((8, 2), np.float32)
+    push[0], push[2] = (1.0, 0.0), (-1.0, 0.0)  # swarm0_0 and swarm0_2 (0.5 apart) head-on
     diffs, corrections = [], []
     for _ in range(20):
         _, r0, _, _ = plain.step(push)
