@@ -1,11 +1,11 @@
 """Adversarial check of the shield: random convex areas, three unequal swarms, worst-case wind
 errors, and policies that attack (full thrust at the nearest rival) or act at random.
 
-Counts collisions (continuous check) with and without OrcaShield, collisions in steps where
-neither agent of the pair reported fallback or saturation (the guarantee says: none), and the
-fallback rate. The same setup runs in tests/test_wrappers.py.
+Counts collision onsets (continuous check) with and without OrcaShield, the onsets the
+guarantee covers (the pair started the step apart and neither agent reported fallback or
+saturation: the guarantee says there are none), and the fallback rate. The same setup runs in tests/test_wrappers.py.
 
-    python examples/adversarial_shield.py [--areas 8] [--steps 300]
+    python examples/adversarial_shield.py [--areas 30] [--steps 300]
 """
 
 import argparse
@@ -53,25 +53,40 @@ def random_actions(seed):
 
 
 def run(env, policy, seed):
+    """(collision onsets, onsets the guarantee covered, fallback rate) of one episode.
+
+    An onset is covered when the pair started the step apart and neither of its agents
+    reported fallback or saturation: the guarantee says there are none.
+    """
     base = env.unwrapped
     obs, _ = env.reset(seed=seed)
-    guarded = fallback = agent_steps = 0
+    covered = void_steps = agent_steps = 0
     while env.agents:
+        start = base.positions.copy()
         obs, _, _, _, infos = env.step(policy(obs))
-        touched = [a for a in base.possible_agents if infos[a]["collision"]]
-        void = {a for a in base.possible_agents if "shield" in infos[a] and (infos[a]["shield"]["fallback"] or infos[a]["shield"]["saturated"])}
-        guarded += sum(a not in void for a in touched)
-        fallback += len(void)
+        end = base.positions
+        shield = [infos[a].get("shield") for a in base.possible_agents]
+        void = [s is not None and (s["fallback"] or s["saturated"]) for s in shield]
+        void_steps += sum(void)
         agent_steps += base.n_agents
-    return base.metrics["collisions"], guarded, fallback / agent_steps
+        if env.unwrapped is env:
+            continue  # unshielded: nothing is covered
+        for a in range(base.n_agents):
+            for b in range(a + 1, base.n_agents):
+                d0, e = start[b] - start[a], (end[b] - end[a]) - (start[b] - start[a])
+                s = 0.0 if e @ e == 0 else float(np.clip(-(d0 @ e) / (e @ e), 0.0, 1.0))
+                rsum = base.radii[a] + base.radii[b]
+                if np.linalg.norm(d0 + s * e) <= rsum < np.linalg.norm(d0) and not (void[a] or void[b]):
+                    covered += 1
+    return base.metrics["collisions"], covered, void_steps / agent_steps
 
 
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--areas", type=int, default=8)
+    parser.add_argument("--areas", type=int, default=30)
     parser.add_argument("--steps", type=int, default=300)
     args = parser.parse_args()
-    print(f"{'policy':<8} {'shield':<7} {'collisions':>10} {'unguarded touches':>18} {'fallback rate':>14}")
+    print(f"{'policy':<8} {'shield':<7} {'onsets':>8} {'covered onsets':>15} {'fallback rate':>14}")
     for kind in ("attack", "random"):
         for shield in (True, False):
             totals = np.zeros(3)
@@ -81,7 +96,7 @@ def main():
                 policy = attack(env.unwrapped) if kind == "attack" else random_actions(k)
                 c, g, f = run(env, policy, seed=k)
                 totals += (c, g, f / args.areas)
-            print(f"{kind:<8} {str(shield):<7} {int(totals[0]):>10} {int(totals[1]) if shield else '-':>18} {totals[2]:>14.4f}")
+            print(f"{kind:<8} {str(shield):<7} {int(totals[0]):>8} {int(totals[1]) if shield else '-':>15} {totals[2]:>14.4f}")
 
 
 if __name__ == "__main__":

@@ -47,6 +47,9 @@ class OrcaShield(BaseParallelWrapper):
             ``lam * ||u - u_prop||^2`` (a shaping term for learning under the shield; 0 by
             default, so rewards are the env's).
 
+    A proposal whose ground velocity ``u_prop + v_hat`` exceeds v_max is first scaled onto the
+    speed disc; that preferred velocity builds the half-planes (2.26) for both agents of a pair.
+
     Spaces, agents and observations are the env's. ``infos[a]["shield"]`` holds, per step:
     ``intervened`` (the applied command differs from the proposal), ``correction``
     (``||u - u_prop||``), ``fallback`` (ORCA's LP was infeasible: minimum-violation velocity,
@@ -118,12 +121,17 @@ class OrcaShield(BaseParallelWrapper):
         base = self._base
         u_prop, _ = clip_to_disc(base.actions_to_array(actions), base.max_thrusts)
         v_hat = base.wind_estimates
-        v_pref = u_prop + v_hat  # inverse of (4.12)
+        v_prop = u_prop + v_hat  # the proposal's ground velocity, inverse of (4.12)
+        # A ground velocity beyond the speed disc cannot be flown: scale it onto D(0, v_max)
+        # first, as RVO2 builds its lines from velocities inside the disc. Lines through a point
+        # outside the disc can exclude the whole disc (two agents flying fast side by side
+        # would each be told to go faster still) and force a needless fallback.
+        v_pref, _ = clip_to_disc(v_prop, base.max_speeds)
         others_pref = None
         if self._model is not None:
             agents = base.possible_agents
             obs = np.stack([self._last_observations[a] for a in agents])
-            others_pref = self._model.commands(agents, obs).astype(np.float64) + v_hat
+            others_pref, _ = clip_to_disc(self._model.commands(agents, obs).astype(np.float64) + v_hat, base.max_speeds)
         uncertain = bool(np.any(base.uncertainty))
         result = safe_velocities(
             base.positions,
@@ -142,7 +150,7 @@ class OrcaShield(BaseParallelWrapper):
             validate=False,  # every input comes from the env, which validated it
         )
         self.last_result = result
-        changed = np.any(result.velocities != v_pref, axis=1)
+        changed = np.any(result.velocities != v_prop, axis=1)
         u_new = np.where(changed[:, None], result.velocities - v_hat, u_prop)  # Algorithm 2, line 23
         correction = np.linalg.norm(u_new - u_prop, axis=1)
         shielded = {a: u_new[i] for i, a in enumerate(base.possible_agents) if a in actions}

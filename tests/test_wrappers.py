@@ -82,9 +82,12 @@ def run(env, policy, seed):
                 d0, d1 = start[b] - start[a], end[b] - end[a]
                 e = d1 - d0
                 s = 0.0 if e @ e == 0 else float(np.clip(-(d0 @ e) / (e @ e), 0, 1))
-                if np.linalg.norm(d0 + s * e) <= base.radii[a] + base.radii[b]:
+                rsum = base.radii[a] + base.radii[b]
+                if np.linalg.norm(d0 + s * e) <= rsum:
                     collisions += 1
-                    if not (void[a] or void[b]):
+                    # The theorems cover pairs that start the step apart (a pair still in
+                    # contact from an earlier fallback step is separating, not colliding anew).
+                    if np.linalg.norm(d0) > rsum and not (void[a] or void[b]):
                         unguarded_collisions += 1
     return dict(collisions=collisions, unguarded=unguarded_collisions, fallback_rate=fallback / agent_steps,
                 boundary=boundary, outside=outside, metric_collisions=base.metrics["collisions"])
