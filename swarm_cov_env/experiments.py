@@ -68,6 +68,8 @@ class EpisodeResult:
             "fallback_steps": int(self.shield_metrics.get("fallback_steps", 0)),
             "saturated_steps": int(self.shield_metrics.get("saturated_steps", 0)),
             "interventions": int(self.shield_metrics.get("interventions", 0)),
+            # Steps in which some condition of the guarantee (docs/safety.md) failed; None unshielded.
+            "guarantee_violated_steps": self.shield_metrics.get("guarantee_violated_steps"),
             "final_positions": {a: [float(x), float(y)] for a, (x, y) in zip(self.agents, final)},
         }
 
@@ -209,6 +211,7 @@ def monte_carlo(
         "contact_steps": int(sum(r["contact_steps"] for r in rows)),
         "fallback_steps": int(sum(r["fallback_steps"] for r in rows)),
         "saturated_steps": int(sum(r["saturated_steps"] for r in rows)),
+        "guarantee_violated_steps": None if not shield else int(sum(r["guarantee_violated_steps"] for r in rows)),
         "min_separation": float(min(r["min_separation"] for r in rows)),
         "mean_final_coverage_cost": costs.mean(axis=0).tolist(),
         "mean_steps_to_converge": _mean_or_none([r["steps_to_converge"] for r in rows]),
