@@ -2,7 +2,6 @@
 bare and under OrcaShield (pitfalls: see issue notes in docs/development.md)."""
 
 import functools
-import sys
 import types
 
 import numpy as np
