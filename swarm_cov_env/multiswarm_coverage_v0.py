@@ -559,16 +559,43 @@ class _StartSampler:
         return np.asarray(out)
 
 
-def parallel_env(scenario: str | None = "thesis", *, config: EnvConfig | None = None, max_cycles: int | None = None, render_mode: str | None = None) -> MultiSwarmCoverageEnv:
+def parallel_env(
+    scenario: str | None = "thesis",
+    *,
+    config: EnvConfig | None = None,
+    max_cycles: int | None = None,
+    render_mode: str | None = None,
+    render_ellipses: bool = False,
+) -> MultiSwarmCoverageEnv:
     """The PettingZoo ParallelEnv (see :class:`MultiSwarmCoverageEnv`)."""
-    return MultiSwarmCoverageEnv(scenario, config=config, max_cycles=max_cycles, render_mode=render_mode)
+    return MultiSwarmCoverageEnv(
+        scenario, config=config, max_cycles=max_cycles, render_mode=render_mode, render_ellipses=render_ellipses
+    )
 
 
-def raw_env(scenario: str | None = "thesis", *, config: EnvConfig | None = None, max_cycles: int | None = None, render_mode: str | None = None):
+def raw_env(
+    scenario: str | None = "thesis",
+    *,
+    config: EnvConfig | None = None,
+    max_cycles: int | None = None,
+    render_mode: str | None = None,
+    render_ellipses: bool = False,
+):
     """The AEC version without the order-enforcing wrapper."""
-    return parallel_to_aec_wrapper(parallel_env(scenario, config=config, max_cycles=max_cycles, render_mode=render_mode))
+    return parallel_to_aec_wrapper(
+        parallel_env(scenario, config=config, max_cycles=max_cycles, render_mode=render_mode, render_ellipses=render_ellipses)
+    )
 
 
-def env(scenario: str | None = "thesis", *, config: EnvConfig | None = None, max_cycles: int | None = None, render_mode: str | None = None):
+def env(
+    scenario: str | None = "thesis",
+    *,
+    config: EnvConfig | None = None,
+    max_cycles: int | None = None,
+    render_mode: str | None = None,
+    render_ellipses: bool = False,
+):
     """The AEC version (PettingZoo convention: ``parallel_to_aec`` with order enforcement)."""
-    return parallel_to_aec(parallel_env(scenario, config=config, max_cycles=max_cycles, render_mode=render_mode))
+    return parallel_to_aec(
+        parallel_env(scenario, config=config, max_cycles=max_cycles, render_mode=render_mode, render_ellipses=render_ellipses)
+    )

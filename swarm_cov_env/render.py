@@ -22,7 +22,9 @@ __all__ = ["SWARM_COLORS", "swarm_color", "draw_world", "Renderer"]
 SWARM_COLORS = ("#d62728", "#1f77b4", "#2ca02c", "#ff7f0e", "#9467bd", "#8c564b", "#e377c2", "#17becf")
 TRAIL_WIDTH = 1.0
 WIND_GRID = 7  # wind arrows on a WIND_GRID x WIND_GRID lattice over the area's bounding box
-ELLIPSE_SCALE = 1.0  # uncertainty ellipses are drawn in velocity units, centred on the agent
+# Uncertainty ellipses live in velocity space (semi-axes ~0.01 in the thesis wind); they are
+# drawn centred on their agent, magnified by this factor to be visible, and labelled so.
+ELLIPSE_SCALE = 20.0
 
 
 def swarm_color(j: int) -> str:
@@ -44,6 +46,7 @@ def draw_world(
     text: str | None = None,
     swarm_names=None,
     legend: bool = True,
+    ellipse_scale: float = ELLIPSE_SCALE,
 ):
     """Draw area, per-swarm Voronoi cells, agents with safety discs, trails and wind.
 
@@ -54,8 +57,8 @@ def draw_world(
         cells: draw each swarm's Voronoi partition (2.1) in its colour.
         trails: None or (T, n, 2) positions over time.
         wind: None or a callable ``f(points (m, 2)) -> (m, 2)`` for the arrow field.
-        ellipses: None or (n, 2, 2) uncertainty shape matrices S, drawn around each agent
-            (scaled by ``ELLIPSE_SCALE``, in velocity units).
+        ellipses: None or (n, 2, 2) uncertainty shape matrices S (velocity units), drawn
+            around each agent magnified by ``ellipse_scale``.
         title: axes title; text: a corner annotation (step, coverage cost).
         swarm_names: legend labels per swarm.
     """
@@ -93,9 +96,10 @@ def draw_world(
 
         for p, S in zip(positions, np.asarray(ellipses, float)):
             w, vecs = np.linalg.eigh(S)
-            w = np.sqrt(np.clip(w, 0, None)) * ELLIPSE_SCALE
+            w = np.sqrt(np.clip(w, 0, None)) * ellipse_scale
             angle = np.degrees(np.arctan2(vecs[1, 1], vecs[0, 1]))
             ax.add_patch(Ellipse(p, 2 * w[1], 2 * w[0], angle=angle, fill=False, edgecolor="black", linewidth=0.8, zorder=6))
+        text = (text + "\n" if text else "") + f"wind-error ellipses x{ellipse_scale:g}"
     if legend and n_swarms:
         from matplotlib.lines import Line2D
 
@@ -145,7 +149,8 @@ class Renderer:
     def _draw(self) -> None:
         env = self.env
         self.ax.clear()
-        costs = ", ".join(f"H{j}={c:.3f}" for j, c in enumerate(env.coverage_costs))
+        names = [s.name or f"swarm {j}" for j, s in enumerate(env.config.swarms)]
+        costs = ", ".join(f"H({name})={c:.3f}" for name, c in zip(names, env.coverage_costs))
         text = f"step {env.num_steps}  t={env.time:.2f}\n{costs}\ncollisions {env.metrics['collisions']}"
         calm = env.config.wind.field == "none"
         draw_world(
@@ -158,7 +163,7 @@ class Renderer:
             wind=None if calm else (lambda p: env._wind(p, env.time)),
             ellipses=None if calm or not getattr(env, "render_ellipses", False) else env.uncertainty,
             text=text,
-            swarm_names=[s.name or f"swarm {j}" for j, s in enumerate(env.config.swarms)],
+            swarm_names=names,
         )
 
     def render(self, mode: str):

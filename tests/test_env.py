@@ -314,3 +314,16 @@ def test_rgb_array_frame():
     assert frame.dtype == np.uint8 and frame.ndim == 3 and frame.shape[2] == 3
     assert frame.std() > 10  # something was drawn
     env.close()
+
+
+def test_rgb_array_frame_with_uncertainty_ellipses_differs():
+    def frame(ellipses):
+        env = msc.parallel_env("thesis_wind", render_mode="rgb_array", render_ellipses=ellipses)
+        env.reset(seed=0)
+        env.step(zero_actions(env))
+        out = env.render()
+        env.close()
+        return out
+
+    a, b = frame(False), frame(True)
+    assert a.shape == b.shape and (a != b).any()
