@@ -327,3 +327,35 @@ def test_rgb_array_frame_with_uncertainty_ellipses_differs():
 
     a, b = frame(False), frame(True)
     assert a.shape == b.shape and (a != b).any()
+
+
+def test_gaussian_mixture_density_drives_the_cells():
+    from swarm_cov_env.geometry import GaussianMixtureDensity
+
+    density = GaussianMixtureDensity(weights=[1.0], means=[[4.0, 4.0]], covariances=[np.eye(2) * 0.25])  # >= 5 sigma inside Q
+    cfg = dataclasses.replace(scenarios.get("thesis"), density=density)
+    env = msc.parallel_env(config=cfg)
+    env.reset(seed=0)
+    u = env.unwrapped
+    # total mass of each swarm's partition is the density's mass inside Q (~1, the Gaussian is well inside)
+    for j in range(2):
+        assert u.cell_masses[u.swarm_ids == j].sum() == pytest.approx(1.0, abs=1e-5)
+    np.testing.assert_allclose(
+        u.cell_masses, swarm_cell_moments(u.positions, u.swarm_ids, u.area, density).masses
+    )
+
+
+def test_user_callable_wind_field_is_used_and_checked():
+    def swirl(points, t):
+        return np.column_stack([-points[:, 1], points[:, 0]]) * 0.01
+
+    cfg = dataclasses.replace(scenarios.get("thesis"), wind=WindConfig(field=swirl))
+    env = msc.parallel_env(config=cfg)
+    env.reset(seed=0)
+    x0 = env.unwrapped.positions.copy()
+    env.step(zero_actions(env))
+    np.testing.assert_allclose(env.unwrapped.positions, x0 + 0.01 * swirl(x0, 0.0), atol=1e-15)
+
+    bad = dataclasses.replace(scenarios.get("thesis"), wind=WindConfig(field=lambda p, t: np.full((len(p), 2), np.nan)))
+    with pytest.raises(ValueError, match="finite"):
+        msc.parallel_env(config=bad).reset(seed=0)
