@@ -10,24 +10,11 @@ Prints a table and the machine; the numbers go into BENCHMARKS.md.
 from __future__ import annotations
 
 import argparse
-import os
-import platform
 import time
 
 import numpy as np
+from _machine import describe_machine  # noqa: E402  (benchmarks/_machine.py, beside this script)
 
-
-def machine() -> str:
-    cpu = "unknown CPU"
-    try:
-        with open("/proc/cpuinfo") as f:
-            for line in f:
-                if line.startswith("model name"):
-                    cpu = line.split(":", 1)[1].strip()
-                    break
-    except OSError:
-        pass
-    return f"{platform.system()} {platform.machine()}, {cpu}, {os.cpu_count()} cores, Python {platform.python_version()}"
 
 
 def steps_per_second(make_env, steps: int, repeats: int = 3) -> float:
@@ -84,7 +71,7 @@ def main() -> None:
         mpe = None
         print("MPE not installed (pip install mpe2): no peer measured")
 
-    print(f"machine: {machine()}")
+    print(f"machine: {describe_machine()}")
     print(f"{'env':<52} {'steps/s':>10} {'vs MPE':>8}")
     for name, rate in rows:
         ratio = f"{rate / mpe:7.1f}x" if mpe else "   n/a"

@@ -11,11 +11,10 @@ for a Gaussian-mixture density, plus the per-step wind calls. Prints microsecond
 from __future__ import annotations
 
 import argparse
-import os
-import platform
 import time
 
 import numpy as np
+from _machine import describe_machine  # noqa: E402  (benchmarks/_machine.py, beside this script)
 
 from swarm_cov_env.geometry import GaussianMixtureDensity, as_convex_polygon, swarm_cell_moments
 from swarm_cov_env.geometry.voronoi import _swarm_cell_moments_unchecked
@@ -27,18 +26,6 @@ THESIS_POSITIONS = np.array(
 )
 THESIS_IDS = np.array([0, 0, 0, 0, 1, 1, 1, 1], dtype=np.int64)
 
-
-def machine() -> str:
-    cpu = "unknown CPU"
-    try:
-        with open("/proc/cpuinfo") as f:
-            for line in f:
-                if line.startswith("model name"):
-                    cpu = line.split(":", 1)[1].strip()
-                    break
-    except OSError:
-        pass
-    return f"{platform.system()} {platform.machine()}, {cpu}, {os.cpu_count()} cores, Python {platform.python_version()}"
 
 
 def us_per_call(fn, *args, repeats: int = 5, min_time: float = 0.2) -> float:
@@ -103,7 +90,7 @@ def main() -> None:
         ("_adversarial_unchecked + _nearest_other_unchecked, 8", us_per_call(lambda: wind._adversarial_unchecked(S, wind._nearest_other_unchecked(THESIS_POSITIONS)), repeats=r)),
         ("ellipse_support (validated), 8", us_per_call(wind.ellipse_support, S, g, repeats=r)),
     ]
-    print(machine())
+    print(describe_machine())
     width = max(len(name) for name, _ in rows)
     for name, us in rows:
         print(f"{name:<{width}}  {us:9.2f} us/call")

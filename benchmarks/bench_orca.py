@@ -29,10 +29,10 @@ os.environ.setdefault("NUMBA_NUM_THREADS", "1")
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 
 import argparse  # noqa: E402
-import platform  # noqa: E402
 import time  # noqa: E402
 
 import numpy as np  # noqa: E402
+from _machine import describe_machine  # noqa: E402  (benchmarks/_machine.py, beside this script)
 
 from swarm_cov_env.orca import safe_velocities  # noqa: E402
 
@@ -44,21 +44,6 @@ THESIS_POSITIONS = np.array(
     dtype=np.float64,
 )
 
-
-def machine() -> str:
-    cpu = "unknown CPU"
-    try:
-        with open("/proc/cpuinfo") as f:
-            for line in f:
-                if line.startswith("model name"):
-                    cpu = line.split(":", 1)[1].strip()
-                    break
-    except OSError:
-        pass
-    return (
-        f"{platform.system()} {platform.machine()}, {cpu}, {os.cpu_count()} cores, "
-        f"Python {platform.python_version()}"
-    )
 
 
 def seconds_per_call(fn, repeats: int, min_time: float = 0.2) -> float:
@@ -184,7 +169,7 @@ def main() -> None:
     ap.add_argument("--n", type=int, default=1000)
     args = ap.parse_args()
 
-    print(f"machine: {machine()}")
+    print(f"machine: {describe_machine()}")
     print(f"NUMBA_NUM_THREADS={os.environ['NUMBA_NUM_THREADS']}")
     print()
     print(f"{'case':<58} {'time':>10}")
