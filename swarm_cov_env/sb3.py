@@ -291,9 +291,8 @@ class CoverageProgressReward(BaseParallelWrapper):
     exactly the final coverage cost that the evaluation reports, up to a constant; per step it
     is the potential-based shaping of ``-H_j`` (Ng, Harada and Russell 1999) with gamma = 1.
     Unlike ``kind="swarm_cost"`` (``-dt H_j``, a large level that the value function must
-    learn to well below a percent before the effect of one action shows) it is zero-mean for
-    a policy that does nothing, which is what lets PPO learn on 100k agent-steps (see
-    ``docs/training.md``).
+    learn to well below a percent before the effect of one action shows) it is zero while the
+    swarm stands still, which is what let PPO learn on 100k agent-steps (``docs/training.md``).
 
     Put it under :class:`~swarm_cov_env.wrappers.OrcaShield` (as :func:`make_vec_env` does),
     so that the shield's correction penalty still applies on top.
