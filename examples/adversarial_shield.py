@@ -5,7 +5,7 @@ Counts collision onsets (continuous check) with and without OrcaShield, the onse
 guarantee covers (the pair started the step apart and neither agent reported fallback or
 saturation: the guarantee says there are none), and the fallback rate. The same setup runs in tests/test_wrappers.py.
 
-    python examples/adversarial_shield.py [--areas 30] [--steps 300]
+    python examples/adversarial_shield.py [--areas 30] [--steps 300] [--buffer 0.02]
 """
 
 import argparse
@@ -85,6 +85,7 @@ def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--areas", type=int, default=30)
     parser.add_argument("--steps", type=int, default=300)
+    parser.add_argument("--buffer", type=float, default=0.0, help="OrcaShield(safety_buffer=...)")
     args = parser.parse_args()
     print(f"{'policy':<8} {'shield':<7} {'onsets':>8} {'covered onsets':>15} {'fallback rate':>14}")
     for kind in ("attack", "random"):
@@ -92,7 +93,7 @@ def main():
             totals = np.zeros(3)
             for k in range(args.areas):
                 env = msc.parallel_env(config=world(np.random.default_rng(100 + k), args.steps))
-                env = OrcaShield(env) if shield else env
+                env = OrcaShield(env, safety_buffer=args.buffer) if shield else env
                 policy = attack(env.unwrapped) if kind == "attack" else random_actions(k)
                 c, g, f = run(env, policy, seed=k)
                 totals += (c, g, f / args.areas)

@@ -46,6 +46,14 @@ class OrcaShield(BaseParallelWrapper):
         correction_penalty: lam >= 0; each agent's reward is reduced by
             ``lam * ||u - u_prop||^2`` (a shaping term for learning under the shield; 0 by
             default, so rewards are the env's).
+        safety_buffer: b >= 0, extra clearance the shield keeps between agents: it plans with
+            every radius grown by b / 2, so the guarantee holds for the grown discs and
+            agents stay b apart while it holds. 0 (default) is the thesis's shield. When an
+            agent's permitted set is empty (``fallback``) the guarantee is void, and the
+            fallback's violation eats into the buffer before it reaches real contact: with
+            ``b = 2 v_max dt`` (the most one step can close) no collision happened in
+            ``examples/adversarial_shield.py``, against 140 + 77 onsets with b = 0
+            (docs/safety.md, section 7).
 
     A proposal whose ground velocity ``u_prop + v_hat`` exceeds v_max is first scaled onto the
     speed disc; that preferred velocity builds the half-planes (2.26) for both agents of a pair.
@@ -71,6 +79,7 @@ class OrcaShield(BaseParallelWrapper):
         max_neighbors: int | None = None,
         energy_efficient: bool = True,
         correction_penalty: float = 0.0,
+        safety_buffer: float = 0.0,
     ):
         super().__init__(env)
         base = env.unwrapped
@@ -90,6 +99,12 @@ class OrcaShield(BaseParallelWrapper):
         penalty = float(correction_penalty)
         if not math.isfinite(penalty) or penalty < 0:
             raise ValueError(f"correction_penalty must be finite and >= 0, got {correction_penalty!r}")
+        buffer = float(safety_buffer)
+        if not math.isfinite(buffer) or buffer < 0:
+            raise ValueError(f"safety_buffer must be finite and >= 0, got {safety_buffer!r}")
+        self.safety_buffer = buffer
+        # The shield plans with every radius grown by half the buffer (pairs keep `buffer` apart).
+        self._planning_radii = base.radii + 0.5 * buffer
         self.metadata = env.metadata
         self.time_horizon = tau
         self.others = others
@@ -135,7 +150,7 @@ class OrcaShield(BaseParallelWrapper):
         uncertain = bool(np.any(base.uncertainty))
         result = safe_velocities(
             base.positions,
-            base.radii,
+            self._planning_radii,
             v_pref,
             base.max_speeds,
             time_horizon=self.time_horizon,

@@ -218,3 +218,34 @@ def test_full_thrust_proposal_far_from_everyone_is_not_cut_by_the_actuator_polyg
     _, _, _, _, infos = env.step(actions)
     assert not infos["swarm0_0"]["shield"]["intervened"]
     assert np.linalg.norm(env.unwrapped.commands[0]) == pytest.approx(0.999, rel=1e-6)
+
+
+@pytest.mark.parametrize("policy_kind", ["rival", "random"])
+def test_safety_buffer_absorbs_fallback_violations(policy_kind):
+    """With b = 2 v_max dt the adversarial runs that collide at b = 0 (in fallback steps) do not."""
+    total_plain = total_buffered = 0
+    for area_seed in range(4):
+        for buffer in (0.0, 2 * 1.0 * 0.01):
+            cfg = adversarial_world(np.random.default_rng(100 + area_seed), max_cycles=300)
+            env = OrcaShield(msc.parallel_env(config=cfg), safety_buffer=buffer)
+            policy = toward_nearest_rival(env) if policy_kind == "rival" else uniform_random(env, area_seed)
+            report = run(env, policy, seed=area_seed)
+            assert report["unguarded"] == 0
+            if buffer:
+                total_buffered += report["collisions"]
+            else:
+                total_plain += report["collisions"]
+    assert total_buffered == 0
+    assert total_plain > 0 or policy_kind == "random"  # the attackers do collide without the buffer
+
+
+def test_safety_buffer_keeps_lloyd_agents_that_far_apart():
+    env = OrcaShield(msc.parallel_env("thesis", max_cycles=800), safety_buffer=0.05)
+    policy = LloydPolicy(env)
+    obs, _ = env.reset(seed=0)
+    while env.agents:
+        obs, *_ = env.step(policy(obs))
+    assert env.shield_metrics["guarantee_violated_steps"] == 0
+    assert env.unwrapped.metrics["min_separation"] > 0.05  # the grown discs never touch
+    with pytest.raises(ValueError, match="safety_buffer"):
+        OrcaShield(msc.parallel_env("thesis"), safety_buffer=-0.1)
