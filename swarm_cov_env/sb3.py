@@ -337,6 +337,7 @@ def make_vec_env(
     coverage_progress: bool = False,
     time_horizon: float | None = None,
     others: str = "proposed",
+    safety_buffer: float = 0.0,
     render_mode: str | None = None,
     monitor: bool = True,
 ) -> VecEnv:
@@ -358,7 +359,8 @@ def make_vec_env(
         coverage_progress: reward the decrease of the swarm's coverage cost per step
             (:class:`CoverageProgressReward`) instead of the config's reward kind; what
             ``baselines/train_ppo.py`` trains with.
-        time_horizon, others: passed to ``OrcaShield``.
+        time_horizon, others, safety_buffer: passed to ``OrcaShield`` (``safety_buffer``: the
+            clearance the shield keeps, docs/safety.md section 7).
         render_mode: the env's (None, ``"rgb_array"``, ``"human"``).
         monitor: wrap in SB3's ``VecMonitor`` so that episode returns and lengths are logged
             (``infos[i]["episode"]``), one episode per agent.
@@ -393,7 +395,9 @@ def make_vec_env(
         if coverage_progress:
             env = CoverageProgressReward(env)
         if shield:
-            env = OrcaShield(env, time_horizon=time_horizon, others=others, correction_penalty=penalty)
+            env = OrcaShield(
+                env, time_horizon=time_horizon, others=others, correction_penalty=penalty, safety_buffer=safety_buffer
+            )
         return env
 
     venv = SwarmVecEnv([factory] * int(n_envs), seed=seed)
