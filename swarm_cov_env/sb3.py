@@ -35,7 +35,6 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from pettingzoo.utils.wrappers import BaseParallelWrapper
 
 try:
     from stable_baselines3.common.vec_env import VecEnv, VecMonitor
@@ -49,7 +48,7 @@ except ImportError as error:  # pragma: no cover - exercised only without the ex
 from swarm_cov_env import multiswarm_coverage_v0 as msc
 from swarm_cov_env import scenarios
 from swarm_cov_env.config import EnvConfig, RewardConfig
-from swarm_cov_env.wrappers import OrcaShield
+from swarm_cov_env.wrappers import CoverageProgressReward, OrcaShield
 
 __all__ = ["SwarmVecEnv", "CoverageProgressReward", "make_vec_env", "copy_seeds", "SB3Policy", "VECNORMALIZE_FILE"]
 
@@ -279,50 +278,6 @@ class SwarmVecEnv(VecEnv):
             return False
 
         return [wrapped(self.envs[c]) for c in self._copies(indices)]
-
-
-class CoverageProgressReward(BaseParallelWrapper):
-    """Reward each agent with the decrease of its swarm's coverage cost over the step.
-
-    ``r_a = scale * (H_j(t) - H_j(t + dt) - collision_penalty * collision_a)`` for agent a of
-    swarm j, with H_j the coverage cost (2.3) and ``scale``, ``collision_penalty`` from the
-    env's :class:`~swarm_cov_env.config.RewardConfig` (its ``kind`` is ignored). Summed over an
-    episode it telescopes to ``scale * (H_j(0) - H_j(T))`` less the penalties, so the return is
-    exactly the final coverage cost that the evaluation reports, up to a constant; per step it
-    is the potential-based shaping of ``-H_j`` (Ng, Harada and Russell 1999) with gamma = 1.
-    Unlike ``kind="swarm_cost"`` (``-dt H_j``, a large level that the value function must
-    learn to well below a percent before the effect of one action shows) it is zero while the
-    swarm stands still, which is what let PPO learn on 100k agent-steps (``docs/training.md``).
-
-    Put it under :class:`~swarm_cov_env.wrappers.OrcaShield` (as :func:`make_vec_env` does),
-    so that the shield's correction penalty still applies on top.
-    """
-
-    def __init__(self, env):
-        super().__init__(env)
-        base = env.unwrapped
-        if not hasattr(base, "coverage_costs") or not hasattr(base, "swarm_ids"):
-            raise ValueError(f"CoverageProgressReward wraps a multiswarm_coverage_v0 env, got {type(base).__name__}")
-        self.metadata = env.metadata
-        self._previous_costs = base.coverage_costs.copy()
-
-    def reset(self, seed=None, options=None):
-        observations, infos = self.env.reset(seed=seed, options=options)
-        self._previous_costs = self.env.unwrapped.coverage_costs.copy()
-        return observations, infos
-
-    def step(self, actions):
-        observations, rewards, terminations, truncations, infos = self.env.step(actions)
-        base = self.env.unwrapped
-        costs = base.coverage_costs.copy()
-        progress = (self._previous_costs - costs)[base.swarm_ids]
-        self._previous_costs = costs
-        r = base.config.reward
-        for i, a in enumerate(base.possible_agents):
-            if a in rewards:
-                touched = bool(infos[a]["collision"])
-                rewards[a] = r.scale * (float(progress[i]) - r.collision_penalty * touched)
-        return observations, rewards, terminations, truncations, infos
 
 
 def make_vec_env(
