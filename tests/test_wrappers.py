@@ -249,3 +249,21 @@ def test_safety_buffer_keeps_lloyd_agents_that_far_apart():
     assert env.unwrapped.metrics["min_separation"] > 0.05  # the grown discs never touch
     with pytest.raises(ValueError, match="safety_buffer"):
         OrcaShield(msc.parallel_env("thesis"), safety_buffer=-0.1)
+
+
+def test_coverage_progress_reward_telescopes_to_the_cost_decrease():
+    from swarm_cov_env.wrappers import CoverageProgressReward
+
+    env = OrcaShield(CoverageProgressReward(msc.parallel_env("thesis", max_cycles=50)))
+    policy = LloydPolicy(env)
+    obs, _ = env.reset(seed=0)
+    h0 = env.unwrapped.coverage_costs.copy()
+    total = dict.fromkeys(env.possible_agents, 0.0)
+    while env.agents:
+        obs, rewards, *_ = env.step(policy(obs))
+        for a, r in rewards.items():
+            total[a] += r
+    drop = h0 - env.unwrapped.coverage_costs
+    for i, a in enumerate(env.possible_agents):
+        assert total[a] == pytest.approx(drop[env.unwrapped.swarm_ids[i]], rel=1e-9)
+    assert drop.min() > 0
