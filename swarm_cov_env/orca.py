@@ -59,8 +59,8 @@ __all__ = [
 ]
 
 #: Branch codes of an ORCA line, as in the RVO2 reference data.
-BRANCH_NAMES = ("cutoff", "left_leg", "right_leg", "collision")
-_CUTOFF, _LEFT_LEG, _RIGHT_LEG, _COLLISION = 0, 1, 2, 3
+BRANCH_NAMES = ("cutoff", "left_leg", "right_leg", "collision", "buffer")
+_CUTOFF, _LEFT_LEG, _RIGHT_LEG, _COLLISION, _BUFFER = 0, 1, 2, 3, 4
 
 #: Two unit line directions with ``|det| <= LP_EPSILON`` are treated as parallel by the LP
 #: (RVO2 uses 1e-5 in float32; double precision allows a far smaller value).
@@ -184,8 +184,12 @@ def _vo_nearest(cx, cy, vx, vy, R, inv_tau):
 
 
 @numba.njit(cache=True)
-def _pair_geometry(cx, cy, vx, vy, R_true, R_infl, inv_tau, inv_dt, tie):
+def _pair_geometry(cx, cy, vx, vy, R_true, R_sep, R_infl, inv_tau, inv_dt, tie):
     """d and n for one pair, choosing the branch by the TRUE radius (SPEC section 4).
+
+    ``R_sep`` = R (1 + margin) is what an overlapping pair is pushed apart to; ``R_infl`` =
+    R_sep + clearance is the radius the pair plans with when apart. Between R and R_infl the
+    pair may not approach (the margin zone below).
 
     ``tie`` (+1 or -1) fixes the normal when it is undefined (coincident centres with
     v_AB = 0), antisymmetrically for the two agents of a pair.
@@ -212,9 +216,21 @@ def _pair_geometry(cx, cy, vx, vy, R_true, R_infl, inv_tau, inv_dt, tie):
             else:
                 nx = tie
                 ny = 0.0
-        s = R_infl * inv_dt - w_len
+        s = R_sep * inv_dt - w_len
         return s * nx, s * ny, nx, ny, _COLLISION
     R = R_infl
+    if dist_sq <= R_infl * R_infl and dist_sq > R_sep * R_sep:
+        # Inside the safety buffer (only with clearance > 0), apart: forbid every relative
+        # velocity that does not recede at sigma = (R_infl - ||c||) / dt, which restores the
+        # buffer in one step where feasible. Receding (v . c < 0) never brings a straight
+        # path closer than ||c||, so unlike the time-step disc this cannot touch mid-step.
+        # The forbidden set {v : v . n < sigma}, n = -c / ||c||, is a half-plane, and (3.23)
+        # holds for it as for the VO: its boundary point p, outward normal n.
+        dist = math.sqrt(dist_sq)
+        nx = -cx / dist
+        ny = -cy / dist
+        s = (R_infl - dist) * inv_dt - (vx * nx + vy * ny)
+        return s * nx, s * ny, nx, ny, _BUFFER
     if dist_sq <= R_infl * R_infl:
         # Closer than the inflated radius but apart: a radius just below the distance, not the
         # overlap branch (whose chord would let the pair touch mid-step). "Just below" is
@@ -760,6 +776,7 @@ def _core(
     time_horizon,
     time_step,
     radius_margin,
+    clearance,
     mode,
     neighbor_dist,
     max_neighbors,
@@ -839,7 +856,7 @@ def _core(
     # Exact culling radius (SPEC section 4): see exact_cull_radius for the proof.
     rho = time_horizon * (2.0 * v_max_all + 4.0 * p_max + 2.0 * a1_max)
     if mode == 1:
-        reach = (2.0 * r_max * infl + rho) * (1.0 + _CULL_SAFETY) + 1e-300
+        reach = (2.0 * r_max * infl + clearance + rho) * (1.0 + _CULL_SAFETY) + 1e-300
     elif mode == 2:
         # Candidates for neighbours, and every pair that could touch within tau (reported
         # when dropped): gap <= tau * (v_max_i + v_max_j + a1_i + a1_j).
@@ -963,7 +980,8 @@ def _core(
             vbx = others[j, 0]
             vby = others[j, 1]
             R_true = radii[i] + radii[j]
-            R_infl = R_true * infl
+            R_sep = R_true * infl
+            R_infl = R_sep + clearance
             # Quick exact rejection (proof in exact_cull_radius): far enough, the half-plane
             # contains all of D(0, v_max).
             vx = vax - vbx
@@ -976,7 +994,7 @@ def _core(
                 continue
             tie = 1.0 if i > j else -1.0
             dx, dy, nx, ny, branch = _pair_geometry(
-                cx, cy, vx, vy, R_true, R_infl, inv_tau, inv_dt, tie
+                cx, cy, vx, vy, R_true, R_sep, R_infl, inv_tau, inv_dt, tie
             )
             if has_unc:
                 # (4.37)-(4.39): w = d + (h_A(n) + h_B(n)) n.
@@ -1027,7 +1045,7 @@ def _core(
 
 
 @numba.njit(cache=True)
-def _all_lines(positions, radii, prefs, others, max_speeds, S, time_horizon, time_step, margin):
+def _all_lines(positions, radii, prefs, others, max_speeds, S, time_horizon, time_step, margin, clearance):
     """Every pair's line (no culling), for :func:`orca_lines`."""
     n = positions.shape[0]
     has_unc = S.shape[0] > 0
@@ -1049,7 +1067,7 @@ def _all_lines(positions, radii, prefs, others, max_speeds, S, time_horizon, tim
             tie = 1.0 if i > j else -1.0
             dx, dy, nx, ny, branch = _pair_geometry(
                 cx, cy, prefs[i, 0] - others[j, 0], prefs[i, 1] - others[j, 1],
-                R_true, R_true * (1.0 + margin), inv_tau, inv_dt, tie,
+                R_true, R_true * (1.0 + margin), R_true * (1.0 + margin) + clearance, inv_tau, inv_dt, tie,
             )
             if has_unc:
                 hsum = _support(S, i, nx, ny) + _support(S, j, nx, ny)
@@ -1209,6 +1227,7 @@ def safe_velocities(
     radius_margin=1e-8,
     candidate_search="auto",
     validate=True,
+    safety_buffer=0.0,
 ):
     """Collision-avoiding velocities for all agents: ORCA (2.22)-(2.29) with (4.37)-(4.39).
 
@@ -1261,6 +1280,12 @@ def safe_velocities(
         actuator_centers, actuator_limits: (n, 2) v_hat and (n,) u_max >= 0, both or neither.
         actuator_sides: sides of the inscribed polygon (>= 3, default 16).
         radius_margin: relative inflation of R, in [0, 1e-7] (default 1e-8).
+        safety_buffer: b >= 0 (default 0, the thesis): pairs plan with the combined radius
+            R (1 + margin) + b, so while the guarantee holds they stay b apart. A pair closer
+            than that but not in contact is in the margin zone (it may not approach; it is
+            not pushed apart, since the time-step disc's chord could let it touch mid-step);
+            a pair in contact is pushed apart to R (1 + margin). Beyond the thesis: it leaves
+            the fallback's violations room before real contact (docs/safety.md, section 7).
         candidate_search: "auto" | "grid" | "all_pairs": how exact mode finds candidate pairs.
             All give identical arrays ("all_pairs" is the reference the tests compare with);
             "auto" uses the grid above 64 agents.
@@ -1307,6 +1332,9 @@ def safe_velocities(
         raise ValueError(f"time_step must be finite and > 0, got {time_step}")
     if not 0.0 <= radius_margin <= 1e-7:
         raise ValueError(f"radius_margin must lie in [0, 1e-7], got {radius_margin}")
+    safety_buffer = float(safety_buffer)
+    if not 0.0 <= safety_buffer < math.inf:
+        raise ValueError(f"safety_buffer must be finite and >= 0, got {safety_buffer}")
 
     if neighbor_dist is None and max_neighbors is None:
         if candidate_search == "auto":
@@ -1338,7 +1366,7 @@ def safe_velocities(
         )
     code, k, *arrays = _core(
         positions, radii, pref_velocities, others, max_speeds, S, area_n, area_b,
-        act_c, act_l, poly_n, apothem, time_horizon, time_step, radius_margin,
+        act_c, act_l, poly_n, apothem, time_horizon, time_step, radius_margin, safety_buffer,
         mode, nd, mn, bool(validate),
     )
     if code:
@@ -1437,7 +1465,7 @@ def orca_half_plane(
         raise ValueError("overlapping agents (||rel_position|| <= combined_radius) need time_step")
     inv_dt = 1.0 / _positive("time_step", time_step) if time_step is not None else 1.0
     dx, dy, nx, ny, _ = _pair_geometry(
-        c[0], c[1], v[0], v[1], R, R * (1.0 + radius_margin), 1.0 / tau, inv_dt, -1.0
+        c[0], c[1], v[0], v[1], R, R * (1.0 + radius_margin), R * (1.0 + radius_margin), 1.0 / tau, inv_dt, -1.0
     )
     return np.array([dx + h * nx, dy + h * ny]), np.array([nx, ny])
 
@@ -1523,6 +1551,7 @@ def orca_lines(
     uncertainty=None,
     others_pref_velocities=None,
     radius_margin=1e-8,
+    safety_buffer=0.0,
 ):
     """Every agent's ORCA lines against every other agent (no culling), for plots and tests.
 
@@ -1549,7 +1578,7 @@ def orca_lines(
         name, what = _VALUE_MESSAGES[code]
         raise ValueError(f"{name} {what.format(k=k)}")
     out, js, branches, redundant = _all_lines(
-        positions, radii, prefs, others, max_speeds, S, tau, dt, float(radius_margin)
+        positions, radii, prefs, others, max_speeds, S, tau, dt, float(radius_margin), float(safety_buffer)
     )
     result = []
     for i in range(n):

@@ -47,9 +47,10 @@ class OrcaShield(BaseParallelWrapper):
         correction_penalty: lam >= 0; each agent's reward is reduced by
             ``lam * ||u - u_prop||^2`` (a shaping term for learning under the shield; 0 by
             default, so rewards are the env's).
-        safety_buffer: b >= 0, extra clearance the shield keeps between agents: it plans with
-            every radius grown by b / 2, so the guarantee holds for the grown discs and
-            agents stay b apart while it holds. 0 (default) is the thesis's shield. When an
+        safety_buffer: b >= 0, extra clearance the shield keeps between agents
+            (:func:`~swarm_cov_env.orca.safe_velocities`' ``safety_buffer``): pairs plan with
+            the combined radius plus b, so they stay b apart while the guarantee holds. 0
+            (default) is the thesis's shield. When an
             agent's permitted set is empty (``fallback``) the guarantee is void, and the
             fallback's violation eats into the buffer before it reaches real contact: with
             ``b = 2 v_max dt`` (the most one step can close) no collision happened in
@@ -104,8 +105,6 @@ class OrcaShield(BaseParallelWrapper):
         if not math.isfinite(buffer) or buffer < 0:
             raise ValueError(f"safety_buffer must be finite and >= 0, got {safety_buffer!r}")
         self.safety_buffer = buffer
-        # The shield plans with every radius grown by half the buffer (pairs keep `buffer` apart).
-        self._planning_radii = base.radii + 0.5 * buffer
         self.metadata = env.metadata
         self.time_horizon = tau
         self.others = others
@@ -151,7 +150,7 @@ class OrcaShield(BaseParallelWrapper):
         uncertain = bool(np.any(base.uncertainty))
         result = safe_velocities(
             base.positions,
-            self._planning_radii,
+            base.radii,
             v_pref,
             base.max_speeds,
             time_horizon=self.time_horizon,
@@ -164,6 +163,7 @@ class OrcaShield(BaseParallelWrapper):
             actuator_centers=v_hat,
             actuator_limits=base.max_thrusts,
             validate=False,  # every input comes from the env, which validated it
+            safety_buffer=self.safety_buffer,
         )
         self.last_result = result
         changed = np.any(result.velocities != v_prop, axis=1)
