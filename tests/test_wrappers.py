@@ -246,7 +246,7 @@ def test_safety_buffer_keeps_lloyd_agents_that_far_apart():
     while env.agents:
         obs, *_ = env.step(policy(obs))
     assert env.shield_metrics["guarantee_violated_steps"] == 0
-    assert env.unwrapped.metrics["min_separation"] > 0.05  # the grown discs never touch
+    assert env.unwrapped.metrics["min_separation"] > 0.05  # pairs planned with R + b never come within b
     with pytest.raises(ValueError, match="safety_buffer"):
         OrcaShield(msc.parallel_env("thesis"), safety_buffer=-0.1)
 
