@@ -28,6 +28,16 @@ def _positive_int(text: str) -> int:
     return value
 
 
+def _non_negative(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number >= 0, got {text!r}") from None
+    if not value >= 0 or value == float("inf"):
+        raise argparse.ArgumentTypeError(f"expected a finite number >= 0, got {text}")
+    return value
+
+
 def _scenario(text: str) -> str:
     from swarm_cov_env import scenarios
 
@@ -56,6 +66,7 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--out", type=Path, default=Path("out/run"), help="output folder (default out/run)")
     run.add_argument("--others", choices=("proposed", "model"), default="proposed", help="shield mode for the others' preferred velocities")
     run.add_argument("--no-animation", action="store_true", help="skip the GIF")
+    run.add_argument("--safety-buffer", type=_non_negative, default=0.0, help="OrcaShield clearance b (default 0: the thesis's shield)")
 
     mc = sub.add_parser("montecarlo", help="repeated episodes with random starts")
     mc.add_argument("--scenario", type=_scenario, required=True, help="scenario name (random starts: thesis_montecarlo)")
@@ -67,6 +78,7 @@ def build_parser() -> argparse.ArgumentParser:
     mc.add_argument("--json", type=Path, required=True, help="output JSON file")
     mc.add_argument("--figure", type=Path, default=None, help="start-positions figure (default: beside the JSON)")
     mc.add_argument("--no-progress", action="store_true", help="no progress bar")
+    mc.add_argument("--safety-buffer", type=_non_negative, default=0.0, help="OrcaShield clearance b (default 0: the thesis's shield)")
     return parser
 
 
@@ -107,13 +119,13 @@ def _print_summary(summary: dict, written) -> None:
         print(f"  wrote {path}")
 
 
-def _cmd_run(scenario: str, *, shield: bool, steps, seed, out: Path, others="proposed", animation=True) -> int:
+def _cmd_run(scenario: str, *, shield: bool, steps, seed, out: Path, others="proposed", animation=True, safety_buffer=0.0) -> int:
     from swarm_cov_env import scenarios
     from swarm_cov_env.experiments import run_episode
 
     config = scenarios.get(scenario)
     started = time.perf_counter()
-    result = run_episode(config, shield=shield, seed=seed, steps=steps, others=others)
+    result = run_episode(config, shield=shield, seed=seed, steps=steps, others=others, safety_buffer=safety_buffer)
     written = _write_episode(result, out, wind=_wind_callable(config), animation=animation)
     _print_summary(result.summary(), written)
     print(f"  took {time.perf_counter() - started:.1f} s")
@@ -128,7 +140,7 @@ def _cmd_montecarlo(args) -> int:
     started = time.perf_counter()
     report = monte_carlo(
         config, args.reps, shield=not args.no_shield, root_seed=args.seed, steps=args.steps,
-        workers=args.workers, progress=not args.no_progress,
+        workers=args.workers, progress=not args.no_progress, safety_buffer=args.safety_buffer,
     )
     report["workers"] = args.workers
     report["seconds"] = round(time.perf_counter() - started, 2)
@@ -161,7 +173,7 @@ def main(argv=None) -> int:
         return _cmd_run("thesis_wind", shield=True, steps=None, seed=args.seed, out=args.out)
     if args.command == "run":
         return _cmd_run(args.scenario, shield=not args.no_shield, steps=args.steps, seed=args.seed, out=args.out,
-                        others=args.others, animation=not args.no_animation)
+                        others=args.others, animation=not args.no_animation, safety_buffer=args.safety_buffer)
     return _cmd_montecarlo(args)
 
 

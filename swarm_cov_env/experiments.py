@@ -73,10 +73,19 @@ class EpisodeResult:
         }
 
 
-def make_env(config: EnvConfig, *, shield: bool = True, others: str = "proposed", time_horizon: float | None = None):
+def make_env(
+    config: EnvConfig,
+    *,
+    shield: bool = True,
+    others: str = "proposed",
+    time_horizon: float | None = None,
+    safety_buffer: float = 0.0,
+):
     """The env for ``config``, under OrcaShield unless ``shield`` is False."""
     env = msc.parallel_env(config=config)
-    return OrcaShield(env, time_horizon=time_horizon, others=others) if shield else env
+    if not shield:
+        return env
+    return OrcaShield(env, time_horizon=time_horizon, others=others, safety_buffer=safety_buffer)
 
 
 def run_episode(
@@ -90,6 +99,7 @@ def run_episode(
     time_horizon: float | None = None,
     policy=None,
     stop_when_converged: bool = False,
+    safety_buffer: float = 0.0,
 ) -> EpisodeResult:
     """Run one episode of ``policy`` (default LloydPolicy) and record it.
 
@@ -98,10 +108,11 @@ def run_episode(
         shield: wrap in :class:`OrcaShield` (Algorithms 1-2) or not (Example 3.1).
         stop_when_converged: end early once every agent is within CONVERGENCE_TOLERANCE of
             its centroid.
+        safety_buffer: ``OrcaShield(safety_buffer=...)`` (0: the thesis's shield).
     """
     if steps is not None:
         config = dataclasses.replace(config, max_cycles=int(steps))
-    env = make_env(config, shield=shield, others=others, time_horizon=time_horizon)
+    env = make_env(config, shield=shield, others=others, time_horizon=time_horizon, safety_buffer=safety_buffer)
     base = env.unwrapped
     policy = policy or LloydPolicy(env, energy_efficient=energy_efficient)
     observations, _ = env.reset(seed=seed)
@@ -157,8 +168,8 @@ def repetition_seeds(root_seed: int, reps: int) -> list[int]:
 
 
 def _one_repetition(args) -> dict:
-    config, shield, seed, steps = args
-    r = run_episode(config, shield=shield, seed=seed, steps=steps)
+    config, shield, seed, steps, safety_buffer = args
+    r = run_episode(config, shield=shield, seed=seed, steps=steps, safety_buffer=safety_buffer)
     row = r.summary()
     row.pop("final_positions")
     row["start_positions"] = r.trajectory[0].tolist()
@@ -174,6 +185,7 @@ def monte_carlo(
     steps: int | None = None,
     workers: int = 1,
     progress: bool = False,
+    safety_buffer: float = 0.0,
 ) -> dict:
     """Run ``reps`` episodes with seeds from :func:`repetition_seeds` and aggregate them.
 
@@ -188,7 +200,7 @@ def monte_carlo(
     if int(workers) < 1:
         raise ValueError(f"workers must be >= 1, got {workers}")
     seeds = repetition_seeds(root_seed, reps)
-    jobs = [(config, shield, s, steps) for s in seeds]
+    jobs = [(config, shield, s, steps, safety_buffer) for s in seeds]
     if workers == 1:
         iterator = map(_one_repetition, jobs)
         rows = list(_progress(iterator, len(jobs), progress))
@@ -203,6 +215,7 @@ def monte_carlo(
     return {
         "scenario": config.name,
         "shielded": shield,
+        "safety_buffer": safety_buffer if shield else None,
         "reps": len(rows),
         "root_seed": int(root_seed),
         "collisions": int(sum(r["collisions"] for r in rows)),

@@ -70,3 +70,17 @@ def test_montecarlo_does_not_depend_on_worker_count():
 def test_console_script_entry_point():
     out = subprocess.run([sys.executable, "-m", "swarm_cov_env.cli", "--help"], capture_output=True, text=True)
     assert out.returncode == 0 and "montecarlo" in out.stdout
+
+
+def test_run_with_safety_buffer_keeps_the_clearance(tmp_path):
+    out = tmp_path / "buffered"
+    assert cli.main(["run", "--scenario", "thesis", "--steps", "700", "--safety-buffer", "0.05",
+                     "--out", str(out), "--no-animation"]) == 0
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert metrics["collisions"] == 0 and metrics["min_separation"] > 0.05
+
+
+def test_negative_safety_buffer_is_an_argument_error(capsys):
+    with pytest.raises(SystemExit):
+        cli.main(["run", "--scenario", "thesis", "--safety-buffer", "-1"])
+    assert "number >= 0" in capsys.readouterr().err
