@@ -324,8 +324,15 @@ class MultiSwarmCoverageEnv(ParallelEnv, EzPickle):
     def step(self, actions: dict):
         if not self.agents:
             raise RuntimeError("step() called on a finished episode; call reset() first")
-        u = self.actions_to_array(actions)                                 # before any change
-        u, clipped = clip_to_disc(u, self.max_thrusts)                        # assumption 7
+        return self.step_commands(self.actions_to_array(actions))           # validated first
+
+    def step_commands(self, commands: np.ndarray):
+        """:meth:`step` with the actions already validated and stacked, (n, 2) float64 rows in
+        ``possible_agents`` order (as :meth:`actions_to_array` returns them). For wrappers
+        that computed the commands themselves (``OrcaShield``); no further checks."""
+        if not self.agents:
+            raise RuntimeError("step() called on a finished episode; call reset() first")
+        u, clipped = clip_to_disc(commands, self.max_thrusts)                 # assumption 7
         start = self.positions
         velocities = u + self.true_wind                                       # (4.1)
         end = start + self.dt * velocities                                    # forward Euler

@@ -105,6 +105,8 @@ class OrcaShield(BaseParallelWrapper):
         if not math.isfinite(buffer) or buffer < 0:
             raise ValueError(f"safety_buffer must be finite and >= 0, got {safety_buffer!r}")
         self.safety_buffer = buffer
+        # Calm config: every ellipse is the point 0, so the kernel can skip the support terms.
+        self._uncertain = not (base.config.wind.field == "none" and base.config.wind.uncertainty_floor == 0.0)
         self.metadata = env.metadata
         self.time_horizon = tau
         self.others = others
@@ -147,7 +149,7 @@ class OrcaShield(BaseParallelWrapper):
             agents = base.possible_agents
             obs = np.stack([self._last_observations[a] for a in agents])
             others_pref, _ = clip_to_disc(self._model.commands(agents, obs).astype(np.float64) + v_hat, base.max_speeds)
-        uncertain = bool(np.any(base.uncertainty))
+        uncertain = self._uncertain
         result = safe_velocities(
             base.positions,
             base.radii,
@@ -168,10 +170,13 @@ class OrcaShield(BaseParallelWrapper):
         self.last_result = result
         changed = np.any(result.velocities != v_prop, axis=1)
         u_new = np.where(changed[:, None], result.velocities - v_hat, u_prop)  # Algorithm 2, line 23
-        correction = np.linalg.norm(u_new - u_prop, axis=1)
-        shielded = {a: u_new[i] for i, a in enumerate(base.possible_agents) if a in actions}
-
-        observations, rewards, terminations, truncations, infos = self.env.step(shielded)
+        diff = u_new - u_prop
+        correction = np.sqrt(np.einsum("ij,ij->i", diff, diff))
+        if self.env is base:  # directly over the env: skip re-validating our own commands
+            observations, rewards, terminations, truncations, infos = base.step_commands(u_new)
+        else:  # other wrappers in between see an ordinary action dict
+            shielded = {a: u_new[i] for i, a in enumerate(base.possible_agents) if a in actions}
+            observations, rewards, terminations, truncations, infos = self.env.step(shielded)
         self._last_observations = observations
 
         n = base.n_agents
