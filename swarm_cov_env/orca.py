@@ -70,6 +70,11 @@ LP_EPSILON = 1e-12
 #: may close in one step: the combined radius used for it is ||c|| - this * (||c|| - R).
 _MARGIN_ZONE_CLOSING = 1e-6
 
+#: Share of the missing buffer a pair inside it must win back per step (receding speed
+#: ``rate * (R + b - ||c||) / dt``). Measured (docs/safety.md, section 7): 1 gave 0 adversarial
+#: onsets at b = 2 v_max dt; 0.2 and 0.05, gentler, left 58 and 97.
+_BUFFER_RESTORE_RATE = 1.0
+
 #: Relative safety factor on culling radii, so that rounding can never turn a pair the proof
 #: says is harmless into one that is not.
 _CULL_SAFETY = 1e-9
@@ -229,7 +234,7 @@ def _pair_geometry(cx, cy, vx, vy, R_true, R_sep, R_infl, inv_tau, inv_dt, tie):
         dist = math.sqrt(dist_sq)
         nx = -cx / dist
         ny = -cy / dist
-        s = (R_infl - dist) * inv_dt - (vx * nx + vy * ny)
+        s = (R_infl - dist) * inv_dt * _BUFFER_RESTORE_RATE - (vx * nx + vy * ny)
         return s * nx, s * ny, nx, ny, _BUFFER
     if dist_sq <= R_infl * R_infl:
         # Closer than the inflated radius but apart: a radius just below the distance, not the
