@@ -267,3 +267,30 @@ def test_coverage_progress_reward_telescopes_to_the_cost_decrease():
     for i, a in enumerate(env.possible_agents):
         assert total[a] == pytest.approx(drop[env.unwrapped.swarm_ids[i]], rel=1e-9)
     assert drop.min() > 0
+
+
+def random_world(k):
+    """A held-out world: random convex area, 2-4 swarms of 1-6 agents, random radii and speeds."""
+    rng = np.random.default_rng(1000 + k)
+    sizes = rng.integers(1, 7, size=rng.integers(2, 5))
+    swarms = tuple(
+        SwarmConfig(int(m), radius=float(rng.uniform(0.1, 0.35)), max_speed=float(rng.uniform(0.5, 2.0)))
+        for m in sizes
+    )
+    wind = WindConfig(field="thesis", error=("uniform", "boundary", "adversarial")[k % 3])
+    return EnvConfig(area=random_convex_area(rng), swarms=swarms, wind=wind, max_cycles=400, name=f"heldout{k}")
+
+
+def test_lloyd_in_held_out_worlds_collides_only_where_the_guarantee_was_void():
+    plain = buffered = 0
+    for k in range(8):
+        for buffer in (0.0, 0.04):  # 2 v_max dt for the fastest agents (v_max <= 2)
+            env = OrcaShield(msc.parallel_env(config=random_world(k)), safety_buffer=buffer)
+            report = run(env, LloydPolicy(env), seed=k)
+            assert report["unguarded"] == 0
+            if buffer:
+                buffered += report["collisions"]
+            else:
+                plain += report["collisions"]
+    assert buffered == 0
+    print(f"held-out Lloyd collisions: {plain} without buffer, {buffered} with")
