@@ -68,7 +68,9 @@ class OrcaShield(BaseParallelWrapper):
     this agent ignored because of the neighbour limits although they could meet within tau),
     ``model_consistent`` and
     ``guarantee_holds`` (every condition of docs/safety.md held this step for every agent).
-    :attr:`shield_metrics` counts them over the episode.
+    ``infos[a]["action_clipped"]`` reports the actuator clip of the proposal itself (the env
+    only ever sees the clipped proposal). :attr:`shield_metrics` counts all of it over the
+    episode (``clipped_proposals`` for the clips).
     """
 
     def __init__(
@@ -125,7 +127,10 @@ class OrcaShield(BaseParallelWrapper):
 
     @staticmethod
     def _zero_metrics() -> dict:
-        return {"steps": 0, "interventions": 0, "fallback_steps": 0, "saturated_steps": 0, "dropped_pairs": 0, "guarantee_violated_steps": 0}
+        return {
+            "steps": 0, "interventions": 0, "clipped_proposals": 0, "fallback_steps": 0, "saturated_steps": 0,
+            "dropped_pairs": 0, "guarantee_violated_steps": 0,
+        }
 
     def reset(self, seed=None, options=None):
         observations, infos = self.env.reset(seed=seed, options=options)
@@ -136,7 +141,7 @@ class OrcaShield(BaseParallelWrapper):
 
     def step(self, actions):
         base = self._base
-        u_prop, _ = clip_to_disc(base.actions_to_array(actions), base.max_thrusts)
+        u_prop, clipped = clip_to_disc(base.actions_to_array(actions), base.max_thrusts)
         v_hat = base.wind_estimates
         v_prop = u_prop + v_hat  # the proposal's ground velocity, inverse of (4.12)
         # A ground velocity beyond the speed disc cannot be flown: scale it onto D(0, v_max)
@@ -195,19 +200,22 @@ class OrcaShield(BaseParallelWrapper):
         m = self.shield_metrics
         m["steps"] += 1
         m["interventions"] += int(changed.sum())
+        m["clipped_proposals"] += int(clipped.sum())
         m["fallback_steps"] += int(result.fallback.sum())
         m["saturated_steps"] += int(result.saturated.sum())
         m["dropped_pairs"] += int(len(pairs))
         m["guarantee_violated_steps"] += int(not holds)
         lam = self.correction_penalty
         rows = zip(
-            base.possible_agents, changed.tolist(), correction.tolist(), result.fallback.tolist(),
+            base.possible_agents, clipped.tolist(), changed.tolist(), correction.tolist(), result.fallback.tolist(),
             result.saturated.tolist(), result.n_neighbors.tolist(), result.max_violation.tolist(),
             dropped.tolist(), consistent.tolist(),
         )
-        for a, chg, corr, fb, sat, nn, viol, drop, cons in rows:
+        for a, clip, chg, corr, fb, sat, nn, viol, drop, cons in rows:
             if a not in infos:
                 continue
+            # The env sees the already clipped proposal: report the clip the wrapper did.
+            infos[a]["action_clipped"] = infos[a]["action_clipped"] or clip
             infos[a]["shield"] = {
                 "intervened": chg, "correction": corr, "fallback": fb, "saturated": sat,
                 "n_neighbors": nn, "max_violation": viol, "dropped_pairs": drop,

@@ -294,3 +294,14 @@ def test_lloyd_in_held_out_worlds_collides_only_where_the_guarantee_was_void():
                 plain += report["collisions"]
     assert buffered == 0
     print(f"held-out Lloyd collisions: {plain} without buffer, {buffered} with")
+
+
+def test_proposal_beyond_the_actuator_disc_is_reported_under_the_shield():
+    env = OrcaShield(msc.parallel_env("thesis"))
+    env.reset(seed=0)
+    actions = {a: np.zeros(2, np.float32) for a in env.agents}
+    actions["swarm1_2"] = np.array([1.0, 1.0], np.float32)  # in the Box, outside ||u|| <= 1
+    _, _, _, _, infos = env.step(actions)
+    assert infos["swarm1_2"]["action_clipped"] and not infos["swarm0_0"]["action_clipped"]
+    assert env.shield_metrics["clipped_proposals"] == 1
+    assert np.linalg.norm(env.unwrapped.commands[6]) <= 1.0
