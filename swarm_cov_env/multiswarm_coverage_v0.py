@@ -183,8 +183,7 @@ class MultiSwarmCoverageEnv(ParallelEnv, EzPickle):
         self.max_cycles = config.max_cycles
         self.density = config.density
         w = config.wind
-        self._wind = wind_field(w.field, velocity=w.velocity if w.field == "uniform" else None)
-        self._wind_fast = _fast_wind(w)
+        self._wind = _wind_function(w)
         self._n_neighbors = config.observation.neighbor_count(self.n_agents)
         self._index = {a: i for i, a in enumerate(self.possible_agents)}
 
@@ -259,7 +258,7 @@ class MultiSwarmCoverageEnv(ParallelEnv, EzPickle):
             self._renderer.reset()
         observations = self._observations()
         infos = self._infos(
-            np.zeros(self.n_agents, bool), np.zeros(self.n_agents, int), self._nearest_clearance(),
+            np.zeros(self.n_agents, bool), np.zeros(self.n_agents, int), self._start_clearance,
             np.zeros(self.n_agents, bool), np.zeros(self.n_agents, bool),
         )
         return observations, infos
@@ -305,6 +304,7 @@ class MultiSwarmCoverageEnv(ParallelEnv, EzPickle):
         d = np.linalg.norm(positions[:, None] - positions[None], axis=-1) - (self.radii[:, None] + self.radii[None])
         np.fill_diagonal(d, np.inf)
         self._in_contact[:] = d <= 0
+        self._start_clearance = d.min(axis=1)  # each agent's clearance at the start, for reset's infos
         self._bias_directions = draw_bias_directions(self.np_random, n)
         self.metrics = {
             "steps": 0,
@@ -420,7 +420,7 @@ class MultiSwarmCoverageEnv(ParallelEnv, EzPickle):
     def _measure_wind(self) -> None:
         """v_d at the agents, its uncertainty ellipses, and this step's estimate v_hat (4.4)-(4.10)."""
         w = self.config.wind
-        self.true_wind = self._wind_fast(self.positions, self.time)
+        self.true_wind = self._wind(self.positions, self.time)
         self.uncertainty = _uncertainty_ellipses_unchecked(self.true_wind, w.along, w.across, w.uncertainty_floor)  # (4.71)-(4.72)
         if w.error == "adversarial":
             self.measurement_errors = _adversarial_unchecked(self.uncertainty, _nearest_other_unchecked(self.positions))
@@ -446,11 +446,6 @@ class MultiSwarmCoverageEnv(ParallelEnv, EzPickle):
             values = -self.dt * self.coverage_costs[self.swarm_ids]  # (2.3)
         values = r.scale * (values - r.collision_penalty * touched)
         return dict(zip(self.possible_agents, values.tolist()))
-
-    def _nearest_clearance(self) -> np.ndarray:
-        d = np.linalg.norm(self.positions[:, None] - self.positions[None], axis=-1) - (self.radii[:, None] + self.radii[None])
-        np.fill_diagonal(d, np.inf)
-        return d.min(axis=1)
 
     def _infos(self, touched, onsets, min_clear, clipped, boundary) -> dict:
         costs = self.coverage_costs[self.swarm_ids].tolist()
@@ -503,8 +498,9 @@ class MultiSwarmCoverageEnv(ParallelEnv, EzPickle):
         return self
 
 
-def _fast_wind(wind):
-    """v_d(points, t) for the hot path: the built-in fields without per-call validation."""
+def _wind_function(wind):
+    """v_d(points (m, 2) float64, t): the built-in fields without per-call validation (the env
+    only passes its own positions), a user callable through its checked wrapper."""
     if wind.field == "thesis":
         return lambda points, t: _thesis_wind_unchecked(points)
     if wind.field == "uniform":
