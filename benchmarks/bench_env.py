@@ -13,7 +13,7 @@ import argparse
 import time
 
 import numpy as np
-from _machine import describe_machine  # noqa: E402  (benchmarks/_machine.py, beside this script)
+from _common import describe_machine  # noqa: E402  (benchmarks/_common.py, beside this script)
 
 
 

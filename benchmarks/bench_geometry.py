@@ -11,10 +11,9 @@ for a Gaussian-mixture density, plus the per-step wind calls. Prints microsecond
 from __future__ import annotations
 
 import argparse
-import time
 
 import numpy as np
-from _machine import describe_machine  # noqa: E402  (benchmarks/_machine.py, beside this script)
+from _common import describe_machine, seconds_per_call  # noqa: E402  (benchmarks/_common.py, beside this script)
 
 from swarm_cov_env.geometry import GaussianMixtureDensity, as_convex_polygon, swarm_cell_moments
 from swarm_cov_env.geometry.voronoi import _swarm_cell_moments_unchecked
@@ -28,24 +27,10 @@ THESIS_IDS = np.array([0, 0, 0, 0, 1, 1, 1, 1], dtype=np.int64)
 
 
 
-def us_per_call(fn, *args, repeats: int = 5, min_time: float = 0.2) -> float:
-    """Best of ``repeats`` timings, each of enough calls to last about ``min_time`` seconds."""
-    fn(*args)  # compile / warm caches
-    n = 1
-    while True:
-        t0 = time.perf_counter()
-        for _ in range(n):
-            fn(*args)
-        if time.perf_counter() - t0 > min_time / 4 or n > 1 << 22:
-            break
-        n *= 4
-    best = np.inf
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        for _ in range(n):
-            fn(*args)
-        best = min(best, (time.perf_counter() - t0) / n)
-    return best * 1e6
+
+def us_per_call(fn, *args, repeats: int = 5) -> float:
+    """Best time of ``fn(*args)`` in microseconds."""
+    return seconds_per_call(lambda: fn(*args), repeats) * 1e6
 
 
 def random_points_in_area(rng, n):

@@ -32,7 +32,7 @@ import argparse  # noqa: E402
 import time  # noqa: E402
 
 import numpy as np  # noqa: E402
-from _machine import describe_machine  # noqa: E402  (benchmarks/_machine.py, beside this script)
+from _common import describe_machine, seconds_per_call  # noqa: E402  (benchmarks/_common.py, beside this script)
 
 from swarm_cov_env.orca import safe_velocities  # noqa: E402
 
@@ -45,25 +45,6 @@ THESIS_POSITIONS = np.array(
 )
 
 
-
-def seconds_per_call(fn, repeats: int, min_time: float = 0.2) -> float:
-    """Best of ``repeats`` timings, each of enough calls to last about ``min_time`` seconds."""
-    fn()  # compile / warm caches
-    n = 1
-    while True:
-        t0 = time.perf_counter()
-        for _ in range(n):
-            fn()
-        if time.perf_counter() - t0 > min_time / 4 or n > 1 << 22:
-            break
-        n *= 4
-    best = np.inf
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        for _ in range(n):
-            fn()
-        best = min(best, (time.perf_counter() - t0) / n)
-    return best
 
 
 def unit_directions(rng, n):
