@@ -254,8 +254,6 @@ class MultiSwarmCoverageEnv(ParallelEnv, EzPickle):
             positions = self._validate_positions(positions)
         self._reset_state(positions)
         self.agents = list(self.possible_agents)
-        if self._renderer is not None:
-            self._renderer.reset()
         observations = self._observations()
         infos = self._infos(
             np.zeros(self.n_agents, bool), np.zeros(self.n_agents, int), self._start_clearance,
@@ -414,7 +412,6 @@ class MultiSwarmCoverageEnv(ParallelEnv, EzPickle):
         cells = _swarm_cell_moments_unchecked(self.positions, self.swarm_ids, self.area, self.density)
         self.cell_masses = cells.masses
         self.cell_centroids = cells.centroids
-        self._cell_costs = cells.costs
         self.coverage_costs = np.bincount(self.swarm_ids, weights=cells.costs, minlength=self.n_swarms)
 
     def _measure_wind(self) -> None:

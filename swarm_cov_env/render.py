@@ -126,8 +126,6 @@ class Renderer:
     DPI = 100
 
     def __init__(self, env):
-        import matplotlib
-
         self.env = env
         if env.render_mode == "rgb_array":
             from matplotlib.figure import Figure
@@ -141,10 +139,6 @@ class Renderer:
             plt.ion()
             self.fig = plt.figure(figsize=self.FIGSIZE, dpi=self.DPI)
         self.ax = self.fig.add_subplot(1, 1, 1)
-        self._matplotlib = matplotlib
-
-    def reset(self) -> None:
-        pass
 
     def _draw(self) -> None:
         env = self.env

@@ -108,7 +108,7 @@ class OrcaShield(BaseParallelWrapper):
             raise ValueError(f"safety_buffer must be finite and >= 0, got {safety_buffer!r}")
         self.safety_buffer = buffer
         # Calm config: every ellipse is the point 0, so the kernel can skip the support terms.
-        self._uncertain = not (base.config.wind.field == "none" and base.config.wind.uncertainty_floor == 0.0)
+        self._uncertain = not base.config.wind.is_calm
         self.metadata = env.metadata
         self.time_horizon = tau
         self.others = others

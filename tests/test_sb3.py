@@ -3,7 +3,6 @@
 Skipped without the ``rl`` extra (stable-baselines3).
 """
 
-import dataclasses
 import importlib.util
 import json
 import sys
@@ -19,11 +18,9 @@ from stable_baselines3 import PPO  # noqa: E402
 from stable_baselines3.common.evaluation import evaluate_policy  # noqa: E402
 
 from swarm_cov_env import multiswarm_coverage_v0 as msc  # noqa: E402
-from swarm_cov_env import scenarios  # noqa: E402
 from swarm_cov_env.sb3 import (  # noqa: E402
     CoverageProgressReward,
     SB3Policy,
-    SwarmVecEnv,
     copy_seeds,
     make_vec_env,
 )
