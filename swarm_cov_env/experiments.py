@@ -101,6 +101,7 @@ def run_episode(
     policy=None,
     stop_when_converged: bool = False,
     safety_buffer: float | None = None,
+    observer=None,
 ) -> EpisodeResult:
     """Run one episode of ``policy`` (default LloydPolicy) and record it.
 
@@ -113,6 +114,8 @@ def run_episode(
         energy_efficient: the LloydPolicy's gain law (when ``policy`` is None).
         stop_when_converged: end early once every agent is within CONVERGENCE_TOLERANCE of
             its centroid.
+        observer: optional callable ``observer(env, infos)``, called after the reset and after
+            every step (the CLI's figures and progress bar read the infos through it).
     """
     if steps is not None:
         config = dataclasses.replace(config, max_cycles=int(steps))
@@ -120,14 +123,18 @@ def run_episode(
     env = make_env(config, shield)
     base = env.unwrapped
     policy = policy or LloydPolicy(env, energy_efficient=energy_efficient)
-    observations, _ = env.reset(seed=seed)
+    observations, infos = env.reset(seed=seed)
+    if observer is not None:
+        observer(env, infos)
     trajectory = [base.positions.copy()]
     costs = [base.coverage_costs.copy()]
     speeds, energy = [], np.zeros(base.n_agents)
     converged_at = settled_at = None
     while env.agents:
         actions = policy(observations)
-        observations, _, _, _, _ = env.step(actions)
+        observations, _, _, _, infos = env.step(actions)
+        if observer is not None:
+            observer(env, infos)
         trajectory.append(base.positions.copy())
         costs.append(base.coverage_costs.copy())
         speeds.append(np.linalg.norm(base.velocities, axis=1))
