@@ -4,11 +4,24 @@ import os
 
 import matplotlib
 import pytest
+from hypothesis import HealthCheck, settings
 
 matplotlib.use("Agg")  # headless: render_test's "human" mode draws to an Agg canvas
 os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
 
 from swarm_cov_env.config import EnvConfig, SwarmConfig, WindConfig  # noqa: E402
+
+# Hypothesis profiles of tests/test_fuzz.py (the other property tests set their own budgets).
+# "fuzz-ci" is the default: derandomized (the same examples every run) and bounded so that the
+# fuzz file stays under about a minute on 2 cores. SWARM_COV_FUZZ=long selects "fuzz-long":
+# random examples, 10 times as many (docs/reliability.md).
+_FUZZ_HEALTH = [HealthCheck.too_slow, HealthCheck.data_too_large, HealthCheck.filter_too_much]
+settings.register_profile(
+    "fuzz-ci", max_examples=150, deadline=None, derandomize=True, database=None, suppress_health_check=_FUZZ_HEALTH
+)
+settings.register_profile(
+    "fuzz-long", max_examples=1500, deadline=None, print_blob=True, suppress_health_check=_FUZZ_HEALTH
+)
 
 HEXAGON = ((0.0, 0.0), (6.0, 0.0), (9.0, 4.0), (6.0, 8.0), (0.0, 8.0), (-2.0, 4.0))
 
