@@ -1,7 +1,7 @@
 """``swarm-cov``: run the thesis's simulations from the command line.
 
-    swarm-cov demo [--out DIR]
-    swarm-cov run --scenario NAME [--no-shield] [--steps N] [--seed S] [--out DIR]
+    swarm-cov demo [--out DIR] [--no-ellipses] [--no-progress]
+    swarm-cov run --scenario NAME [--no-shield] [--steps N] [--seed S] [--out DIR] [--ellipses]
     swarm-cov montecarlo --scenario NAME --reps R [--workers W] [--no-shield] --json FILE
                          [--backend local|ray [--address auto|HOST:PORT]]
 """
@@ -73,6 +73,7 @@ def build_parser() -> argparse.ArgumentParser:
     demo = sub.add_parser("demo", help="the shielded Example 4.1 (thesis_wind) with LloydPolicy")
     demo.add_argument("--out", type=Path, default=Path("out/demo"), help="output folder (default out/demo)")
     demo.add_argument("--seed", type=_seed, default=0, help="reset seed (default 0)")
+    _add_figure_arguments(demo)
 
     run = sub.add_parser("run", help="one episode of LloydPolicy on a scenario")
     run.add_argument("--scenario", type=_scenario, required=True, help=_scenario_help("scenario name"))
@@ -84,6 +85,7 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--others", choices=("proposed", "model"), default=None,
                      help="shield mode for the others' preferred velocities (default: the shield's, proposed)")
     run.add_argument("--no-animation", action="store_true", help="skip the GIF")
+    _add_figure_arguments(run)
 
     mc = sub.add_parser("montecarlo", help="repeated episodes with random starts")
     mc.add_argument("--scenario", type=_scenario, required=True,
@@ -94,7 +96,8 @@ def build_parser() -> argparse.ArgumentParser:
     mc.add_argument("--steps", type=_positive_int, default=None, help="episode length (default: the scenario's max_cycles)")
     mc.add_argument("--seed", type=_seed, default=0, help="root seed; repetition seeds are derived from it (default 0)")
     mc.add_argument("--json", type=Path, required=True, help="output JSON file")
-    mc.add_argument("--figure", type=Path, default=None, help="start-positions figure (default: beside the JSON)")
+    mc.add_argument("--figure", type=Path, default=None,
+                    help="figure of the starts and outcomes (collisions, final cost, settle time; default: beside the JSON)")
     mc.add_argument("--no-progress", action="store_true", help="no progress bar")
     mc.add_argument("--backend", choices=("local", "ray"), default="local",
                     help="local: this process or a pool of --workers processes; ray: Ray tasks over a cluster "
@@ -109,6 +112,12 @@ def build_parser() -> argparse.ArgumentParser:
                          ".venv, out, .git, build left out)")
     _add_shield_arguments(mc)
     return parser
+
+
+def _add_figure_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--ellipses", action=argparse.BooleanOptionalAction, default=None,
+                        help="draw the wind-error ellipses, magnified (default: on in the wind)")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
 def _add_shield_arguments(parser: argparse.ArgumentParser) -> None:
@@ -138,18 +147,22 @@ def _shield_from_args(parser: argparse.ArgumentParser, args):
     return shield
 
 
-def _write_episode(result, out: Path, *, wind=None, animation: bool = True) -> list[Path]:
+def _write_episode(result, recording, out: Path, *, wind=None, animation: bool = True, ellipses=None,
+                   dt: float) -> list[Path]:
     from swarm_cov_env import figures
 
     out.mkdir(parents=True, exist_ok=True)
     summary = result.summary()
     (out / "metrics.json").write_text(json.dumps(summary, indent=2))
     written = [out / "metrics.json"]
-    written.append(figures.trajectory_panels(result, out / "trajectories.png", wind=wind,
-                                             title=f"{result.scenario}, {'shielded' if result.shielded else 'no shield'}"))
-    written.append(figures.speed_plot(result, out / "speed.png"))
+    title = f"{result.scenario}, {'shielded' if result.shielded else 'no shield'}"
+    written.append(figures.trajectory_panels(result, out / "trajectories.png", wind=wind, title=title,
+                                             recording=recording, ellipses=ellipses))
+    written.append(figures.timeseries_plot(recording.series(), out / "timeseries.png", dt=dt, title=title))
+    written.append(figures.speed_plot(result, out / "speed.png", dt=dt))
     if animation:
-        written.append(figures.animation(result, out / "animation.gif", wind=wind))
+        written.append(figures.animation(result, out / "animation.gif", wind=wind, recording=recording,
+                                         ellipses=ellipses, title=title, dt=dt))
     return written
 
 
@@ -179,17 +192,46 @@ def _print_summary(summary: dict, written) -> None:
         print(f"  wrote {path}")
 
 
-def _cmd_run(scenario: str, *, shield, steps, seed, out: Path, animation=True) -> int:
+def _cmd_run(scenario: str, *, shield, steps, seed, out: Path, animation=True, ellipses=None, progress=True) -> int:
     from swarm_cov_env import scenarios
     from swarm_cov_env.experiments import run_episode
+    from swarm_cov_env.figures import EpisodeRecorder
 
     config = scenarios.get(scenario)
+    if ellipses and config.wind.is_calm:
+        raise _ArgumentError(f"--ellipses: {scenario} has no wind, so there are no wind-error ellipses")
     started = time.perf_counter()
-    result = run_episode(config, shield=shield, seed=seed, steps=steps)
-    written = _write_episode(result, out, wind=_wind_callable(config), animation=animation)
+    recorder = EpisodeRecorder()
+    bar = _step_bar(steps or config.max_cycles, progress)
+
+    def observe(env, infos):
+        recorder(env, infos)
+        if bar is not None and len(recorder.infos) > 1:  # the first call is the reset
+            bar.update(1)
+
+    try:
+        result = run_episode(config, shield=shield, seed=seed, steps=steps, observer=observe)
+    finally:
+        if bar is not None:
+            bar.close()
+    written = _write_episode(result, recorder, out, wind=_wind_callable(config), animation=animation,
+                             ellipses=ellipses, dt=config.dt)
     _print_summary(result.summary(), written)
     print(f"  took {time.perf_counter() - started:.1f} s")
     return 0
+
+
+class _ArgumentError(Exception):
+    """An argument combination found wrong after parsing (main turns it into parser.error)."""
+
+
+def _step_bar(total: int, enabled: bool):
+    """A tqdm bar over the episode's steps (on stderr), or None."""
+    if not enabled:
+        return None
+    from tqdm import tqdm
+
+    return tqdm(total=int(total), unit="step", desc="episode")
 
 
 def _cmd_montecarlo(args, shield) -> int:
@@ -217,10 +259,9 @@ def _cmd_montecarlo(args, shield) -> int:
     figure = args.figure or args.json.with_suffix(".png")
     import numpy as np
 
-    starts = np.array([row["start_positions"] for row in report["per_rep"]])
     swarm_ids = np.repeat(np.arange(config.n_swarms), [s.n_agents for s in config.swarms])
     regions = [s.start_region for s in config.swarms] if all(s.start_region for s in config.swarms) else None
-    figures.start_positions_plot(config.area, starts, swarm_ids, figure, regions=regions)
+    figures.montecarlo_plot(report, config.area, swarm_ids, figure, regions=regions, dt=config.dt)
     print(
         f"{report['scenario']} ({'shielded' if report['shielded'] else 'no shield'}), {report['reps']} reps: "
         f"collisions {report['collisions']} in {report['collision_episodes']} episodes, "
@@ -251,6 +292,8 @@ def main(argv=None) -> int:
         return 2
     try:
         return _dispatch(parser, args)
+    except _ArgumentError as error:
+        parser.error(str(error))
     except OSError as error:  # an output folder or file that cannot be written
         parser.error(f"cannot write the output: {error.strerror or error} ({error.filename})")
 
@@ -259,7 +302,8 @@ def _dispatch(parser, args) -> int:
     if args.command == "demo":
         from swarm_cov_env.config import ShieldConfig
 
-        return _cmd_run("thesis_wind", shield=ShieldConfig(), steps=None, seed=args.seed, out=args.out)
+        return _cmd_run("thesis_wind", shield=ShieldConfig(), steps=None, seed=args.seed, out=args.out,
+                        ellipses=args.ellipses, progress=not args.no_progress)
     shield = _shield_from_args(parser, args)
     if args.command == "montecarlo":
         _note_identical_repetitions(args.scenario)
@@ -270,7 +314,7 @@ def _dispatch(parser, args) -> int:
             parser.error(f"{', '.join(given)} only apply with --backend ray")
     if args.command == "run":
         return _cmd_run(args.scenario, shield=shield, steps=args.steps, seed=args.seed, out=args.out,
-                        animation=not args.no_animation)
+                        animation=not args.no_animation, ellipses=args.ellipses, progress=not args.no_progress)
     return _cmd_montecarlo(args, shield)
 
 
