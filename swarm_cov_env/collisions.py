@@ -4,6 +4,12 @@ Agents A and B collide when ``||x_A - x_B|| <= r_A + r_B`` (2.20). The velocity 
 a step, so each agent moves on a straight segment and the pair's separation is smallest at the
 closest approach of the two segments: contact is checked over the whole step, not only at its
 ends. Pure functions on arrays; the env keeps the contact state between steps.
+
+Above a few dozen agents :func:`update_contacts` and :func:`contact_state` search a uniform
+grid (:mod:`swarm_cov_env.geometry.grid`) instead of every pair, in O(n) expected time at
+bounded density. The search around agent A stops only when the distance bound of the grid
+proves that no agent not yet visited can touch A during the step nor come closer than A's
+smallest clearance so far, so the results are those of the all-pairs loop, bit for bit.
 """
 
 from __future__ import annotations
@@ -11,7 +17,12 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-__all__ = ["segment_clearances", "update_contacts"]
+from swarm_cov_env.geometry.grid import build_grid, region_bound, ring_cells
+
+__all__ = ["segment_clearances", "update_contacts", "contact_state"]
+
+#: Above this many agents the contact kernels search a grid instead of every pair.
+GRID_MIN_AGENTS = 32
 
 
 @njit(cache=True)
@@ -68,7 +79,10 @@ def update_contacts(start, end, radii, in_contact):
         start, end: (n, 2) positions at the start and end of the step.
         radii: (n,).
         in_contact: (n, n) bool, pairs in contact at the end of the previous step; updated in
-            place to the pairs in contact at the end of this step.
+            place to the pairs in contact at the end of this step. Above ``GRID_MIN_AGENTS``
+            agents (finite positions) only pairs near each other are visited, so it must
+            hold what the previous call (or :func:`contact_state`) left for ``start``: a
+            pair marked in contact but far apart at ``start`` is not cleared.
     Returns:
         min_clearance: (n,) each agent's smallest clearance to any other agent during the step
             (+inf for a lone agent).
@@ -77,6 +91,57 @@ def update_contacts(start, end, radii, in_contact):
         n_onsets: total contact onsets of the step (each pair counted once).
         n_contact_pairs: pairs in contact at some time in the step (contact pair-steps).
     """
+    n = start.shape[0]
+    if n > GRID_MIN_AGENTS and np.all(np.isfinite(start)) and np.all(np.isfinite(end)):
+        return _contacts_grid(start, end, radii, in_contact, False)
+    return _contacts_all_pairs(start, end, radii, in_contact)
+
+
+def contact_state(positions, radii):
+    """Clearances and contacts of agents at rest: what a reset needs.
+
+    Args:
+        positions: (n, 2).
+        radii: (n,).
+    Returns:
+        min_clearance: (n,) each agent's smallest clearance ``||x_A - x_B|| - r_A - r_B`` to
+            any other agent (+inf for a lone agent).
+        in_contact: (n, n) bool, the pairs with a clearance <= 0 (2.20), the state
+            :func:`update_contacts` takes for the first step.
+    """
+    positions = np.ascontiguousarray(positions, dtype=np.float64)
+    radii = np.ascontiguousarray(radii, dtype=np.float64)
+    n = positions.shape[0]
+    # numpy's zeros (calloc) leaves untouched pages unallocated: far cheaper than a jitted fill.
+    in_contact = np.zeros((n, n), dtype=np.bool_)
+    return _contact_state(positions, radii, in_contact), in_contact
+
+
+@njit(cache=True)
+def _contact_state(positions, radii, in_contact):
+    """:func:`contact_state` into ``in_contact`` (all False on entry); returns min_clearance."""
+    n = positions.shape[0]
+    if n > GRID_MIN_AGENTS and np.all(np.isfinite(positions)):
+        return _contacts_grid(positions, positions, radii, in_contact, True)[0]
+    min_clearance = np.full(n, np.inf)
+    for a in range(n):
+        for b in range(a + 1, n):
+            dx = positions[b, 0] - positions[a, 0]
+            dy = positions[b, 1] - positions[a, 1]
+            gap = np.sqrt(dx * dx + dy * dy) - (radii[a] + radii[b])
+            if gap < min_clearance[a]:
+                min_clearance[a] = gap
+            if gap < min_clearance[b]:
+                min_clearance[b] = gap
+            now = gap <= 0.0
+            in_contact[a, b] = now
+            in_contact[b, a] = now
+    return min_clearance
+
+
+@njit(cache=True)
+def _contacts_all_pairs(start, end, radii, in_contact):
+    """:func:`update_contacts` over every pair."""
     n = start.shape[0]
     min_clearance = np.full(n, np.inf)
     touched = np.zeros(n, dtype=np.bool_)
@@ -105,4 +170,105 @@ def update_contacts(start, end, radii, in_contact):
             now = d1x * d1x + d1y * d1y <= rsum * rsum
             in_contact[a, b] = now
             in_contact[b, a] = now
+    return min_clearance, touched, onsets, n_onsets, n_contact_pairs
+
+
+@njit(cache=True)
+def _grid_cell_side(points):  # pragma: no cover - jitted
+    """About one agent per cell at the agents' mean spacing."""
+    n = points.shape[0]
+    wx = points[:, 0].max() - points[:, 0].min()
+    wy = points[:, 1].max() - points[:, 1].min()
+    box = wx * wy
+    if not box > 0.0:
+        box = max(wx, wy) ** 2
+    return np.sqrt(box / n)
+
+
+@njit(cache=True)
+def _contacts_grid(start, end, radii, in_contact, at_rest):  # pragma: no cover - jitted
+    """:func:`update_contacts` (``at_rest``: :func:`contact_state`'s rule) on a grid of the
+    start positions.
+
+    Agent b can come no closer to a during the step than ``||d0|| - disp_a - disp_b`` (the
+    relative displacement over the step is at most disp_a + disp_b), so the clearance of
+    every agent beyond distance D of a's start is at least
+    ``D - disp_a - disp_max - r_a - r_max``. Agent a's search widens ring by ring until that
+    bound is > 0 (every pair that can touch, or was or will be in contact, has been seen)
+    and >= a's smallest clearance so far (that minimum is exact). Pairs are counted from
+    their lower index.
+    """
+    n = start.shape[0]
+    min_clearance = np.full(n, np.inf)
+    touched = np.zeros(n, dtype=np.bool_)
+    onsets = np.zeros(n, dtype=np.int64)
+    n_onsets = 0
+    n_contact_pairs = 0
+    disp = np.empty(n)
+    for a in range(n):
+        ex = end[a, 0] - start[a, 0]
+        ey = end[a, 1] - start[a, 1]
+        disp[a] = np.sqrt(ex * ex + ey * ey)
+    disp_max = disp.max()
+    r_max = radii.max()
+    xmin, ymin, cell, nx, ny, starts, order = build_grid(start, _grid_cell_side(start))
+    ring = np.empty(8 * max(nx, ny) + 1, dtype=np.int64)
+    for a in range(n):
+        xa = start[a, 0]
+        ya = start[a, 1]
+        gx = min(max(int((xa - xmin) / cell), 0), nx - 1)
+        gy = min(max(int((ya - ymin) / cell), 0), ny - 1)
+        reach = disp[a] + disp_max + radii[a] + r_max
+        reach += 1e-9 * reach
+        best = np.inf
+        k = 0
+        while True:
+            n_ring = ring_cells(gx, gy, k, nx, ny, ring)
+            for r in range(n_ring):
+                c = ring[r]
+                for q in range(starts[c], starts[c + 1]):
+                    b = order[q]
+                    if b == a:
+                        continue
+                    rsum = radii[a] + radii[b]
+                    if at_rest:
+                        d1x = start[b, 0] - xa
+                        d1y = start[b, 1] - ya
+                        gap = np.sqrt(d1x * d1x + d1y * d1y) - rsum
+                    elif b > a:
+                        d1x = end[b, 0] - end[a, 0]
+                        d1y = end[b, 1] - end[a, 1]
+                        gap = np.sqrt(_closest_approach_sq(start[b, 0] - xa, start[b, 1] - ya, d1x, d1y)) - rsum
+                    else:  # the same value as from b's side (the kernel is odd in d0, d1)
+                        d1x = end[a, 0] - end[b, 0]
+                        d1y = end[a, 1] - end[b, 1]
+                        gap = np.sqrt(
+                            _closest_approach_sq(xa - start[b, 0], ya - start[b, 1], d1x, d1y)
+                        ) - rsum
+                    if gap < best:
+                        best = gap
+                    if b < a:
+                        continue
+                    if at_rest:  # in_contact is all False on entry: write only contacts
+                        if gap <= 0.0:
+                            in_contact[a, b] = True
+                            in_contact[b, a] = True
+                        continue
+                    if gap <= 0.0:  # (2.20), at some instant of the step
+                        touched[a] = True
+                        touched[b] = True
+                        n_contact_pairs += 1
+                        if not in_contact[a, b]:
+                            onsets[a] += 1
+                            onsets[b] += 1
+                            n_onsets += 1
+                    now = d1x * d1x + d1y * d1y <= rsum * rsum
+                    if now or in_contact[a, b]:  # unchanged entries are not written
+                        in_contact[a, b] = now
+                        in_contact[b, a] = now
+            bound = region_bound(xa, ya, gx, gy, k, xmin, ymin, cell, nx, ny) - reach
+            if bound > 0.0 and bound >= best:
+                break
+            k += 1
+        min_clearance[a] = best
     return min_clearance, touched, onsets, n_onsets, n_contact_pairs

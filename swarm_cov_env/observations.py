@@ -14,8 +14,12 @@ index first); empty slots are all zero, with ``present = 0``.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from numba import njit
+
+from swarm_cov_env.geometry.grid import k_nearest
 
 __all__ = [
     "OWN_FEATURES",
@@ -119,6 +123,22 @@ def observation_offsets(n_swarms: int) -> np.ndarray:
     return np.array([layout[name].start for name in names], dtype=np.int64)
 
 
+#: Above this many agents :func:`observation_rows` finds the K nearest with a grid search.
+_GRID_MIN_AGENTS = 48
+
+
+@njit(cache=True)
+def _knn_cell(positions, k):  # pragma: no cover - jitted
+    """Grid cell side for K-nearest queries: about k / 2 points per cell."""
+    n = positions.shape[0]
+    wx = positions[:, 0].max() - positions[:, 0].min()
+    wy = positions[:, 1].max() - positions[:, 1].min()
+    box = wx * wy
+    if not box > 0.0:
+        box = max(wx, wy) ** 2
+    return math.sqrt(box * max(k, 1) / (2.0 * n))
+
+
 @njit(cache=True)
 def observation_rows(positions, velocities, swarm_ids, wind_estimates, centroids, masses, n_neighbors, offsets, low, high):
     """All agents' observations, clipped to the space bounds.
@@ -144,6 +164,10 @@ def observation_rows(positions, velocities, swarm_ids, wind_estimates, centroids
     k_used = min(n_neighbors, n - 1)
     chosen = np.empty(max(k_used, 1), dtype=np.int64)
     dist_sq = np.empty(n)
+    # Above a few dozen agents the K nearest come from a grid search (the same neighbours in
+    # the same order as the full scan below); non-finite positions keep the full scan.
+    use_grid = k_used > 0 and n > _GRID_MIN_AGENTS and np.all(np.isfinite(positions))
+    table = k_nearest(positions, k_used, _knn_cell(positions, k_used)) if use_grid else np.empty((0, 1), dtype=np.int64)
     for i in range(n):
         out[i, at_pos] = positions[i, 0]
         out[i, at_pos + 1] = positions[i, 1]
@@ -155,23 +179,27 @@ def observation_rows(positions, velocities, swarm_ids, wind_estimates, centroids
         out[i, at_mass] = masses[i]
         if k_used == 0:
             continue
-        for j in range(n):
-            dx = positions[j, 0] - positions[i, 0]
-            dy = positions[j, 1] - positions[i, 1]
-            dist_sq[j] = dx * dx + dy * dy
-        dist_sq[i] = np.inf
-        # K smallest by repeated selection (K is small); strict '<' keeps the lower index on ties.
-        for k in range(k_used):
-            best = -1
-            best_d = np.inf
+        if use_grid:
+            for k in range(k_used):
+                chosen[k] = table[i, k]
+        else:
             for j in range(n):
-                if j != i and dist_sq[j] < best_d:
-                    best_d = dist_sq[j]
-                    best = j
-            if best < 0:  # only possible with non-finite positions; never in the env
-                best = (i + 1 + k) % n
-            chosen[k] = best
-            dist_sq[best] = np.inf
+                dx = positions[j, 0] - positions[i, 0]
+                dy = positions[j, 1] - positions[i, 1]
+                dist_sq[j] = dx * dx + dy * dy
+            dist_sq[i] = np.inf
+            # K smallest by repeated selection (K is small); strict '<' keeps the lower index on ties.
+            for k in range(k_used):
+                best = -1
+                best_d = np.inf
+                for j in range(n):
+                    if j != i and dist_sq[j] < best_d:
+                        best_d = dist_sq[j]
+                        best = j
+                if best < 0:  # only possible with non-finite positions; never in the env
+                    best = (i + 1 + k) % n
+                chosen[k] = best
+                dist_sq[best] = np.inf
         for k in range(k_used):
             j = chosen[k]
             c = at_neighbors + slot * k

@@ -25,7 +25,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from swarm_cov_env.collisions import update_contacts
+from swarm_cov_env.collisions import contact_state, update_contacts
 from swarm_cov_env.config import EnvConfig
 from swarm_cov_env.coverage import clip_to_disc
 from swarm_cov_env.geometry import (
@@ -131,6 +131,16 @@ class SwarmWorld:
         centre = self.area.mean(axis=0)[None]
         return float(swarm_cell_moments(centre, np.zeros(1, int), self.area, self.density).masses[0])
 
+    def area_spread(self) -> float:
+        """J_Q: the coverage cost (2.3) of one agent at Q's centre of mass,
+        ``integral over Q of ||q - CM_Q||^2 phi(q) dq`` (the polar second moment of Q under the
+        density; exact for phi = 1). The smallest cost one agent can have, and the unit in which
+        the default reward measures coverage progress (:class:`~swarm_cov_env.config.RewardConfig`)."""
+        centre = self.area.mean(axis=0)[None]
+        one = np.zeros(1, int)
+        centroid = swarm_cell_moments(centre, one, self.area, self.density).centroids
+        return float(swarm_cell_moments(centroid, one, self.area, self.density).costs[0])
+
     def wind_speed_bound(self) -> float:
         """An upper bound of ``||v_hat||`` over Q: the largest wind speed plus the largest error.
 
@@ -198,21 +208,19 @@ class SwarmWorld:
         self.commands = np.zeros((n, 2))
         self.num_steps = 0
         self.time = 0.0
-        gaps = np.linalg.norm(positions[:, None] - positions[None], axis=-1) - (self.radii[:, None] + self.radii[None])
-        np.fill_diagonal(gaps, np.inf)
-        self.in_contact = gaps <= 0
+        clearance, self.in_contact = contact_state(positions, self.radii)  # (n,), (n, n) bool
         self.bias_directions = draw_bias_directions(rng, n)
         self.metrics = {
             "steps": 0,
             "collisions": 0,
             "contact_steps": 0,
-            "min_separation": float(gaps.min()) if n > 1 else math.inf,
+            "min_separation": float(clearance.min()) if n > 1 else math.inf,
             "boundary_contacts": 0,
             "clipped_actions": 0,
         }
         self._update_cells()
         self._measure_wind(rng)
-        return gaps.min(axis=1)
+        return clearance
 
     def clip_commands(self, commands: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Each command scaled radially onto its actuator disc ``||u|| <= u_max`` (assumption 7).
@@ -312,24 +320,59 @@ class StartSampler:
         self.cumulative = np.cumsum(areas) / areas.sum()
 
     def sample(self, rng: np.random.Generator, others: np.ndarray, other_radii: np.ndarray, radii: np.ndarray) -> np.ndarray:
-        """One start per entry of ``radii``, (m, 2), apart from ``others`` and from each other."""
-        placed, placed_r = list(others), list(other_radii)
+        """One start per entry of ``radii``, (m, 2), apart from ``others`` and from each other.
+
+        A draw is rejected while ``||p - q|| <= r_p + r_q`` for an agent q placed before (the
+        distance as ``sqrt(dx * dx + dy * dy)``). Placed agents are kept in a hash grid of side
+        ``2 max r`` so that a draw is compared only with the agents of the 3 x 3 cells around
+        it (every agent it could be too close to): the same accept/reject decisions, and the
+        same draws from ``rng``, as a comparison with every placed agent, in O(m) time.
+        """
+        others = np.asarray(others, dtype=np.float64).reshape(-1, 2)
+        other_radii = np.asarray(other_radii, dtype=np.float64).reshape(-1)
+        radii = np.asarray(radii, dtype=np.float64).reshape(-1)
+        r_top = max(float(other_radii.max(initial=0.0)), float(radii.max(initial=0.0)))
+        # Any two agents closer than r_p + r_q <= 2 r_top are in neighbouring cells; the margin
+        # keeps that true through the rounding of the cell index.
+        side = max(2.0 * r_top * (1.0 + 1e-9), 1e-200)
+        grid: dict[tuple[int, int], list[tuple[float, float, float]]] = {}
+
+        def place(x: float, y: float, r: float) -> None:
+            grid.setdefault((math.floor(x / side), math.floor(y / side)), []).append((x, y, r))
+
+        for (x, y), r in zip(others.tolist(), other_radii.tolist()):
+            place(x, y, r)
+        sqrt = math.sqrt
         out = []
-        for r in radii:
+        for r in radii.tolist():
             for _ in range(self.MAX_TRIES):
                 t = self.triangles[min(int(np.searchsorted(self.cumulative, rng.random())), len(self.triangles) - 1)]
                 s1, s2 = rng.random(2)
                 if s1 + s2 > 1.0:
                     s1, s2 = 1.0 - s1, 1.0 - s2
                 p = t[0] + s1 * (t[1] - t[0]) + s2 * (t[2] - t[0])
-                if not placed or np.all(np.linalg.norm(np.asarray(placed) - p, axis=1) > np.asarray(placed_r) + r):
+                px, py = float(p[0]), float(p[1])
+                cx, cy = math.floor(px / side), math.floor(py / side)
+                free = True
+                for gx in (cx - 1, cx, cx + 1):
+                    for gy in (cy - 1, cy, cy + 1):
+                        for qx, qy, qr in grid.get((gx, gy), ()):
+                            dx = qx - px
+                            dy = qy - py
+                            if not sqrt(dx * dx + dy * dy) > qr + r:
+                                free = False
+                                break
+                        if not free:
+                            break
+                    if not free:
+                        break
+                if free:
                     break
             else:
                 raise RuntimeError(
                     f"could not place {len(radii)} agents of {self.swarm.name or 'swarm'} in its start region "
                     f"more than r_A + r_B apart after {self.MAX_TRIES} tries; the region is too crowded"
                 )
-            placed.append(p)
-            placed_r.append(r)
+            place(px, py, r)
             out.append(p)
         return np.asarray(out)
