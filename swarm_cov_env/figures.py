@@ -421,6 +421,8 @@ def montecarlo_plot(report: dict, area, swarm_ids, path, *, regions=None, dt: fl
         area: (k, 2); swarm_ids: (n,); regions: optional per-swarm start polygons.
         dt: the step, to give settle times in time units too.
     """
+    from matplotlib.ticker import MaxNLocator
+
     rows = report["per_rep"]
     if not rows:
         raise ValueError("report has no per_rep rows")
@@ -441,15 +443,18 @@ def montecarlo_plot(report: dict, area, swarm_ids, path, *, regions=None, dt: fl
     ax.set_xlabel("collisions (contact onsets) in the episode")
     ax.set_ylabel("episodes")
     ax.set_title(f"collisions: {int(collisions.sum())} in {int((collisions > 0).sum())} of {len(rows)} episodes", fontsize=10)
-    ax.set_xticks(np.arange(collisions.max() + 1) if collisions.max() < 15 else ax.get_xticks())
+    if collisions.max() < 15:
+        ax.set_xticks(np.arange(collisions.max() + 1))
+    ax.yaxis.set_major_locator(MaxNLocator(integer=True))
 
     ax = fig.add_subplot(grid[1, 0])
     bins = np.histogram_bin_edges(costs, bins=min(25, max(5, len(rows) // 3)))
-    for j in range(costs.shape[1]):
-        ax.hist(costs[:, j], bins=bins, color=swarm_color(j), alpha=0.55,
-                label=f"{swarm_label(j)}: mean {costs[:, j].mean():.3f}")
+    ax.hist([costs[:, j] for j in range(costs.shape[1])], bins=bins,  # bars side by side, no blended colours
+            color=[swarm_color(j) for j in range(costs.shape[1])],
+            label=[f"{swarm_label(j)}: mean {costs[:, j].mean():.3f}" for j in range(costs.shape[1])])
     ax.set_xlabel("final coverage cost H_j (2.3)")
     ax.set_ylabel("episodes")
+    ax.yaxis.set_major_locator(MaxNLocator(integer=True))
     ax.legend(fontsize=8)
     ax.set_title("final coverage cost per swarm", fontsize=10)
 
@@ -458,11 +463,11 @@ def montecarlo_plot(report: dict, area, swarm_ids, path, *, regions=None, dt: fl
     never = sum(s is None for s in settle)
     if len(settled):
         ax.hist(settled, bins=min(25, max(5, len(settled) // 3)), color="#2ca02c", alpha=0.8)
-    ax.set_xlabel("steps to settle (every agent slower than 1e-2 from then on)"
-                  + (f"; x {dt:g} for time" if dt else ""))
+    ax.set_xlabel("steps to settle (every agent slower than 1e-2 from then on)")
     ax.set_ylabel("episodes")
-    mean = f"mean {settled.mean():.0f} steps" if len(settled) else "none settled"
-    ax.set_title(f"settle time: {len(settled)} settled ({mean}), {never} never", fontsize=10)
+    ax.yaxis.set_major_locator(MaxNLocator(integer=True))
+    mean = f"mean {settled.mean():.0f} steps" + (f" = t {settled.mean() * dt:.2f}" if dt else "") if len(settled) else ""
+    ax.set_title(f"settle time: {len(settled)} settled{' (' + mean + ')' if mean else ''}, {never} never", fontsize=10)
     if not len(settled):
         ax.text(0.5, 0.5, f"no episode settled ({never} never)", transform=ax.transAxes, ha="center", va="center")
     shielded = "shielded" if report.get("shielded") else "no shield"
