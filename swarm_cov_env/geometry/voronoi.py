@@ -33,6 +33,7 @@ from numba import njit
 
 from .density import GaussianMixtureDensity, UniformDensity
 from .polygon import as_convex_polygon
+from .grid import build_grid, region_bound, ring_cells
 from .quadrature import composite_rule
 
 __all__ = [
@@ -201,6 +202,86 @@ def _cell(i, rank_i, members, ranks, positions, area, tie_sq, buf_a, buf_b, dist
 
 
 @njit(cache=True)
+def _cell_grid(s_i, members, positions, area, tie_sq, buf_a, buf_b, grid, ring, cand_d, cand_s):  # pragma: no cover
+    """:func:`_cell` for the member in slot ``s_i``, its neighbours found nearest first on a
+    grid of the swarm (``grid`` from :func:`build_grid` on ``positions[members]``).
+
+    The same bisectors, clipped in the same order (distance, then slot), with the same exact
+    early exit: a candidate is clipped only once the grid's distance bound proves that no
+    unvisited generator is nearer, and the search stops once that bound, too, is more than
+    twice the cell's farthest vertex.
+    """
+    xmin, ymin, cell, nx, ny, starts, order = grid
+    i = members[s_i]
+    px = positions[i, 0]
+    py = positions[i, 1]
+    k = area.shape[0]
+    for v in range(k):
+        buf_a[v, 0] = area[v, 0] - px
+        buf_a[v, 1] = area[v, 1] - py
+    cnt = k
+    src = buf_a
+    dst = buf_b
+    r_sq = _max_norm_sq(buf_a, cnt)
+    ui_x = math.cos(s_i * _GOLDEN_ANGLE)
+    ui_y = math.sin(s_i * _GOLDEN_ANGLE)
+    gx = min(max(int((px - xmin) / cell), 0), nx - 1)
+    gy = min(max(int((py - ymin) / cell), 0), ny - 1)
+    n_cand = 0  # cand_d/cand_s[used:n_cand] sorted by (distance, slot)
+    used = 0
+    kr = 0
+    while True:
+        n_ring = ring_cells(gx, gy, kr, nx, ny, ring)
+        for r in range(n_ring):
+            c = ring[r]
+            for q in range(starts[c], starts[c + 1]):
+                s = order[q]
+                if s == s_i:
+                    continue
+                j = members[s]
+                dx = positions[j, 0] - px
+                dy = positions[j, 1] - py
+                d_sq = dx * dx + dy * dy
+                pos = n_cand
+                while pos > used and (cand_d[pos - 1] > d_sq or (cand_d[pos - 1] == d_sq and cand_s[pos - 1] > s)):
+                    cand_d[pos] = cand_d[pos - 1]
+                    cand_s[pos] = cand_s[pos - 1]
+                    pos -= 1
+                cand_d[pos] = d_sq
+                cand_s[pos] = s
+                n_cand += 1
+        bound = region_bound(px, py, gx, gy, kr, xmin, ymin, cell, nx, ny)
+        bound_sq = bound * bound
+        while used < n_cand and cand_d[used] < bound_sq:
+            d_sq = cand_d[used]
+            if d_sq > 4.0 * r_sq:  # bisector at distance d/2 > every vertex: exact early exit
+                return src, cnt
+            s = cand_s[used]
+            used += 1
+            j = members[s]
+            dx = positions[j, 0] - px
+            dy = positions[j, 1] - py
+            if d_sq < tie_sq:
+                # Symbolic perturbation p + delta u: bisector through the midpoint, normal u_k - u_i.
+                nx_ = math.cos(s * _GOLDEN_ANGLE) - ui_x
+                ny_ = math.sin(s * _GOLDEN_ANGLE) - ui_y
+                c = 0.5 * (nx_ * dx + ny_ * dy)
+            else:
+                nx_ = dx
+                ny_ = dy
+                c = 0.5 * d_sq  # (2.1): ||q - p_i||^2 <= ||q - p_k||^2, relative to p_i
+            cnt = _clip(src, cnt, dst, nx_, ny_, c)
+            src, dst = dst, src
+            if cnt < 3:
+                return src, 0
+            r_sq = _max_norm_sq(src, cnt)
+        # Candidates left are >= the bound, as is everything unvisited: done once that is > 2 r.
+        if bound == np.inf or bound_sq > 4.0 * r_sq:
+            return src, cnt
+        kr += 1
+
+
+@njit(cache=True)
 def _uniform_moments(buf, cnt):  # pragma: no cover - jitted
     """(mass, first moment x, first moment y, second moment) of a polygon about the origin."""
     a2 = 0.0
@@ -317,11 +398,29 @@ def _cell_workspace(n, area):  # pragma: no cover - jitted
 
 _NO_MOMENTS = -1  # kind for a pass that only keeps the cells' vertices
 
+#: Swarms of more than this many agents find each cell's neighbours on a grid
+#: (:func:`_cell_grid`); smaller ones scan all members (:func:`_cell`). Both clip the same
+#: bisectors in the same order, so they agree to rounding (bit for bit without distance ties).
+GRID_CELLS_MIN = 64
+
 
 @njit(cache=True)
-def _cell_pass(positions, swarm_ids, area, kind, means, precisions, scales, base, bary, qw, keep_vertices):  # pragma: no cover
+def _grid_cell_side(points):  # pragma: no cover - jitted
+    """Grid cell side for Voronoi neighbour search: about two generators per cell."""
+    m = points.shape[0]
+    wx = points[:, 0].max() - points[:, 0].min()
+    wy = points[:, 1].max() - points[:, 1].min()
+    box = wx * wy
+    if not box > 0.0:
+        box = max(wx, wy) ** 2
+    return math.sqrt(2.0 * box / m)
+
+
+@njit(cache=True)
+def _cell_pass(positions, swarm_ids, area, kind, means, precisions, scales, base, bary, qw, keep_vertices, grid_min):  # pragma: no cover
     """Every agent's own-swarm cell, once: its moments (unless ``kind == _NO_MOMENTS``) and,
-    with ``keep_vertices``, its vertices. Returns (masses, centroids, costs, verts, counts)."""
+    with ``keep_vertices``, its vertices; swarms of more than ``grid_min`` agents search a grid.
+    Returns (masses, centroids, costs, verts, counts)."""
     n = positions.shape[0]
     masses = np.zeros(n)
     centroids = positions.copy()
@@ -333,9 +432,25 @@ def _cell_pass(positions, swarm_ids, area, kind, means, precisions, scales, base
     for g in range(starts.shape[0] - 1):
         members = order[starts[g] : starts[g + 1]]
         member_ranks = ranks[members]
-        for s in range(members.shape[0]):
+        m = members.shape[0]
+        big = m > grid_min
+        if big:
+            mpos = np.empty((m, 2))
+            for s in range(m):
+                mpos[s, 0] = positions[members[s], 0]
+                mpos[s, 1] = positions[members[s], 1]
+            grid = build_grid(mpos, _grid_cell_side(mpos))
+            ring = np.empty(8 * max(grid[3], grid[4]) + 1, dtype=np.int64)
+            cand_d = np.empty(m)
+            cand_s = np.empty(m, dtype=np.int64)
+        for s in range(m):
             i = members[s]
-            buf, cnt = _cell(i, ranks[i], members, member_ranks, positions, area, tie_sq, buf_a, buf_b, dist_sq, order_buf)
+            if big:
+                buf, cnt = _cell_grid(s, members, positions, area, tie_sq, buf_a, buf_b, grid, ring, cand_d, cand_s)
+            else:
+                buf, cnt = _cell(
+                    i, ranks[i], members, member_ranks, positions, area, tie_sq, buf_a, buf_b, dist_sq, order_buf
+                )
             counts[i] = cnt
             if keep_vertices:
                 for v in range(cnt):
@@ -359,17 +474,23 @@ def _cell_pass(positions, swarm_ids, area, kind, means, precisions, scales, base
 
 @njit(cache=True)
 def _moments_core(positions, swarm_ids, area, kind, means, precisions, scales, base, bary, qw):  # pragma: no cover
+    return _moments_core_with(positions, swarm_ids, area, kind, means, precisions, scales, base, bary, qw, GRID_CELLS_MIN)
+
+
+@njit(cache=True)
+def _moments_core_with(positions, swarm_ids, area, kind, means, precisions, scales, base, bary, qw, grid_min):  # pragma: no cover
+    """:func:`_moments_core` with the grid threshold as an argument (the tests compare both paths)."""
     masses, centroids, costs, _, _ = _cell_pass(
-        positions, swarm_ids, area, kind, means, precisions, scales, base, bary, qw, False
+        positions, swarm_ids, area, kind, means, precisions, scales, base, bary, qw, False, grid_min
     )
     return masses, centroids, costs
 
 
 @njit(cache=True)
-def _cells_core(positions, swarm_ids, area):  # pragma: no cover - jitted
+def _cells_core(positions, swarm_ids, area, grid_min=GRID_CELLS_MIN):  # pragma: no cover - jitted
     empty2, empty3, empty1 = np.zeros((0, 2)), np.zeros((0, 3)), np.zeros(0)
     _, _, _, verts, counts = _cell_pass(
-        positions, swarm_ids, area, _NO_MOMENTS, empty2, empty3, empty1, 0.0, empty3, empty1, True
+        positions, swarm_ids, area, _NO_MOMENTS, empty2, empty3, empty1, 0.0, empty3, empty1, True, grid_min
     )
     return verts, counts
 
