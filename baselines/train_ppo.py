@@ -24,6 +24,8 @@ from pathlib import Path
 
 import numpy as np
 
+from swarm_cov_env.config import REWARD_KINDS, RewardConfig  # noqa: E402
+
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import rollouts  # noqa: E402  (baselines/rollouts.py, beside this script)
 
@@ -57,8 +59,9 @@ def parse_args(argv=None) -> argparse.Namespace:
     p.add_argument("--max-cycles", type=int, default=HYPERPARAMETERS["max_cycles"], help="training episode length")
     p.add_argument("--n-steps", type=int, default=HYPERPARAMETERS["n_steps"], help="PPO rollout length per sub-environment")
     p.add_argument("--correction-penalty", type=float, default=0.0, help="lam: rewards lose lam ||u - u_prop||^2 (shield only)")
-    p.add_argument("--reward", choices=("progress", "env"), default="progress",
-                   help="progress: decrease of the swarm's coverage cost per step (CoverageProgressReward); env: the config's RewardConfig")
+    p.add_argument("--reward", choices=REWARD_KINDS, default=RewardConfig().kind,
+                   help="RewardConfig kind: coverage_progress (the env's default: decrease of the swarm's coverage cost "
+                        "per step), energy (the (2.10) integrand), swarm_cost (-dt H_j)")
     p.add_argument("--eval-episodes", type=int, default=EVAL_EPISODES, help="held-out episodes per policy")
     p.add_argument("--eval-horizon", type=int, default=EVAL_HORIZON, help="steps per evaluation episode (final cost at this step)")
     p.add_argument("--tensorboard", action="store_true", help="write TensorBoard logs to OUT/tensorboard")
@@ -170,11 +173,14 @@ def main(argv=None) -> dict:
     out.mkdir(parents=True, exist_ok=True)
     shield = not args.no_shield
     hp = dict(HYPERPARAMETERS, n_envs=args.n_envs, max_cycles=args.max_cycles, n_steps=args.n_steps)
-    config = scenarios.get(args.scenario)
+    # Normalised actions (u / u_max) in training and in the evaluation alike.
+    config = dataclasses.replace(
+        scenarios.get(args.scenario), reward=RewardConfig(kind=args.reward), normalized_actions=True
+    )
 
     venv = make_vec_env(
         config, n_envs=hp["n_envs"], shield=shield, seed=args.seed, max_cycles=hp["max_cycles"],
-        correction_penalty=args.correction_penalty, coverage_progress=args.reward == "progress",
+        correction_penalty=args.correction_penalty,
     )
     venv = VecNormalize(venv, norm_obs=True, norm_reward=True, gamma=hp["gamma"])
     n_agents = config.n_agents
@@ -187,11 +193,17 @@ def main(argv=None) -> dict:
         tensorboard_log=str(out / "tensorboard") if args.tensorboard else None,
         seed=args.seed, device="cpu", verbose=0,
     )
-    curve_cb, bar = _callbacks(args.timesteps, not args.no_progress)
-    print(f"training PPO on {args.scenario} ({'shielded' if shield else 'no shield'}): {args.timesteps} agent-steps, "
+    # PPO collects whole rollouts: round the budget up to one, and say so, rather than let the
+    # progress bar end past its total.
+    rollout = hp["n_steps"] * venv.num_envs
+    timesteps = -(-args.timesteps // rollout) * rollout
+    curve_cb, bar = _callbacks(timesteps, not args.no_progress)
+    rounded = f" ({args.timesteps:,} rounded up to whole rollouts of {rollout:,})" if timesteps != args.timesteps else ""
+    print(f"training PPO on {args.scenario} ({'shielded' if shield else 'no shield'}, reward {args.reward}): "
+          f"{timesteps:,} agent-steps{rounded}, "
           f"{venv.num_envs} sub-environments ({hp['n_envs']} copies x {n_agents} agents)", flush=True)
     start = time.time()
-    model.learn(args.timesteps, callback=curve_cb, progress_bar=bar, tb_log_name="ppo")
+    model.learn(timesteps, callback=curve_cb, progress_bar=bar, tb_log_name="ppo")
     train_seconds = time.time() - start
     model.save(out / "model.zip")
     venv.save(str(out / VECNORMALIZE_FILE))
@@ -206,6 +218,8 @@ def main(argv=None) -> dict:
         "shielded": shield,
         "seed": args.seed,
         "timesteps": args.timesteps,
+        "trained_timesteps": int(model.num_timesteps),
+        "normalized_actions": True,
         "train_seconds": round(train_seconds, 1),
         "coverage_cost": "total over swarms, sum_j H_j (2.3), at the last step of the horizon; mean over eval episodes",
         "eval_horizon": args.eval_horizon,

@@ -48,7 +48,7 @@ Points = tuple[tuple[float, float], ...]
 
 WIND_FIELDS = ("none", "uniform", "thesis")
 WIND_ERRORS = ("uniform", "boundary", "adversarial")
-REWARD_KINDS = ("energy", "swarm_cost")
+REWARD_KINDS = ("coverage_progress", "energy", "swarm_cost")
 SHIELD_OTHERS = ("proposed", "model")
 
 
@@ -259,26 +259,56 @@ class WindConfig:
 class RewardConfig:
     """Per-agent reward; swarms are non-cooperative, so each agent gets its own.
 
-    ``kind="energy"`` (default) is the integrand of the energy-efficient criterion (2.10) over
-    one step, at the state reached: ``-dt * (s ||M_V (x - CM_V)||^2 + r_e ||u||^2)``.
-    ``kind="swarm_cost"`` gives every agent of swarm j ``-dt * H_j`` (2.3). Both subtract
-    ``collision_penalty`` for each step in which the agent touches another agent, and the
-    result is multiplied by ``scale``.
+    Every kind is ``scale * (value - collision_penalty * [agent in contact this step])``:
+
+    - ``kind="coverage_progress"`` (default): ``value = H_j(t) - H_j(t + dt)``, the decrease of
+      the coverage cost (2.3) of the agent's swarm j over the step, shared by its agents. It is
+      the potential-based shaping of ``-H_j`` (Ng, Harada and Russell 1999, gamma = 1): an
+      episode's return telescopes to ``scale * (H_j(0) - H_j(T))`` less the penalties, so it
+      ranks policies exactly as the final coverage cost does, and it is 0 while the swarm
+      stands still. This is what a learner should be given.
+    - ``kind="energy"``: the integrand of the energy-efficient criterion (2.10) over one step,
+      at the state reached: ``-dt * (s ||M_V (x - CM_V)||^2 + r_e ||u||^2)``. Each agent's own
+      term is smallest for a tiny cell, so a learner is taught to crowd its swarm into a
+      corner: PPO on it (100k agent-steps, thesis scenario) ended at a coverage cost of 1,992,
+      worse than random actions (1,148). Kept for the thesis's criterion.
+    - ``kind="swarm_cost"``: ``-dt * H_j`` for every agent of swarm j: a large level the value
+      function must learn to well below a percent before one action's effect shows.
+
+    ``scale=None`` and ``collision_penalty=None`` resolve per kind (:meth:`resolve`): for
+    ``coverage_progress`` ``scale = 10 / J_Q`` and ``collision_penalty = J_Q / 10``, where
+    ``J_Q`` is the coverage cost of one agent at the area's centre of mass (the polar second
+    moment of Q under the density), so the reward is dimensionless,
+    ``10 (H_j(t) - H_j(t + dt)) / J_Q - [contact]``, for any area size; an episode of the
+    thesis scenario returns about 14 (docs/training.md). For ``energy`` and ``swarm_cost`` both
+    resolve to 1.
     """
 
-    kind: str = "energy"
-    collision_penalty: float = 1.0
-    scale: float = 1.0
+    kind: str = "coverage_progress"
+    collision_penalty: float | None = None
+    scale: float | None = None
 
     def __post_init__(self) -> None:
         if self.kind not in REWARD_KINDS:
             raise ValueError(f"RewardConfig.kind must be one of {REWARD_KINDS}, got {self.kind!r}")
-        object.__setattr__(
-            self,
-            "collision_penalty",
-            _finite_positive("RewardConfig.collision_penalty", self.collision_penalty, allow_zero=True),
+        if self.collision_penalty is not None:
+            object.__setattr__(
+                self,
+                "collision_penalty",
+                _finite_positive("RewardConfig.collision_penalty", self.collision_penalty, allow_zero=True),
+            )
+        if self.scale is not None:
+            object.__setattr__(self, "scale", _finite_positive("RewardConfig.scale", self.scale))
+
+    def resolve(self, area_spread: float) -> tuple[float, float]:
+        """``(scale, collision_penalty)`` with the ``None`` defaults filled in, given ``J_Q``
+        (:meth:`swarm_cov_env.world.SwarmWorld.area_spread`)."""
+        normalised = self.kind == "coverage_progress"
+        scale = self.scale if self.scale is not None else (10.0 / area_spread if normalised else 1.0)
+        penalty = (
+            self.collision_penalty if self.collision_penalty is not None else (area_spread / 10.0 if normalised else 1.0)
         )
-        object.__setattr__(self, "scale", _finite_positive("RewardConfig.scale", self.scale))
+        return float(scale), float(penalty)
 
 
 @dataclass(frozen=True)
@@ -325,6 +355,11 @@ class EnvConfig:
         observation: :class:`ObservationConfig`.
         start_clearance: smallest distance from a drawn start to the area's boundary;
             ``None`` means the agent's own radius (its disc starts inside Q).
+        normalized_actions: ``False`` (default): the action is the control input u itself,
+            ``Box(-u_max, u_max)``. ``True``: the action is ``u / u_max`` with each agent's own
+            u_max, ``Box(-1, 1)`` for every agent, the unit disc its actuator limit; one shared
+            policy can then serve swarms with different limits. The RL adapters
+            (:func:`swarm_cov_env.sb3.make_vec_env`, :mod:`swarm_cov_env.rllib`) turn it on.
         name: scenario name (recorded in metrics).
     """
 
@@ -337,6 +372,7 @@ class EnvConfig:
     reward: RewardConfig = field(default_factory=RewardConfig)
     observation: ObservationConfig = field(default_factory=ObservationConfig)
     start_clearance: float | None = None
+    normalized_actions: bool = False
     name: str = "custom"
 
     def __post_init__(self) -> None:
@@ -367,6 +403,9 @@ class EnvConfig:
                 "start_clearance",
                 _finite_positive("EnvConfig.start_clearance", self.start_clearance, allow_zero=True),
             )
+        if not isinstance(self.normalized_actions, (bool, np.bool_)):
+            raise ValueError(f"EnvConfig.normalized_actions must be True or False, got {self.normalized_actions!r}")
+        set_(self, "normalized_actions", bool(self.normalized_actions))
         self._validate_fixed_starts(area)
 
     def _validate_fixed_starts(self, area: np.ndarray) -> None:

@@ -34,6 +34,21 @@ from swarm_cov_env.world import SwarmWorld
 __all__ = ["MultiSwarmCoverageEnv", "parallel_env", "env", "raw_env", "observation_layout"]
 
 
+_WARNED_OPTIONS: set[tuple[str, ...]] = set()
+
+
+def _warn_ignored_options(keys: list[str]) -> None:
+    """Warn once per process for each set of unknown ``reset`` options (PettingZoo's own API
+    test passes ``{"options": 1}`` on every run; one line says it, not one per reset)."""
+    key = tuple(keys)
+    if key in _WARNED_OPTIONS:
+        return
+    _WARNED_OPTIONS.add(key)
+    import gymnasium
+
+    gymnasium.logger.warn(f"reset ignores unknown options {list(key)}; known: 'positions' (warned once per process)")
+
+
 class _WorldView:
     """A read-only attribute of the env that is the SwarmWorld's array of the same name."""
 
@@ -65,6 +80,9 @@ class MultiSwarmCoverageEnv(ParallelEnv, EzPickle):
     The control input u of (4.1), ``Box(-u_max, u_max, (2,), float32)``, u_max the swarm's
     ``max_thrust``. The actuator limit is the disc ``||u|| <= u_max`` (thesis assumption 7): an
     action outside it is scaled radially onto it and ``infos[a]["action_clipped"]`` is True.
+    With ``EnvConfig(normalized_actions=True)`` the action is ``u / u_max`` instead,
+    ``Box(-1, 1, (2,), float32)`` for every agent and the unit disc as its limit (the RL
+    adapters use this; for the thesis scenarios, u_max = 1, the two are the same numbers).
     Non-finite actions, wrong shapes and unknown agent names raise ``ValueError`` and leave the
     state unchanged.
 
@@ -98,12 +116,23 @@ class MultiSwarmCoverageEnv(ParallelEnv, EzPickle):
     ## Rewards
     Per agent (swarms do not cooperate), ``RewardConfig``:
 
-    - ``"energy"`` (default): the integrand of the energy-efficient criterion (2.10) over the
-      step, at the state reached: ``-dt (s ||M_V (x - CM_V)||^2 + r_e ||u||^2)``;
+    - ``"coverage_progress"`` (default): ``H_j(t) - H_j(t + dt)``, the decrease over the step of
+      the coverage cost (2.3) of the agent's swarm, shared by its agents. Potential-based: an
+      episode's return is ``scale (H_j(0) - H_j(T))`` less the penalties, so it ranks policies as
+      the final coverage cost does. Default ``scale = 10 / J_Q`` and ``collision_penalty =
+      J_Q / 10`` (J_Q: the cost of one agent at Q's centre of mass,
+      ``world.area_spread()``): dimensionless, ``-1`` per step in contact, and a thesis episode
+      returns about 14 under Lloyd (about 0.1 to 0.2 per step at the start, 0 once settled);
+    - ``"energy"``: the integrand of the energy-efficient criterion (2.10) over the step, at the
+      state reached: ``-dt (s ||M_V (x - CM_V)||^2 + r_e ||u||^2)``, about -30 per agent-step
+      in the thesis scenario. It teaches a learner the wrong thing: an agent's own term is
+      smallest for a tiny cell, and PPO on it crowded its swarm into a corner (a final cost of
+      1,992 against random actions' 1,148);
     - ``"swarm_cost"``: ``-dt H_j``, the coverage cost (2.3) of the agent's swarm;
 
     minus ``collision_penalty`` if the agent touched another agent during the step, times
-    ``scale``.
+    ``scale`` (both 1 by default for ``"energy"`` and ``"swarm_cost"``). The resolved values
+    are :attr:`reward_scale` and :attr:`reward_collision_penalty`.
 
     ## Starting state
     Fixed starts from the config, or starts drawn uniformly from each swarm's start region
@@ -204,6 +233,7 @@ class MultiSwarmCoverageEnv(ParallelEnv, EzPickle):
         self._n_neighbors = config.observation.neighbor_count(self.world.n_agents)
         self._index = {a: i for i, a in enumerate(self.possible_agents)}
 
+        self.reward_scale, self.reward_collision_penalty = config.reward.resolve(self.world.area_spread())
         self._build_spaces()
         self._renderer = None
         self.np_random, self._np_random_seed = seeding.np_random(None)
@@ -234,9 +264,13 @@ class MultiSwarmCoverageEnv(ParallelEnv, EzPickle):
         self.observation_spaces = {
             a: spaces.Box(self._obs_low, self._obs_high, dtype=np.float32) for a in self.possible_agents
         }
+        # Normalised actions: u = a * u_max (one multiply per row, exact to the last bit for
+        # u_max = 1); physical actions: no conversion at all.
+        self.action_scales = world.max_thrusts.copy() if self.config.normalized_actions else None
+        limits = np.ones(world.n_agents) if self.config.normalized_actions else world.max_thrusts
         self.action_spaces = {
             a: spaces.Box(-np.float32(u), np.float32(u), shape=(2,), dtype=np.float32)
-            for a, u in zip(self.possible_agents, world.max_thrusts)
+            for a, u in zip(self.possible_agents, limits)
         }
         n = world.n_agents
         state_low = np.concatenate([np.tile(lo, n), np.full(2 * n, -rel_vel / 2), np.full(2 * n, -wind_bound), np.tile(lo, n), np.zeros(n)])
@@ -269,9 +303,7 @@ class MultiSwarmCoverageEnv(ParallelEnv, EzPickle):
         options = dict(options or {})
         positions = options.pop("positions", None)
         if options:  # Gymnasium convention: other options are ignored, but never silently
-            import gymnasium
-
-            gymnasium.logger.warn(f"reset ignores unknown options {sorted(options)}; known: 'positions'")
+            _warn_ignored_options(sorted(options))
         if positions is None:
             positions = self.world.sample_starts(self.np_random)
         else:
@@ -292,15 +324,16 @@ class MultiSwarmCoverageEnv(ParallelEnv, EzPickle):
             raise RuntimeError(self._not_running())
         return self.step_commands(self.actions_to_array(actions))           # validated first
 
-    def step_commands(self, commands: np.ndarray):
+    def step_commands(self, actions: np.ndarray):
         """:meth:`step` with the actions already validated and stacked, (n, 2) float64 rows in
         ``possible_agents`` order (as :meth:`actions_to_array` returns them); no further checks."""
         if not self.agents:
             raise RuntimeError(self._not_running())
-        result = self.world.step(commands, self.np_random)
+        previous_costs = self.world.coverage_costs.copy()
+        result = self.world.step(self.commands_from_actions(actions), self.np_random)
         if self.render_mode is not None:
             self.trajectory.append(self.world.positions.copy())
-        rewards = self._rewards(result.commands, result.collision)
+        rewards = self._rewards(result.commands, result.collision, previous_costs)
         truncated = self.world.num_steps >= self.max_cycles
         observations = self._observations()
         infos = self._infos(
@@ -319,6 +352,15 @@ class MultiSwarmCoverageEnv(ParallelEnv, EzPickle):
         if self.world.num_steps >= self.max_cycles:
             return "step() called on a finished episode (truncated after max_cycles); call reset() first"
         return "step() called before reset(); call reset() first"
+
+    def commands_from_actions(self, actions: np.ndarray) -> np.ndarray:
+        """Control inputs u (n, 2) from stacked actions: the actions themselves, or
+        ``a * u_max`` row by row with ``normalized_actions``."""
+        return actions if self.action_scales is None else actions * self.action_scales[:, None]
+
+    def actions_from_commands(self, commands: np.ndarray) -> np.ndarray:
+        """The inverse of :meth:`commands_from_actions`: actions (n, 2) for control inputs u."""
+        return commands if self.action_scales is None else commands / self.action_scales[:, None]
 
     def actions_to_array(self, actions) -> np.ndarray:
         """Validate an action dict and stack it into (n, 2) float64 rows (zeros for dead agents).
@@ -365,17 +407,20 @@ class MultiSwarmCoverageEnv(ParallelEnv, EzPickle):
         )
         return dict(zip(self.possible_agents, obs))
 
-    def _rewards(self, u: np.ndarray, touched: np.ndarray) -> dict:
+    def _rewards(self, u: np.ndarray, touched: np.ndarray, previous_costs: np.ndarray) -> dict:
         r = self.config.reward
         w = self.world
-        if r.kind == "energy":
+        if r.kind == "coverage_progress":
+            values = (previous_costs - w.coverage_costs)[w.swarm_ids]  # H_j(t) - H_j(t + dt)
+        elif r.kind == "energy":
             rates = energy_criterion_rates(
                 w.cell_masses, w.positions, w.cell_centroids, u, w.coverage_weights, w.energy_weights
             )
             values = -w.dt * rates  # (2.10) over one step
         else:
             values = -w.dt * w.coverage_costs[w.swarm_ids]  # (2.3)
-        values = r.scale * (values - r.collision_penalty * touched)
+        scale, penalty = self.reward_scale, self.reward_collision_penalty
+        values = scale * (values - penalty * touched)
         return dict(zip(self.possible_agents, values.tolist()))
 
     def _infos(self, touched, onsets, min_clear, clipped, boundary) -> dict:

@@ -45,9 +45,12 @@ class LloydPolicy:
             max_thrusts=base.max_thrusts,
         )
         self._obs_dim = base.observation_space(self.agents[0]).shape[0]
+        scales = getattr(base, "action_scales", None)  # normalised actions: u / u_max
+        self._action_scales = None if scales is None else scales.astype(np.float32)
 
     def commands(self, agents, observations: np.ndarray) -> np.ndarray:
-        """(m, 2) float32 actions for ``agents`` from their stacked (m, d) observations."""
+        """(m, 2) float32 control inputs u for ``agents`` from their stacked (m, d) observations
+        (physical units; :meth:`__call__` returns actions, ``u / u_max`` with normalised actions)."""
         idx = np.fromiter((self._index[a] for a in agents), dtype=int, count=len(agents))
         params = {k: v[idx] for k, v in self._params.items()}
         return observation_commands(observations, energy_efficient=self.energy_efficient, **self._slices, **params)
@@ -62,7 +65,11 @@ class LloydPolicy:
         obs = np.stack([np.asarray(observations[a]) for a in agents])
         if obs.ndim != 2 or obs.shape[1] != self._obs_dim:
             raise ValueError(f"LloydPolicy: observations must be ({self._obs_dim},) vectors, got shape {obs.shape[1:]}")
-        return dict(zip(agents, self.commands(agents, obs)))
+        commands = self.commands(agents, obs)
+        if self._action_scales is not None:
+            idx = np.fromiter((self._index[a] for a in agents), dtype=int, count=len(agents))
+            commands = commands / self._action_scales[idx, None]
+        return dict(zip(agents, commands))
 
 
 class RandomPolicy:

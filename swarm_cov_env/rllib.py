@@ -19,9 +19,10 @@ observation, so one network can act for every swarm):
 - ``"per_swarm"``: one module per swarm, ``"swarm{j}"`` (the thesis's non-cooperative setting:
   each swarm learns its own policy).
 
-Agents that share a module must have identical observation and action spaces (swarms with
-different ``max_thrust`` have different action boxes): :func:`multi_agent_spec` checks that and
-raises a ``ValueError`` that names them.
+Agents that share a module must have identical observation and action spaces. Actions are
+normalised by default (``u / u_max`` in ``Box(-1, 1)``), so swarms with different
+``max_thrust`` share one; with ``normalized_actions=False`` their boxes differ, and
+:func:`multi_agent_spec` checks that and raises a ``ValueError`` that names them.
 
 ``env_config`` keys (anything else is an error, so that a typo never passes silently):
 
@@ -32,13 +33,16 @@ raises a ``ValueError`` that names them.
                        :class:`~swarm_cov_env.config.ShieldConfig`, or a dict of its fields
 ``max_cycles``         episode length in steps (default: the config's)
 ``coverage_progress``  reward the decrease of the swarm's coverage cost per step
-                       (:class:`~swarm_cov_env.wrappers.CoverageProgressReward`); default False
+                       (:class:`~swarm_cov_env.wrappers.CoverageProgressReward`) whatever the
+                       config's reward kind; default False (the default kind is that reward)
+``normalized_actions`` actions ``u / u_max`` in ``Box(-1, 1)``; default True
 ``render_mode``        the env's (None, ``"rgb_array"``, ``"human"``)
 =====================  ==========================================================================
 """
 
 from __future__ import annotations
 
+import dataclasses
 import re
 from collections.abc import Callable, Mapping
 from typing import Any
@@ -74,7 +78,7 @@ __all__ = [
 ENV_NAME = "multiswarm_coverage_v0"
 SHARED_MODULE = "shared"
 POLICY_LAYOUTS = ("shared", "per_swarm")
-ENV_CONFIG_KEYS = ("scenario", "config", "shield", "max_cycles", "coverage_progress", "render_mode")
+ENV_CONFIG_KEYS = ("scenario", "config", "shield", "max_cycles", "coverage_progress", "normalized_actions", "render_mode")
 
 _AGENT_NAME = re.compile(r"swarm(\d+)_(\d+)")
 
@@ -104,6 +108,11 @@ def _resolve_env_config(env_config: Mapping | None) -> tuple[EnvConfig, Any, boo
         )
     source = env_config["scenario"] if "scenario" in env_config else env_config["config"]
     config = resolve_config(source, max_cycles=env_config.get("max_cycles"))
+    normalized = env_config.get("normalized_actions", True)
+    if not isinstance(normalized, bool):
+        raise ValueError(f"env_config['normalized_actions'] must be True or False, got {normalized!r}")
+    if normalized:
+        config = dataclasses.replace(config, normalized_actions=True)
     shield = _shield_from(env_config.get("shield", True))
     return config, shield, bool(env_config.get("coverage_progress", False)), env_config.get("render_mode")
 
@@ -178,7 +187,7 @@ def multi_agent_spec(env_config: Mapping | None, policies: str = "shared") -> tu
             other = first[module]
             for kind, space_of in (("observation", env.observation_space), ("action", env.action_space)):
                 if space_of(agent) != space_of(other):
-                    hint = " (give every swarm the same max_thrust, or use policies='per_swarm')" if kind == "action" else ""
+                    hint = " (give every swarm the same max_thrust, keep normalized_actions=True, or use policies='per_swarm')" if kind == "action" else ""
                     raise ValueError(
                         f"agents {other} and {agent} map to module {module!r} but have different {kind} spaces: "
                         f"{space_of(other)} and {space_of(agent)}{hint}"

@@ -110,7 +110,7 @@ class SwarmVecEnv(VecEnv):
             if first.action_space(a) != action_space:
                 raise ValueError(
                     f"parameter sharing needs one action space; {a} has {first.action_space(a)}, "
-                    f"{self.possible_agents[0]} has {action_space} (give every swarm the same max_thrust)"
+                    f"{self.possible_agents[0]} has {action_space} (give every swarm the same max_thrust, or normalized_actions=True)"
                 )
         self._actions: np.ndarray | None = None
         self._copy_seeds: list[int | None] = (
@@ -280,6 +280,7 @@ def make_vec_env(
     max_cycles: int | None = None,
     reward: RewardConfig | None = None,
     coverage_progress: bool = False,
+    normalized_actions: bool = True,
     time_horizon: float | None = None,
     others: str | None = None,
     safety_buffer: float | None = None,
@@ -306,7 +307,12 @@ def make_vec_env(
         reward: replaces the config's :class:`~swarm_cov_env.config.RewardConfig` (e.g. its
             ``scale``).
         coverage_progress: reward the decrease of the swarm's coverage cost per step
-            (:class:`CoverageProgressReward`) instead of the config's reward kind.
+            (:class:`CoverageProgressReward`) instead of the config's reward kind (the default
+            kind, ``"coverage_progress"``, is the same reward already).
+        normalized_actions: actions ``u / u_max`` in ``Box(-1, 1)`` (default), so one shared
+            policy serves swarms with different ``max_thrust``; ``False`` keeps the config's
+            setting. Evaluate a policy trained so on an env with the same setting
+            (``dataclasses.replace(config, normalized_actions=True)``).
         time_horizon, others, safety_buffer: when not None, replace the shield's settings.
         render_mode: the env's (None, ``"rgb_array"``, ``"human"``).
         monitor: wrap in SB3's ``VecMonitor`` so that episode returns and lengths are logged
@@ -318,6 +324,8 @@ def make_vec_env(
     if isinstance(n_envs, bool) or not isinstance(n_envs, (int, np.integer)) or n_envs < 1:
         raise ValueError(f"n_envs must be an int >= 1, got {n_envs!r}")
     config = resolve_config(scenario_or_config, max_cycles=max_cycles)
+    if normalized_actions:
+        config = dataclasses.replace(config, normalized_actions=True)
     if reward is not None:
         if not isinstance(reward, RewardConfig):
             raise ValueError(f"reward must be a RewardConfig, got {type(reward).__name__}")

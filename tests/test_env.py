@@ -5,10 +5,13 @@ import pickle
 
 import numpy as np
 import pytest
+from gymnasium import spaces
 
 from swarm_cov_env import multiswarm_coverage_v0 as msc
 from swarm_cov_env import scenarios
-from swarm_cov_env.config import EnvConfig, SwarmConfig, WindConfig
+from swarm_cov_env.config import EnvConfig, RewardConfig, SwarmConfig, WindConfig
+from swarm_cov_env.policies import LloydPolicy
+from swarm_cov_env.wrappers import OrcaShield
 from swarm_cov_env.geometry import points_in_convex_polygon, swarm_cell_moments
 
 from conftest import three_swarm_config
@@ -100,13 +103,16 @@ def test_continuous_collision_detects_pass_through():
     )
     env = msc.parallel_env(config=cfg)
     env.reset(seed=0)
+    before = env.unwrapped.world.coverage_costs.copy()
     _, rewards, _, _, infos = env.step({"swarm0_0": np.array([150.0, 0], np.float32), "swarm1_0": np.array([-150.0, 0], np.float32)})
     x = env.unwrapped.positions
     assert np.linalg.norm(x[0] - x[1]) - 0.2 > 0  # apart at both ends of the step
     assert infos["swarm0_0"]["collision"] and infos["swarm1_0"]["collision"]
     assert infos["swarm0_0"]["min_separation"] == pytest.approx(-0.2)
     assert env.unwrapped.metrics["collisions"] == 1
-    assert rewards["swarm0_0"] < -0.99  # the collision penalty
+    # the default reward: 10 (H_j(t) - H_j(t + dt)) / J_Q, less 1 for the step in contact
+    progress = 10 * (before[0] - env.unwrapped.world.coverage_costs[0]) / env.unwrapped.world.area_spread()
+    assert rewards["swarm0_0"] == pytest.approx(progress - 1.0, rel=1e-12)
 
 
 def test_collision_onsets_versus_contact_steps():
@@ -171,8 +177,55 @@ def test_missing_agent_raises():
         env.step(actions)
 
 
+def test_default_reward_is_the_normalised_coverage_progress_and_telescopes():
+    """Default: 10 (H_j(t) - H_j(t + dt)) / J_Q per agent of swarm j; over an episode it sums to
+    10 (H_j(0) - H_j(T)) / J_Q, the decrease of the final coverage cost the evaluation reports."""
+    env = OrcaShield(msc.parallel_env("thesis_wind"))  # a whole episode, 1500 steps, no contact
+    _, infos = env.reset(seed=3)
+    world = env.unwrapped.world
+    assert env.unwrapped.config.reward.kind == "coverage_progress"
+    spread = world.area_spread()
+    assert env.unwrapped.reward_scale == 10 / spread and env.unwrapped.reward_collision_penalty == spread / 10
+    start = world.coverage_costs.copy()
+    policy = LloydPolicy(env)
+    obs, returns = env.reset(seed=3)[0], dict.fromkeys(env.possible_agents, 0.0)
+    while env.agents:
+        before = world.coverage_costs.copy()
+        obs, rewards, _, _, infos = env.step(policy(obs))
+        for i, a in enumerate(env.possible_agents):
+            j = world.swarm_ids[i]
+            assert rewards[a] == env.unwrapped.reward_scale * (before[j] - world.coverage_costs[j])  # no contact
+            returns[a] += rewards[a]
+    for i, a in enumerate(env.possible_agents):
+        j = world.swarm_ids[i]
+        assert returns[a] == pytest.approx(10 * (start[j] - world.coverage_costs[j]) / spread, rel=1e-9)
+        assert 5 < returns[a] < 100  # a return of the documented order (about 14) for Lloyd
+
+
+def test_area_spread_is_the_polar_moment_of_the_area():
+    """J_Q of the unit square about its centre is 1/6; of the thesis pentagon, brute force."""
+    square = EnvConfig(area=((0, 0), (1, 0), (1, 1), (0, 1)), swarms=(SwarmConfig(1, radius=0.1, max_speed=1.0),))
+    assert msc.parallel_env(config=square).unwrapped.world.area_spread() == pytest.approx(1 / 6, rel=1e-12)
+    world = msc.parallel_env("thesis").unwrapped.world
+    rng = np.random.default_rng(0)
+    q = rng.uniform([0, 0], [8, 8], size=(400_000, 2))
+    q = q[points_in_convex_polygon(q, world.area)]
+    mc = 64.0 * np.mean(np.sum((q - q.mean(axis=0)) ** 2, axis=1)) * len(q) / 400_000
+    assert world.area_spread() == pytest.approx(mc, rel=0.01)
+
+
+def test_reward_scale_and_penalty_resolve_per_kind():
+    assert RewardConfig().resolve(200.0) == (10 / 200.0, 20.0)
+    assert RewardConfig(kind="energy").resolve(200.0) == (1.0, 1.0)
+    assert RewardConfig(kind="swarm_cost", scale=2.0, collision_penalty=0.5).resolve(200.0) == (2.0, 0.5)
+    assert RewardConfig(scale=3.0).resolve(200.0) == (3.0, 20.0)
+    with pytest.raises(ValueError, match="RewardConfig.scale"):
+        RewardConfig(scale=-1.0)
+
+
 def test_rewards_energy_and_swarm_cost():
-    env = msc.parallel_env("thesis")
+    cfg = dataclasses.replace(scenarios.get("thesis"), reward=RewardConfig(kind="energy"))
+    env = msc.parallel_env(config=cfg)
     env.reset(seed=0)
     actions = {a: np.array([0.3, -0.4], np.float32) for a in env.agents}
     _, rewards, _, _, infos = env.step(actions)
@@ -407,3 +460,67 @@ def test_declared_bound_of_a_wind_callable_makes_the_observation_bounds_finite(c
         msc.parallel_env(config=too_small)
     with pytest.raises(ValueError, match="user wind callable"):
         WindConfig(field="thesis", max_speed=1.0)
+
+
+# ---------------------------------------------------------------------- normalised actions
+
+
+def test_normalized_actions_are_u_over_each_agents_u_max():
+    """Box(-1, 1) for every agent; a * u_max drives the world as the physical action u does,
+    radial clipping onto the unit disc is reported as on the physical disc."""
+    physical = three_swarm_config()  # max_thrust 1.2, 1.0, 0.8
+    normalised = dataclasses.replace(physical, normalized_actions=True)
+    env_u, env_a = msc.parallel_env(config=physical), msc.parallel_env(config=normalised)
+    assert all(env_a.action_space(a) == spaces.Box(-1.0, 1.0, (2,), np.float32) for a in env_a.possible_agents)
+    assert len({env_u.action_space(a).high[0] for a in env_u.possible_agents}) == 3
+    env_u.reset(seed=4)
+    env_a.reset(seed=4)
+    u_max = env_u.unwrapped.max_thrusts
+    rng = np.random.default_rng(0)
+    for _ in range(40):
+        a = rng.uniform(-1.2, 1.2, size=(env_a.unwrapped.n_agents, 2))  # some outside the unit disc
+        _, r_u, _, _, i_u = env_u.step(dict(zip(env_u.possible_agents, a * u_max[:, None])))
+        _, r_a, _, _, i_a = env_a.step(dict(zip(env_a.possible_agents, a)))
+        np.testing.assert_allclose(env_a.unwrapped.positions, env_u.unwrapped.positions, rtol=0, atol=1e-12)
+        outside = np.linalg.norm(a, axis=1) > 1
+        assert [i_a[x]["action_clipped"] for x in env_a.possible_agents] == outside.tolist()
+        assert [i_u[x]["action_clipped"] for x in env_u.possible_agents] == outside.tolist()
+
+
+def test_normalized_actions_under_the_shield_and_lloyd():
+    """LloydPolicy returns u / u_max; the shield works in u and hands the env u / u_max, so the
+    episode is the physical one driven by a * u_max (to the rounding of one division)."""
+    physical = three_swarm_config(max_cycles=60)
+    normalised = dataclasses.replace(physical, normalized_actions=True)
+    env_u, env_a = OrcaShield(msc.parallel_env(config=physical)), OrcaShield(msc.parallel_env(config=normalised))
+    policy = LloydPolicy(env_a)
+    obs, _ = env_a.reset(seed=1)
+    env_u.reset(seed=1)
+    u_max = env_u.unwrapped.max_thrusts
+    while env_a.agents:
+        actions = policy(obs)
+        assert max(np.linalg.norm(v) for v in actions.values()) <= 1 + 1e-6
+        commands = {a: np.asarray(v, np.float64) * u_max[i] for i, (a, v) in enumerate(actions.items())}
+        obs, _, _, _, i_a = env_a.step(actions)
+        _, _, _, _, i_u = env_u.step(commands)
+        np.testing.assert_allclose(env_a.unwrapped.positions, env_u.unwrapped.positions, rtol=0, atol=1e-12)
+        for a in env_a.possible_agents:
+            assert i_a[a]["shield"]["intervened"] == i_u[a]["shield"]["intervened"]
+            assert i_a[a]["shield"]["correction"] == pytest.approx(i_u[a]["shield"]["correction"], abs=1e-12)
+    assert env_a.shield_metrics["interventions"] == env_u.shield_metrics["interventions"] > 0
+
+
+def test_normalized_actions_are_exact_for_the_thesis_limits():
+    """u_max = 1: the normalised env is the physical one, bit for bit."""
+    cfg = scenarios.get("thesis_wind")
+    envs = [msc.parallel_env(config=dataclasses.replace(cfg, normalized_actions=flag, max_cycles=50)) for flag in (False, True)]
+    for env in envs:
+        env.reset(seed=2)
+    rng = np.random.default_rng(1)
+    while envs[0].agents:
+        a = dict(zip(envs[0].possible_agents, rng.uniform(-1, 1, size=(8, 2))))
+        out = [env.step(a) for env in envs]
+        assert out[0][1] == out[1][1]
+        assert np.array_equal(envs[0].unwrapped.positions, envs[1].unwrapped.positions)
+    with pytest.raises(ValueError, match="normalized_actions"):
+        dataclasses.replace(cfg, normalized_actions="yes")

@@ -98,9 +98,13 @@ def test_multi_agent_spec_checks_spaces():
     assert modules == [SHARED_MODULE] and fn is shared_policy_mapping_fn
     modules, fn = multi_agent_spec({"scenario": "thesis"}, "per_swarm")
     assert modules == ["swarm0", "swarm1"] and fn is per_swarm_policy_mapping_fn
-    # Swarms with different max_thrust have different action boxes: one module cannot serve them.
+    # Swarms with different max_thrust have different physical action boxes: one module cannot
+    # serve them; normalised actions (the default) make them one Box(-1, 1).
     with pytest.raises(ValueError, match="map to module 'shared' but have different action spaces"):
-        multi_agent_spec({"config": three_swarm_config()}, "shared")
+        multi_agent_spec({"config": three_swarm_config(), "normalized_actions": False}, "shared")
+    assert multi_agent_spec({"config": three_swarm_config()}, "shared")[0] == [SHARED_MODULE]
+    with pytest.raises(ValueError, match="normalized_actions"):
+        multi_agent_spec({"config": three_swarm_config(), "normalized_actions": "yes"}, "shared")
     assert multi_agent_spec({"config": three_swarm_config()}, "per_swarm")[0] == ["swarm0", "swarm1", "swarm2"]
     with pytest.raises(ValueError, match="policies must be one of"):
         multi_agent_spec({"scenario": "thesis"}, "per_agent")

@@ -10,6 +10,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from gymnasium import spaces
 
 pytest.importorskip("stable_baselines3")
 torch = pytest.importorskip("torch")
@@ -161,7 +162,12 @@ def test_attributes_methods_wrappers_and_render():
 def test_parameter_sharing_needs_one_action_space():
     config = three_swarm_config()  # swarms with different max_thrust
     with pytest.raises(ValueError, match="one action space"):
-        make_vec_env(config)
+        make_vec_env(config, normalized_actions=False)
+    venv = make_vec_env(config, monitor=False)  # normalised actions (default): Box(-1, 1) for all
+    assert venv.action_space == spaces.Box(-1.0, 1.0, (2,), np.float32)
+    venv.reset()
+    _, rewards, _, _ = venv.step(np.ones((venv.num_envs, 2), np.float32))
+    assert np.isfinite(rewards).all()
 
 
 def test_bad_arguments():
@@ -205,7 +211,8 @@ def test_coverage_progress_reward_telescopes():
         total += rewards
     h_end = np.array([info["coverage_cost"] for info in infos])
     assert dones.all()
-    assert np.allclose(total, h0 - h_end, rtol=1e-4)
+    scale = 10 / env.unwrapped.world.area_spread()  # the default reward's scale
+    assert np.allclose(total, scale * (h0 - h_end), rtol=1e-4)
     assert (total > 0).all()  # heading for the centroids lowers every swarm's cost
 
 

@@ -1,12 +1,14 @@
 """OrcaShield through the env: adversarial Monte Carlo, walls, reports, modes, bad input."""
 
+import dataclasses
+
 import numpy as np
 import pytest
 from scipy.spatial import ConvexHull
 
 from swarm_cov_env import multiswarm_coverage_v0 as msc
 from swarm_cov_env import scenarios
-from swarm_cov_env.config import EnvConfig, ShieldConfig, SwarmConfig, WindConfig
+from swarm_cov_env.config import EnvConfig, RewardConfig, ShieldConfig, SwarmConfig, WindConfig
 from swarm_cov_env.experiments import run_episode
 from swarm_cov_env.geometry import points_in_convex_polygon
 from swarm_cov_env.policies import LloydPolicy
@@ -302,18 +304,25 @@ def test_safety_buffer_keeps_lloyd_agents_that_far_apart():
 def test_coverage_progress_reward_telescopes_to_the_cost_decrease():
     from swarm_cov_env.wrappers import CoverageProgressReward
 
-    env = OrcaShield(CoverageProgressReward(msc.parallel_env("thesis", max_cycles=50)))
+    energy = dataclasses.replace(scenarios.get("thesis"), reward=RewardConfig(kind="energy"), max_cycles=50)
+    env = OrcaShield(CoverageProgressReward(msc.parallel_env(config=energy)))
+    default = OrcaShield(msc.parallel_env("thesis", max_cycles=50))  # the same reward, built in
     policy = LloydPolicy(env)
     obs, _ = env.reset(seed=0)
+    default.reset(seed=0)
     h0 = env.unwrapped.coverage_costs.copy()
     total = dict.fromkeys(env.possible_agents, 0.0)
     while env.agents:
-        obs, rewards, *_ = env.step(policy(obs))
+        actions = policy(obs)
+        obs, rewards, *_ = env.step(actions)
+        _, built_in, *_ = default.step(actions)
+        assert rewards == built_in
         for a, r in rewards.items():
             total[a] += r
     drop = h0 - env.unwrapped.coverage_costs
+    scale = 10 / env.unwrapped.world.area_spread()  # the energy config's scale None resolves as for progress
     for i, a in enumerate(env.possible_agents):
-        assert total[a] == pytest.approx(drop[env.unwrapped.swarm_ids[i]], rel=1e-9)
+        assert total[a] == pytest.approx(scale * drop[env.unwrapped.swarm_ids[i]], rel=1e-9)
     assert drop.min() > 0
 
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 from pettingzoo.utils.wrappers import BaseParallelWrapper
@@ -12,9 +13,12 @@ __all__ = ["CoverageProgressReward", "CorrectionPenalty"]
 class CoverageProgressReward(BaseParallelWrapper):
     """Reward each agent with the decrease of its swarm's coverage cost over the step.
 
-    ``r_a = scale * (H_j(t) - H_j(t + dt) - collision_penalty * collision_a)`` for agent a of
-    swarm j, with H_j the coverage cost (2.3) and ``scale``, ``collision_penalty`` from the
-    env's :class:`~swarm_cov_env.config.RewardConfig` (its ``kind`` is ignored). Summed over an
+    This is the env's default reward (``RewardConfig(kind="coverage_progress")``); the wrapper
+    gives it to an env configured with another kind. ``r_a = scale * (H_j(t) - H_j(t + dt) -
+    collision_penalty * collision_a)`` for agent a of swarm j, with H_j the coverage cost (2.3)
+    and ``scale``, ``collision_penalty`` from the env's
+    :class:`~swarm_cov_env.config.RewardConfig`, resolved as for ``"coverage_progress"``
+    (``None``: ``10 / J_Q`` and ``J_Q / 10``; its ``kind`` is ignored). Summed over an
     episode it telescopes to ``scale * (H_j(0) - H_j(T))`` less the penalties, so the return is
     exactly the final coverage cost that the evaluation reports, up to a constant; per step it
     is the potential-based shaping of ``-H_j`` (Ng, Harada and Russell 1999) with gamma = 1.
@@ -34,6 +38,9 @@ class CoverageProgressReward(BaseParallelWrapper):
         self.metadata = env.metadata
         self._world = world
         self._previous_costs = world.coverage_costs.copy()
+        r = world.config.reward
+        progress = dataclasses.replace(r, kind="coverage_progress")
+        self.reward_scale, self.reward_collision_penalty = progress.resolve(world.area_spread())
 
     def reset(self, seed=None, options=None):
         observations, infos = self.env.reset(seed=seed, options=options)
@@ -46,11 +53,11 @@ class CoverageProgressReward(BaseParallelWrapper):
         costs = world.coverage_costs.copy()
         progress = (self._previous_costs - costs)[world.swarm_ids]
         self._previous_costs = costs
-        r = world.config.reward
+        scale, penalty = self.reward_scale, self.reward_collision_penalty
         for i, a in enumerate(self.env.unwrapped.possible_agents):
             if a in rewards:
                 touched = bool(infos[a]["collision"])
-                rewards[a] = r.scale * (float(progress[i]) - r.collision_penalty * touched)
+                rewards[a] = scale * (float(progress[i]) - penalty * touched)
         return observations, rewards, terminations, truncations, infos
 
     def render(self, *args, **kwargs):

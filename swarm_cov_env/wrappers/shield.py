@@ -164,7 +164,7 @@ class OrcaShield(BaseParallelWrapper):
 
     def step(self, actions):
         world, base = self._world, self._base
-        u_prop, clipped = world.clip_commands(base.actions_to_array(actions))  # assumption 7
+        u_prop, clipped = world.clip_commands(base.commands_from_actions(base.actions_to_array(actions)))  # assumption 7
         v_hat = world.wind_estimates
         v_prop = u_prop + v_hat  # the proposal's ground velocity, inverse of (4.12)
         # A ground velocity beyond the speed disc cannot be flown: scale it onto D(0, v_max)
@@ -180,10 +180,11 @@ class OrcaShield(BaseParallelWrapper):
         diff = u_new - u_prop
         correction = np.sqrt(np.einsum("ij,ij->i", diff, diff))
         agents = base.possible_agents
+        applied = base.actions_from_commands(u_new)
         if len(actions) == len(agents):
-            shielded = dict(zip(agents, u_new))
+            shielded = dict(zip(agents, applied))
         else:
-            shielded = {a: u_new[i] for i, a in enumerate(agents) if a in actions}
+            shielded = {a: applied[i] for i, a in enumerate(agents) if a in actions}
         observations, rewards, terminations, truncations, infos = self.env.step(shielded)
         self._last_observations = observations
 
