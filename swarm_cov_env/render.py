@@ -391,9 +391,11 @@ class Renderer:
         self._ellipse_scale = None  # fixed at the first frame, so the legend's factor stays put
         self.fig, (self.ax,), self.side = area_figure(env.area, panel_in=self.PANEL_IN, dpi=self.DPI,
                                                       pyplot=env.render_mode == "human")
+        self._was_interactive = None
         if env.render_mode == "human":
             import matplotlib.pyplot as plt
 
+            self._was_interactive = plt.isinteractive()
             plt.ion()
 
     def _draw(self) -> None:
@@ -435,8 +437,12 @@ class Renderer:
         return None
 
     def close(self) -> None:
+        """Free the figure (``pyplot.close`` in ``"human"`` mode, which also restores pyplot's
+        interactive setting)."""
         if self.fig is not None and self.env.render_mode == "human":
             import matplotlib.pyplot as plt
 
             plt.close(self.fig)
-        self.fig = None
+            if not self._was_interactive:
+                plt.ioff()
+        self.fig = self.ax = self.side = None
