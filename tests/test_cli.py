@@ -36,7 +36,8 @@ def test_argument_errors(argv, message, capsys):
 
 def test_run_writes_metrics_and_figures(tmp_path):
     out = tmp_path / "run"
-    assert cli.main(["run", "--scenario", "thesis", "--steps", "60", "--out", str(out), "--no-animation"]) == 0
+    assert cli.main(["run", "--scenario", "thesis", "--steps", "60", "--out", str(out), "--no-animation",
+                     "--no-progress"]) == 0
     metrics = json.loads((out / "metrics.json").read_text())
     for key in ("steps", "collisions", "min_separation", "final_coverage_cost", "final_positions", "scenario"):
         assert key in metrics
@@ -45,6 +46,43 @@ def test_run_writes_metrics_and_figures(tmp_path):
     assert set(metrics["final_positions"]) == {f"swarm{j}_{i}" for j in range(2) for i in range(4)}
     assert (out / "trajectories.png").stat().st_size > 10_000
     assert (out / "speed.png").stat().st_size > 5_000
+    assert (out / "timeseries.png").stat().st_size > 10_000
+    assert not (out / "animation.gif").exists()
+
+
+def test_run_writes_the_gif_and_a_progress_bar(tmp_path, capsys):
+    from PIL import Image
+
+    out = tmp_path / "run"
+    assert cli.main(["run", "--scenario", "thesis_wind", "--steps", "50", "--out", str(out)]) == 0
+    err = capsys.readouterr().err
+    assert "50/50" in err and "step" in err  # the tqdm bar, on stderr
+    with Image.open(out / "animation.gif") as gif:
+        assert gif.n_frames == 51
+    with Image.open(out / "timeseries.png") as image:
+        assert image.size == (935, 880)
+
+
+@pytest.mark.parametrize("command", [["demo"], ["run", "--scenario", "thesis"]])
+def test_progress_and_ellipse_flags_parse(command):
+    parser = cli.build_parser()
+    args = parser.parse_args(command + ["--no-progress", "--no-ellipses"])
+    assert args.no_progress is True and args.ellipses is False
+    args = parser.parse_args(command)
+    assert args.no_progress is False and args.ellipses is None  # None: on in the wind
+    assert parser.parse_args(command + ["--ellipses"]).ellipses is True
+
+
+def test_no_progress_prints_no_bar(tmp_path, capsys):
+    assert cli.main(["run", "--scenario", "thesis", "--steps", "5", "--no-animation", "--no-progress",
+                     "--out", str(tmp_path)]) == 0
+    assert "step/s" not in capsys.readouterr().err
+
+
+def test_ellipses_in_calm_air_are_an_argument_error(tmp_path, capsys):
+    with pytest.raises(SystemExit) as e:
+        cli.main(["run", "--scenario", "thesis", "--steps", "5", "--ellipses", "--out", str(tmp_path)])
+    assert e.value.code == 2 and "has no wind" in capsys.readouterr().err
 
 
 def test_montecarlo_json_fields(tmp_path):
