@@ -1,0 +1,527 @@
+"""Compiled loops over a batch of worlds: the step of :class:`~swarm_cov_env.world.SwarmWorld`
+and of :class:`~swarm_cov_env.wrappers.OrcaShield`, world by world in one call (thesis
+sections 2.1-2.6, 4.1-4.3).
+
+Each loop calls the package's own kernels on each world's rows (the actuator clip, the ORCA
+first pass :func:`swarm_cov_env.orca.driver._core`, the contact check, the Voronoi moments,
+the wind and its measurement error, the observation rows), in the order ``SwarmWorld.step``
+and ``OrcaShield.step`` call them, so that world b of a batch computes bit for bit what one
+world computes. Pure functions on arrays: the state comes in as (B, ...) arrays and is
+updated in place; nothing is kept between calls. State of world b is row b of every array.
+
+Randomness: every world's ``numpy.random.Generator`` is a PCG64 (Gymnasium's
+``seeding.np_random``), whose 128-bit state the loops advance themselves
+(:func:`pcg64_next_double`), exactly as ``Generator.random`` does; the state is two
+(hi, lo) pairs of uint64 per world, ``(state_hi, state_lo, inc_hi, inc_lo)``.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+from pathlib import Path
+
+import numpy as np
+from llvmlite import ir
+from numba import njit, types
+from numba.extending import intrinsic
+
+from swarm_cov_env.collisions import update_contacts
+from swarm_cov_env.coverage import _clip_to_disc, energy_criterion_rates
+from swarm_cov_env.geometry.polygon import _project_unchecked
+from swarm_cov_env.geometry.voronoi import _moments_core
+from swarm_cov_env.observations import observation_rows
+from swarm_cov_env.orca.driver import _core
+from swarm_cov_env.wind import (
+    _adversarial_unchecked,
+    _combine,
+    _nearest_other_unchecked,
+    _thesis_wind_unchecked,
+    _uncertainty_ellipses_unchecked,
+)
+
+__all__ = [
+    "pcg64_next_double",
+    "pcg64_pack",
+    "pcg64_unpack",
+    "halfplane_values",
+    "shield_first_pass",
+    "world_step",
+    "observe",
+    "WIND_NONE",
+    "WIND_UNIFORM",
+    "WIND_THESIS",
+    "ERROR_UNIFORM",
+    "ERROR_BOUNDARY",
+    "ERROR_ADVERSARIAL",
+    "REWARD_ENERGY",
+    "REWARD_SWARM_COST",
+    "REWARD_COVERAGE_PROGRESS",
+    "DOT_PLAIN",
+    "DOT_FMA_SECOND",
+    "DOT_FMA_FIRST",
+]
+
+WIND_NONE, WIND_UNIFORM, WIND_THESIS = 0, 1, 2
+ERROR_UNIFORM, ERROR_BOUNDARY, ERROR_ADVERSARIAL = 0, 1, 2
+REWARD_ENERGY, REWARD_SWARM_COST, REWARD_COVERAGE_PROGRESS = 0, 1, 2
+#: How ``normals @ points.T`` rounds ``n0 x + n1 y`` on this machine's BLAS: two roundings
+#: (plain), or one fused multiply-add over the second or the first product.
+DOT_PLAIN, DOT_FMA_SECOND, DOT_FMA_FIRST = 0, 1, 2
+
+# ------------------------------------------------------------------------------ the cache
+
+#: The modules whose compiled kernels the batched loops call: numba's cache checks only the
+#: source of the cached function's own file, so the loops' cache is keyed by all of them.
+_KERNEL_SOURCES = ("batch_kernels.py", "collisions.py", "coverage.py", "observations.py", "wind.py", "geometry",
+                   "orca")
+
+
+def _install_cache_locator() -> bool:
+    """Cache this module's loops keyed by the sources of every kernel they call; False (no
+    cache) where numba's cache machinery differs from the version this was written for."""
+    try:
+        from numba.core import caching, config
+    except ImportError:  # pragma: no cover - numba without the caching module
+        return False
+    base = getattr(caching, "InTreeCacheLocator", None)
+    impl = getattr(caching, "CacheImpl", None)
+    if base is None or not isinstance(getattr(impl, "_locator_classes", None), list):  # pragma: no cover
+        return False
+    package = Path(__file__).resolve().parent
+    this_file = str(Path(__file__).resolve())
+
+    class _KernelSourcesLocator(base):
+        def __init__(self, py_func, py_file):
+            super().__init__(py_func, py_file)
+            if config.CACHE_DIR:
+                self._cache_path = os.path.join(config.CACHE_DIR, self.get_suitable_cache_subpath(py_file))
+
+        def get_source_stamp(self):
+            digest = hashlib.sha256()
+            for name in _KERNEL_SOURCES:
+                path = package / name
+                for source in sorted(path.glob("*.py")) if path.is_dir() else [path]:
+                    digest.update(source.name.encode())
+                    digest.update(source.read_bytes())
+            return digest.hexdigest()
+
+        @classmethod
+        def from_function(cls, py_func, py_file):
+            if str(Path(py_file).resolve()) != this_file:
+                return None
+            return super().from_function(py_func, py_file)
+
+    impl._locator_classes.insert(0, _KernelSourcesLocator)
+    return True
+
+
+_CACHE = _install_cache_locator()
+
+# ------------------------------------------------------------------------------ PCG64
+
+_MULT_HI = np.uint64(2549297995355413924)  # PCG's default 128-bit multiplier
+_MULT_LO = np.uint64(4865540595714422341)
+_MASK32 = np.uint64(0xFFFFFFFF)
+_U32 = np.uint64(32)
+_U11 = np.uint64(11)
+_U58 = np.uint64(58)
+_U63 = np.uint64(63)
+_U64 = np.uint64(64)
+_ONE = np.uint64(1)
+_ZERO = np.uint64(0)
+_INV_2_53 = 1.0 / 9007199254740992.0
+_MASK64 = (1 << 64) - 1
+
+
+@njit(cache=True, inline="always")
+def _mul_hi64(a, b):  # pragma: no cover - jitted
+    """The high 64 bits of the 128-bit product of two uint64."""
+    a_lo = a & _MASK32
+    a_hi = a >> _U32
+    b_lo = b & _MASK32
+    b_hi = b >> _U32
+    p0 = a_lo * b_lo
+    p1 = a_lo * b_hi
+    p2 = a_hi * b_lo
+    mid = (p0 >> _U32) + (p1 & _MASK32) + (p2 & _MASK32)
+    return a_hi * b_hi + (p1 >> _U32) + (p2 >> _U32) + (mid >> _U32)
+
+
+@njit(cache=True)
+def pcg64_next_double(state, b):  # pragma: no cover - jitted
+    """World b's next double in [0, 1), advancing ``state[b]`` ((B, 4) uint64) in place.
+
+    numpy's PCG64 (XSL-RR output of a 128-bit LCG, step first) and its ``next_double``
+    ``(next64 >> 11) * 2**-53``: the same values, in the same order, as ``Generator.random``.
+    """
+    s_hi = state[b, 0]
+    s_lo = state[b, 1]
+    lo = s_lo * _MULT_LO
+    hi = _mul_hi64(s_lo, _MULT_LO) + s_lo * _MULT_HI + s_hi * _MULT_LO
+    new_lo = lo + state[b, 3]
+    carry = _ONE if new_lo < lo else _ZERO
+    new_hi = hi + state[b, 2] + carry
+    state[b, 0] = new_hi
+    state[b, 1] = new_lo
+    x = new_hi ^ new_lo
+    rot = new_hi >> _U58
+    out = (x >> rot) | (x << ((_U64 - rot) & _U63))
+    return np.float64(out >> _U11) * _INV_2_53
+
+
+def pcg64_pack(generator: np.random.Generator) -> tuple[int, int, int, int]:
+    """(state_hi, state_lo, inc_hi, inc_lo) of a PCG64 generator, or a ValueError."""
+    state = generator.bit_generator.state
+    if state.get("bit_generator") != "PCG64":
+        raise ValueError(f"the batched worlds need PCG64 generators, got {state.get('bit_generator')!r}")
+    s, inc = state["state"]["state"], state["state"]["inc"]
+    return s >> 64, s & _MASK64, inc >> 64, inc & _MASK64
+
+
+def pcg64_unpack(generator: np.random.Generator, row) -> None:
+    """Set a PCG64 generator's 128-bit state from a packed row (its buffered uint32 stays)."""
+    state = generator.bit_generator.state
+    hi, lo, inc_hi, inc_lo = (int(v) for v in row)
+    state["state"] = {"state": (hi << 64) | lo, "inc": (inc_hi << 64) | inc_lo}
+    generator.bit_generator.state = state
+
+
+# ------------------------------------------------------------------------------ the wall test
+
+
+@intrinsic
+def _fma(typingctx, a, b, c):  # pragma: no cover - compiled
+    """a * b + c with one rounding (LLVM's llvm.fma.f64)."""
+    sig = types.float64(types.float64, types.float64, types.float64)
+
+    def codegen(context, builder, signature, args):
+        double = ir.DoubleType()
+        fn = builder.module.declare_intrinsic("llvm.fma", [double], ir.FunctionType(double, [double] * 3))
+        return builder.call(fn, args)
+
+    return sig, codegen
+
+
+@njit(cache=True, inline="always")
+def _halfplane_value(n0, n1, x, y, dot_mode):  # pragma: no cover - jitted
+    """``n0 x + n1 y`` rounded as ``dot_mode`` says (see :data:`DOT_PLAIN`)."""
+    if dot_mode == DOT_FMA_SECOND:
+        return _fma(n1, y, n0 * x)
+    if dot_mode == DOT_FMA_FIRST:
+        return _fma(n0, x, n1 * y)
+    return n0 * x + n1 * y
+
+
+@njit(cache=True)
+def halfplane_values(normals, points, dot_mode):  # pragma: no cover - jitted
+    """(k, m) ``normals @ points.T`` rounded as ``dot_mode`` says (for the BLAS probe)."""
+    out = np.empty((normals.shape[0], points.shape[0]))
+    for e in range(normals.shape[0]):
+        for i in range(points.shape[0]):
+            out[e, i] = _halfplane_value(normals[e, 0], normals[e, 1], points[i, 0], points[i, 1], dot_mode)
+    return out
+
+
+# ------------------------------------------------------------------------------ shield
+
+
+@njit(cache=True)
+def _commands_from_actions(actions, action_scales, normalized):  # pragma: no cover - jitted
+    """The env's ``commands_from_actions``: ``a * u_max`` row by row, or the actions (a copy)."""
+    out = actions.copy()
+    if normalized:
+        for i in range(actions.shape[0]):
+            out[i, 0] = actions[i, 0] * action_scales[i]
+            out[i, 1] = actions[i, 1] * action_scales[i]
+    return out
+
+
+@njit(cache=_CACHE)
+def shield_first_pass(active, actions, action_scales, normalized, positions, wind_estimates, uncertainty, radii,
+                      max_speeds, max_thrusts, calm, area_n, area_b, poly_n, apothem, tau, dt, radius_margin, safety_buffer, search,
+                      neighbor_dist, max_neighbors, joint_repair,
+                      u_prop, proposal_clipped, v_prop, v_pref, velocities, fallback, saturated, max_violation,
+                      n_neighbors, dropped, n_dropped, needs_repair):  # pragma: no cover - jitted
+    """OrcaShield.step up to the ORCA first pass, for every active world b.
+
+    Per world: the proposal's command (``a * u_max`` row by row when ``normalized``, else the
+    action itself), clipped onto the actuator disc (proposal_clipped), v_prop = u_prop +
+    v_hat, v_pref = v_prop scaled onto the speed disc, then the per-agent LP
+    (:func:`swarm_cov_env.orca.driver._core`, ``"proposed"`` mode). Writes u_prop, v_prop,
+    v_pref (B, n, 2), the LP's velocities, fallback, saturated, max_violation, n_neighbors,
+    dropped (per agent: pairs it ignored) and n_dropped (B,); ``needs_repair[b]`` is set where
+    joint repair is on and an agent's LP was infeasible or saturated.
+    """
+    n_worlds = actions.shape[0]
+    n = actions.shape[1]
+    no_ellipses = np.zeros((0, 2, 2))
+    for b in range(n_worlds):
+        if not active[b]:
+            continue
+        proposal = _commands_from_actions(actions[b], action_scales, normalized)
+        up, clipped = _clip_to_disc(proposal, max_thrusts)  # assumption 7
+        vp = np.empty((n, 2))
+        for i in range(n):
+            vp[i, 0] = up[i, 0] + wind_estimates[b, i, 0]  # inverse of (4.12)
+            vp[i, 1] = up[i, 1] + wind_estimates[b, i, 1]
+        pref, _ = _clip_to_disc(vp, max_speeds)
+        S = no_ellipses if calm else uncertainty[b]
+        _, _, v, fb, sat, viol, nn, pairs = _core(
+            positions[b], radii, pref, pref, max_speeds, S, area_n, area_b, wind_estimates[b], max_thrusts,
+            poly_n, apothem, tau, dt, radius_margin, safety_buffer, search, neighbor_dist, max_neighbors, False,
+        )
+        infeasible = False
+        for i in range(n):
+            u_prop[b, i, 0] = up[i, 0]
+            u_prop[b, i, 1] = up[i, 1]
+            proposal_clipped[b, i] = clipped[i]
+            v_prop[b, i, 0] = vp[i, 0]
+            v_prop[b, i, 1] = vp[i, 1]
+            v_pref[b, i, 0] = pref[i, 0]
+            v_pref[b, i, 1] = pref[i, 1]
+            velocities[b, i, 0] = v[i, 0]
+            velocities[b, i, 1] = v[i, 1]
+            fallback[b, i] = fb[i]
+            saturated[b, i] = sat[i]
+            max_violation[b, i] = viol[i]
+            n_neighbors[b, i] = nn[i]
+            dropped[b, i] = 0
+            infeasible = infeasible or fb[i] or sat[i]
+        for p in range(pairs.shape[0]):
+            dropped[b, pairs[p, 0]] += 1  # row (i, j): agent i ignored j
+        n_dropped[b] = pairs.shape[0]
+        needs_repair[b] = joint_repair and infeasible
+
+
+# ------------------------------------------------------------------------------ world
+
+
+@njit(cache=_CACHE)
+def observe(mask, positions, velocities, swarm_ids, wind_estimates, centroids, masses, n_neighbors, offsets, low,
+            high, out):  # pragma: no cover - jitted
+    """The observation rows (:func:`swarm_cov_env.observations.observation_rows`) of every
+    world b with ``mask[b]``, into ``out[b]`` ((B, n, d) float32)."""
+    for b in range(positions.shape[0]):
+        if mask[b]:
+            out[b] = observation_rows(positions[b], velocities[b], swarm_ids, wind_estimates[b], centroids[b],
+                                      masses[b], n_neighbors, offsets, low, high)
+
+
+@njit(cache=_CACHE)
+def world_step(active, commands, shielded, physics, wind, reward, shield_in, state, metrics, shield_metrics,
+               rng_state, out):  # pragma: no cover - jitted
+    """One step of every active world: (the shield's last part), ``SwarmWorld.step``, rewards.
+
+    Args:
+        active: (B,) bool, the worlds to step (the others are left as they are).
+        commands: (B, n, 2) float64, the proposals (shielded) or the env's commands (bare).
+        shielded: whether ``shield_in`` holds this step's first pass (then the applied command
+            is OrcaShield's ``u = v_new - v_hat`` where v_new differs from v_prop).
+        physics: (radii, max_thrusts, swarm_ids, coverage_weights, energy_weights, dt, area,
+            area_normals, area_offsets, dot_mode, density (kind, means, precisions, scales,
+            base, bary, weights), n_swarms, action_scales (n,), normalized).
+        wind: (field, velocity (2,), along, across, floor, error mode, bias_mix).
+        reward: (kind, scale, collision_penalty, correction_penalty, max_cycles).
+        shield_in: (u_prop, proposal_clipped, v_prop, velocities, fallback, saturated, repaired,
+            n_dropped, guarantee_possible) from :func:`shield_first_pass` and the joint repair
+            (guarantee_possible: tau >= dt).
+        state: (positions, velocities, applied commands, in_contact (B, n, n), bias_directions,
+            true_wind, uncertainty, measurement_errors, wind_estimates, cell_masses,
+            cell_centroids, coverage_costs (B, N), num_steps (B,), time (B,)), updated in place.
+        metrics: (steps, collisions, contact_steps, min_separation, boundary_contacts,
+            clipped_actions), (B,) each, updated in place.
+        shield_metrics: (steps, interventions, clipped_proposals, fallback_steps,
+            saturated_steps, repaired_steps, dropped_pairs, guarantee_violated_steps).
+        rng_state: (B, 4) uint64 PCG64 states, advanced in place.
+        out: (rewards, truncated (B,), collision, collision_onsets, min_separation,
+            action_clipped, boundary_contact, intervened, correction, guarantee_holds), (B, n)
+            each except truncated.
+    """
+    radii, max_thrusts, swarm_ids, coverage_weights, energy_weights, dt, area, area_normals, area_offsets, \
+        dot_mode, density, n_swarms, action_scales, normalized = physics
+    d_kind, d_means, d_prec, d_scales, d_base, d_bary, d_w = density
+    field, wind_velocity, along, across, floor, error_mode, mix = wind
+    r_kind, r_scale, r_penalty, r_correction, max_cycles = reward
+    u_prop, proposal_clipped, v_prop, first_velocities, fallback, saturated, repaired, n_dropped, \
+        guarantee_possible = shield_in
+    positions, velocities, applied, in_contact, bias_directions, true_wind, uncertainty, errors, wind_estimates, \
+        cell_masses, cell_centroids, coverage_costs, num_steps, times = state
+    m_steps, m_collisions, m_contact_steps, m_min_separation, m_boundary, m_clipped = metrics
+    s_steps, s_interventions, s_clipped, s_fallback, s_saturated, s_repaired, s_dropped, s_violated = shield_metrics
+    rewards, truncated, o_collision, o_onsets, o_min_sep, o_clipped, o_boundary, o_intervened, o_correction, \
+        o_holds = out
+    n_worlds = commands.shape[0]
+    n = commands.shape[1]
+    k = area_normals.shape[0]
+    uniforms = np.empty((n, 2))
+    for b in range(n_worlds):
+        if not active[b]:
+            continue
+        # OrcaShield: u = v_new - v_hat where the velocity changed (Algorithm 2, line 23).
+        u_cmd = np.empty((n, 2))
+        if shielded:
+            for i in range(n):
+                changed = (first_velocities[b, i, 0] != v_prop[b, i, 0]) or (first_velocities[b, i, 1] != v_prop[b, i, 1])
+                if changed:
+                    u_cmd[i, 0] = first_velocities[b, i, 0] - wind_estimates[b, i, 0]
+                    u_cmd[i, 1] = first_velocities[b, i, 1] - wind_estimates[b, i, 1]
+                else:
+                    u_cmd[i, 0] = u_prop[b, i, 0]
+                    u_cmd[i, 1] = u_prop[b, i, 1]
+                dx = u_cmd[i, 0] - u_prop[b, i, 0]
+                dy = u_cmd[i, 1] - u_prop[b, i, 1]
+                o_intervened[b, i] = changed
+                o_correction[b, i] = np.sqrt(dx * dx + dy * dy)
+                if normalized:  # the shield hands the env actions u / u_max, the env multiplies back
+                    u_cmd[i, 0] = (u_cmd[i, 0] / action_scales[i]) * action_scales[i]
+                    u_cmd[i, 1] = (u_cmd[i, 1] / action_scales[i]) * action_scales[i]
+        else:
+            u_cmd = _commands_from_actions(commands[b], action_scales, normalized)
+        # 1. the actuator disc (assumption 7)
+        u, clipped = _clip_to_disc(u_cmd, max_thrusts)
+        # 2. forward Euler (4.1)
+        start = positions[b].copy()
+        end = np.empty((n, 2))
+        for i in range(n):
+            end[i, 0] = start[i, 0] + dt * (u[i, 0] + true_wind[b, i, 0])
+            end[i, 1] = start[i, 1] + dt * (u[i, 1] + true_wind[b, i, 1])
+        # 3. the wall: centres carried out of Q go back onto its boundary
+        outside = np.zeros(n, dtype=np.bool_)
+        n_out = 0
+        for i in range(n):
+            for e in range(k):
+                if _halfplane_value(area_normals[e, 0], area_normals[e, 1], end[i, 0], end[i, 1], dot_mode) \
+                        > area_offsets[e]:
+                    outside[i] = True
+            if outside[i]:
+                n_out += 1
+        if n_out > 0:
+            away = np.empty((n_out, 2))
+            q = 0
+            for i in range(n):
+                if outside[i]:
+                    away[q, 0] = end[i, 0]
+                    away[q, 1] = end[i, 1]
+                    q += 1
+            back = _project_unchecked(away, area)
+            q = 0
+            for i in range(n):
+                if outside[i]:
+                    end[i, 0] = back[q, 0]
+                    end[i, 1] = back[q, 1]
+                    q += 1
+        # 4. contacts over the step (2.20)
+        min_clear, touched, onsets, step_onsets, step_pairs = update_contacts(start, end, radii, in_contact[b])
+        previous_costs = coverage_costs[b].copy()
+        steps = num_steps[b] + 1
+        num_steps[b] = steps
+        t = steps * dt
+        times[b] = t
+        for i in range(n):
+            positions[b, i, 0] = end[i, 0]
+            positions[b, i, 1] = end[i, 1]
+            velocities[b, i, 0] = (end[i, 0] - start[i, 0]) / dt
+            velocities[b, i, 1] = (end[i, 1] - start[i, 1]) / dt
+            applied[b, i, 0] = u[i, 0]
+            applied[b, i, 1] = u[i, 1]
+        # 5. cells: masses (2.5), centroids (2.6), costs (2.3)
+        masses, centroids, costs = _moments_core(end, swarm_ids, area, d_kind, d_means, d_prec, d_scales, d_base,
+                                                 d_bary, d_w)
+        for j in range(n_swarms):
+            coverage_costs[b, j] = 0.0
+        for i in range(n):
+            cell_masses[b, i] = masses[i]
+            cell_centroids[b, i, 0] = centroids[i, 0]
+            cell_centroids[b, i, 1] = centroids[i, 1]
+            coverage_costs[b, swarm_ids[i]] += costs[i]  # np.bincount's order
+        # 6. the wind, its ellipses (4.71)-(4.72) and this step's estimate (4.4)-(4.10)
+        if field == WIND_THESIS:
+            v_d = _thesis_wind_unchecked(end)
+        else:
+            v_d = np.zeros((n, 2))
+            if field == WIND_UNIFORM:
+                for i in range(n):
+                    v_d[i, 0] = wind_velocity[0]
+                    v_d[i, 1] = wind_velocity[1]
+        S = _uncertainty_ellipses_unchecked(v_d, along, across, floor)
+        if error_mode == ERROR_ADVERSARIAL:
+            xi = _adversarial_unchecked(S, _nearest_other_unchecked(end))
+        else:
+            for i in range(n):
+                uniforms[i, 0] = pcg64_next_double(rng_state, b)
+                uniforms[i, 1] = pcg64_next_double(rng_state, b)
+            xi = _combine(S, bias_directions[b], uniforms, mix, error_mode == ERROR_BOUNDARY)
+        for i in range(n):
+            true_wind[b, i, 0] = v_d[i, 0]
+            true_wind[b, i, 1] = v_d[i, 1]
+            for r in range(2):
+                for c in range(2):
+                    uncertainty[b, i, r, c] = S[i, r, c]
+            errors[b, i, 0] = xi[i, 0]
+            errors[b, i, 1] = xi[i, 1]
+            wind_estimates[b, i, 0] = v_d[i, 0] + xi[i, 0]  # (4.10)
+            wind_estimates[b, i, 1] = v_d[i, 1] + xi[i, 1]
+        # episode counters, as SwarmWorld.metrics
+        m_steps[b] = steps
+        m_collisions[b] += step_onsets
+        m_contact_steps[b] += step_pairs
+        if n > 1:
+            smallest = min_clear[0]
+            for i in range(1, n):
+                if min_clear[i] < smallest:
+                    smallest = min_clear[i]
+            if smallest < m_min_separation[b]:
+                m_min_separation[b] = smallest
+        m_boundary[b] += n_out
+        n_clipped = 0
+        for i in range(n):
+            n_clipped += clipped[i]
+        m_clipped[b] += n_clipped
+        # rewards, as MultiSwarmCoverageEnv._rewards
+        if r_kind == REWARD_ENERGY:
+            rates = energy_criterion_rates(masses, end, centroids, u, coverage_weights, energy_weights)
+            for i in range(n):
+                value = -dt * rates[i]  # (2.10) over one step
+                rewards[b, i] = r_scale * (value - r_penalty * (1.0 if touched[i] else 0.0))
+        elif r_kind == REWARD_SWARM_COST:
+            for i in range(n):
+                value = -dt * coverage_costs[b, swarm_ids[i]]  # (2.3)
+                rewards[b, i] = r_scale * (value - r_penalty * (1.0 if touched[i] else 0.0))
+        else:
+            for i in range(n):
+                progress = previous_costs[swarm_ids[i]] - coverage_costs[b, swarm_ids[i]]
+                rewards[b, i] = r_scale * (progress - r_penalty * (1.0 if touched[i] else 0.0))
+        truncated[b] = steps >= max_cycles
+        for i in range(n):
+            o_collision[b, i] = touched[i]
+            o_onsets[b, i] = onsets[i]
+            o_min_sep[b, i] = min_clear[i]
+            o_clipped[b, i] = clipped[i]
+            o_boundary[b, i] = outside[i]
+        if shielded:
+            holds = guarantee_possible and n_dropped[b] == 0
+            n_int = 0
+            n_prop = 0
+            n_fb = 0
+            n_sat = 0
+            n_rep = 0
+            for i in range(n):
+                holds = holds and not fallback[b, i] and not saturated[b, i]
+                n_int += o_intervened[b, i]
+                n_prop += proposal_clipped[b, i]
+                n_fb += fallback[b, i]
+                n_sat += saturated[b, i]
+                n_rep += repaired[b, i]
+            for i in range(n):
+                o_holds[b, i] = holds
+                if r_correction != 0.0:
+                    rewards[b, i] = rewards[b, i] - r_correction * o_correction[b, i] * o_correction[b, i]
+            s_steps[b] += 1
+            s_interventions[b] += n_int
+            s_clipped[b] += n_prop
+            s_fallback[b] += n_fb
+            s_saturated[b] += n_sat
+            s_repaired[b] += n_rep
+            s_dropped[b] += n_dropped[b]
+            s_violated[b] += 0 if holds else 1
