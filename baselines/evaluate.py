@@ -6,7 +6,9 @@
 Every policy runs on the same seeds for the same horizon (one episode per seed), once under
 :class:`~swarm_cov_env.wrappers.OrcaShield` and once without it. ``--mixed`` adds the thesis's
 non-cooperative setting: one swarm driven by the learned policy, the other by LloydPolicy, both
-under the shield (and the swap). Prints a table; writes ``evaluation.json`` and
+under the shield (and the swap). Swarms are numbered from 0 as in the agent names (``swarm 0``
+is the thesis's S1): a row ``mixed: swarm 0 PPO, swarm 1 Lloyd, shield`` has swarm 0 learned.
+Prints a table (clearances in scientific notation); writes ``evaluation.json`` and
 ``evaluation.png`` (total coverage cost over time, collisions, interventions, fallback rate and
 energy sum ||u||^2 dt) to ``--out``.
 
@@ -56,8 +58,8 @@ def _entries(args, config, policy):
         from swarm_cov_env.policies import LloydPolicy
 
         for learned in range(config.n_swarms):
-            others = ", ".join(f"S{j} Lloyd" for j in range(config.n_swarms) if j != learned)
-            label = f"mixed: S{learned} PPO, {others}, shield"
+            others = ", ".join(f"swarm {j} Lloyd" for j in range(config.n_swarms) if j != learned)
+            label = f"mixed: swarm {learned} PPO, {others}, shield"
 
             def factory(env, s, learned=learned):
                 return rollouts.MixedPolicy(env, {learned: policy}, default=LloydPolicy(env))
@@ -68,12 +70,12 @@ def _entries(args, config, policy):
 
 def print_table(rows: dict) -> None:
     width = max(len(k) for k in rows) + 2
-    header = f"{'policy':{width}s}{'cost (sum H_j)':>15s}{'per swarm':>22s}{'collisions':>11s}{'min sep':>9s}{'interv.':>9s}{'fallback':>9s}{'energy':>9s}"
+    header = f"{'policy':{width}s}{'cost (sum H_j)':>15s}{'per swarm 0/1/..':>22s}{'collisions':>11s}{'min sep':>11s}{'interv.':>9s}{'fallback':>9s}{'energy':>9s}"
     print(header)
     print("-" * len(header))
     for label, r in rows.items():
         per = "/".join(f"{c:.1f}" for c in r["final_coverage_cost_per_swarm"])
-        print(f"{label:{width}s}{r['final_coverage_cost']:15.2f}{per:>22s}{r['collisions']:11d}{r['min_separation']:9.3f}"
+        print(f"{label:{width}s}{r['final_coverage_cost']:15.2f}{per:>22s}{r['collisions']:11d}{r['min_separation']:11.2e}"
               f"{r['interventions']:9d}{r['fallback_rate']:9.4f}{r['energy']:9.2f}")
 
 

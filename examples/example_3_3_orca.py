@@ -1,5 +1,7 @@
 """Thesis Example 3.3: the same two swarms under the ORCA shield (Algorithm 1).
 
+Swarms are numbered from 0 as in the agent names: swarm 0 is the thesis's S1, swarm 1 its S2.
+
     python examples/example_3_3_orca.py [--out out/example_3_3]
 """
 
@@ -16,13 +18,15 @@ args = parser.parse_args()
 args.out.mkdir(parents=True, exist_ok=True)
 
 config = scenarios.get("thesis")
-shielded = run_episode(config, shield=ShieldConfig.thesis(), seed=0)  # LloydPolicy under the thesis's shield
+recorder = figures.EpisodeRecorder()  # centroids and the shield's interventions for the figures
+shielded = run_episode(config, shield=ShieldConfig.thesis(), seed=0, observer=recorder)  # LloydPolicy, thesis shield
 unshielded = run_episode(config, shield=False, seed=0)    # Example 3.1, for comparison
 print(f"collisions: {shielded.metrics['collisions']}, min separation {shielded.metrics['min_separation']:.2e}")
 print(f"interventions {shielded.shield_metrics['interventions']}, fallback steps {shielded.shield_metrics['fallback_steps']}")
 for j in range(2):
     a, b = shielded.coverage_costs[-1, j], unshielded.coverage_costs[-1, j]
-    print(f"S{j + 1} final coverage cost {a:.4f} (Example 3.1: {b:.4f}, {100 * (a - b) / b:+.2f}%)")
-figures.trajectory_panels(shielded, args.out / "figure_3_11.png", title="Example 3.3: ORCA")
-figures.speed_plot(shielded, args.out / "figure_3_12.png", agent="swarm0_1")
-print(f"wrote {args.out / 'figure_3_11.png'} and {args.out / 'figure_3_12.png'}")
+    print(f"swarm {j} final coverage cost {a:.4f} (Example 3.1: {b:.4f}, {100 * (a - b) / b:+.2f}%)")
+figures.trajectory_panels(shielded, args.out / "figure_3_11.png", title="Example 3.3: ORCA", recording=recorder)
+figures.speed_plot(shielded, args.out / "figure_3_12.png", agent="swarm0_1", dt=config.dt)
+figures.timeseries_plot(recorder.series(), args.out / "timeseries.png", dt=config.dt, title="Example 3.3: ORCA")
+print(f"wrote {args.out / 'figure_3_11.png'}, {args.out / 'figure_3_12.png'} and {args.out / 'timeseries.png'}")

@@ -286,6 +286,18 @@ def clearance_linthresh(clearances) -> float:
     return float(min(max(decade, LINTHRESH_RANGE[0]), LINTHRESH_RANGE[1]))
 
 
+def _symlog_ticks(bottom: float, top: float, linthresh: float, most: int = 5) -> list[float]:
+    """0 and at most ``most`` decades on each side of it, evenly spaced, within [bottom, top]."""
+    ticks = [0.0]
+    for sign, end in ((1.0, top), (-1.0, -bottom)):
+        if end <= linthresh:
+            continue
+        first, last = math.ceil(math.log10(linthresh)), math.floor(math.log10(end))
+        stride = max(1, math.ceil((last - first + 1) / most))
+        ticks += [sign * 10.0**e for e in range(last, first - 1, -stride)]
+    return sorted(ticks)
+
+
 def timeseries_plot(series: StepSeries, path, *, dt: float, title: str | None = None, swarm_names=None):
     """Three panels over time t = step x dt: H_j(t) per swarm; the smallest pairwise clearance
     on a symlog axis with the contact line (clearance 0) and the collision onsets; the shield's
@@ -313,8 +325,13 @@ def timeseries_plot(series: StepSeries, path, *, dt: float, title: str | None = 
     ax_clear.axhline(0.0, color="#d62728", linestyle="--", linewidth=1.0, label="contact (clearance 0)")
     ax_clear.set_yscale("symlog", linthresh=linthresh)
     low = float(np.min(c[finite])) if finite.any() else 0.0
+    high = float(np.max(c[finite])) if finite.any() else 1.0
+    bottom = 1.5 * low if low < -linthresh else -linthresh
+    top = 2.0 * high if high > linthresh else 10.0 * linthresh
     if low <= 0.0:
-        ax_clear.axhspan(min(low, -linthresh) * 1.5, 0.0, color="#d62728", alpha=0.08, label="overlap (clearance < 0)")
+        ax_clear.axhspan(bottom, 0.0, color="#d62728", alpha=0.08, label="overlap (clearance < 0)")
+    ax_clear.set_ylim(bottom, top)
+    ax_clear.set_yticks(_symlog_ticks(bottom, top, linthresh))
     onset = series.collision_onsets > 0
     if onset.any():
         ax_clear.plot(t[onset], np.zeros(int(onset.sum())), "*", color="black", markeredgecolor="yellow", markersize=10,
