@@ -61,6 +61,66 @@ def _configure_numba_cache():
 
 _configure_numba_cache()
 
+COMPILE_MESSAGE = "swarm_cov_env: compiling kernels (first run only, about 30 s)\u2026"
+# The package folders that hold @njit(cache=True) kernels; numba keeps one cache subfolder each.
+_KERNEL_FOLDERS = ("", "geometry", "orca")
+
+
+def _cache_is_cold():
+    """Whether some kernel folder of this package has no cache index (``.nbi``) file yet.
+
+    numba's cache for a source folder ``d`` is ``<NUMBA_CACHE_DIR>/<basename(d)>_<sha1(d)>``
+    (``numba.core.caching.UserProvidedCacheLocator``); an empty or missing one means the
+    kernels of that folder compile at their first call. A file-system check only, so that a
+    warm start does not import numba here.
+    """
+    import hashlib
+
+    root = os.environ.get("NUMBA_CACHE_DIR")
+    numba = sys.modules.get("numba")
+    if numba is not None and numba.config.CACHE_DIR:
+        root = numba.config.CACHE_DIR
+    if not root:
+        return False  # no cache at all: numba compiles every run, and says nothing about it
+    package = os.path.dirname(os.path.abspath(__file__))
+    for folder in _KERNEL_FOLDERS:
+        source = os.path.join(package, folder) if folder else package
+        cache = os.path.join(root, f"{os.path.basename(source)}_{hashlib.sha1(source.encode()).hexdigest()}")
+        try:
+            if not any(name.endswith(".nbi") for name in os.listdir(cache)):
+                return True
+        except OSError:
+            return True
+    return False
+
+
+def _announce_first_compile():
+    """On a cold cache, print :data:`COMPILE_MESSAGE` to stderr once, when numba first compiles
+    one of this package's kernels (numba's ``numba:compile`` event fires on cache misses only,
+    so a run whose kernels all load from the cache prints nothing)."""
+    from numba.core import event
+
+    class _FirstCompile(event.Listener):
+        announced = False
+
+        def on_start(self, ev):
+            if self.announced:
+                return
+            dispatcher = ev.data.get("dispatcher") if isinstance(ev.data, dict) else None
+            module = getattr(getattr(dispatcher, "py_func", None), "__module__", "") or ""
+            if module == __name__ or module.startswith(__name__ + "."):
+                self.announced = True
+                print(COMPILE_MESSAGE, file=sys.stderr, flush=True)
+
+        def on_end(self, ev):
+            pass
+
+    event.register("numba:compile", _FirstCompile())
+
+
+if _cache_is_cold():
+    _announce_first_compile()
+
 _SUBMODULES = (
     "config", "scenarios", "geometry", "wind", "orca", "coverage", "collisions", "observations",
     "world", "multiswarm_coverage_v0", "wrappers", "policies", "factory", "experiments",
