@@ -17,7 +17,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from swarm_cov_env.geometry.grid import build_grid, region_bound, ring_cells
+from swarm_cov_env.geometry.grid import build_grid, grid_ordered, region_bound, ring_cells
 
 __all__ = ["segment_clearances", "update_contacts", "contact_state"]
 
@@ -213,12 +213,22 @@ def _contacts_grid(start, end, radii, in_contact, at_rest):  # pragma: no cover 
     r_max = radii.max()
     xmin, ymin, cell, nx, ny, starts, order = build_grid(start, _grid_cell_side(start))
     ring = np.empty(8 * max(nx, ny) + 1, dtype=np.int64)
-    for a in range(n):
-        xa = start[a, 0]
-        ya = start[a, 1]
+    # Copies in grid order: an agent's neighbours are read from neighbouring memory.
+    gs = grid_ordered(start, order)
+    ge = grid_ordered(end, order)
+    gr = np.empty(n)
+    gd = np.empty(n)
+    for q in range(n):
+        gr[q] = radii[order[q]]
+        gd[q] = disp[order[q]]
+    for qa in range(n):
+        a = order[qa]
+        xa = gs[qa, 0]
+        ya = gs[qa, 1]
+        ra = gr[qa]
         gx = min(max(int((xa - xmin) / cell), 0), nx - 1)
         gy = min(max(int((ya - ymin) / cell), 0), ny - 1)
-        reach = disp[a] + disp_max + radii[a] + r_max
+        reach = gd[qa] + disp_max + ra + r_max
         reach += 1e-9 * reach
         best = np.inf
         k = 0
@@ -227,33 +237,37 @@ def _contacts_grid(start, end, radii, in_contact, at_rest):  # pragma: no cover 
             for r in range(n_ring):
                 c = ring[r]
                 for q in range(starts[c], starts[c + 1]):
-                    b = order[q]
-                    if b == a:
+                    if q == qa:
                         continue
-                    rsum = radii[a] + radii[b]
+                    b = order[q]
+                    rsum = ra + gr[q]
                     if at_rest:
-                        d1x = start[b, 0] - xa
-                        d1y = start[b, 1] - ya
-                        gap = np.sqrt(d1x * d1x + d1y * d1y) - rsum
-                    elif b > a:
-                        d1x = end[b, 0] - end[a, 0]
-                        d1y = end[b, 1] - end[a, 1]
-                        gap = np.sqrt(_closest_approach_sq(start[b, 0] - xa, start[b, 1] - ya, d1x, d1y)) - rsum
-                    else:  # the same value as from b's side (the kernel is odd in d0, d1)
-                        d1x = end[a, 0] - end[b, 0]
-                        d1y = end[a, 1] - end[b, 1]
-                        gap = np.sqrt(
-                            _closest_approach_sq(xa - start[b, 0], ya - start[b, 1], d1x, d1y)
-                        ) - rsum
+                        d0x = gs[q, 0] - xa
+                        d0y = gs[q, 1] - ya
+                        gap = np.sqrt(d0x * d0x + d0y * d0y) - rsum
+                        if gap < best:
+                            best = gap
+                        if b > a and gap <= 0.0:  # in_contact is all False on entry
+                            in_contact[a, b] = True
+                            in_contact[b, a] = True
+                        continue
+                    if b > a:
+                        d0x = gs[q, 0] - xa
+                        d0y = gs[q, 1] - ya
+                        d1x = ge[q, 0] - ge[qa, 0]
+                        d1y = ge[q, 1] - ge[qa, 1]
+                    else:  # as from b's side: the same value (the kernel is odd in d0, d1)
+                        d0x = xa - gs[q, 0]
+                        d0y = ya - gs[q, 1]
+                        d1x = ge[qa, 0] - ge[q, 0]
+                        d1y = ge[qa, 1] - ge[q, 1]
+                    gap = np.sqrt(_closest_approach_sq(d0x, d0y, d1x, d1y)) - rsum
                     if gap < best:
                         best = gap
                     if b < a:
                         continue
-                    if at_rest:  # in_contact is all False on entry: write only contacts
-                        if gap <= 0.0:
-                            in_contact[a, b] = True
-                            in_contact[b, a] = True
-                        continue
+                    rsum_sq = rsum * rsum
+                    now = d1x * d1x + d1y * d1y <= rsum_sq
                     if gap <= 0.0:  # (2.20), at some instant of the step
                         touched[a] = True
                         touched[b] = True
@@ -262,8 +276,11 @@ def _contacts_grid(start, end, radii, in_contact, at_rest):  # pragma: no cover 
                             onsets[a] += 1
                             onsets[b] += 1
                             n_onsets += 1
-                    now = d1x * d1x + d1y * d1y <= rsum * rsum
-                    if now or in_contact[a, b]:  # unchanged entries are not written
+                        in_contact[a, b] = now
+                        in_contact[b, a] = now
+                    elif now or d0x * d0x + d0y * d0y <= rsum_sq * (1.0 + 1e-9):
+                        # Only pairs this close at the start can be marked in contact (the
+                        # state at ``start``); the others keep False without being read.
                         in_contact[a, b] = now
                         in_contact[b, a] = now
             bound = region_bound(xa, ya, gx, gy, k, xmin, ymin, cell, nx, ny) - reach

@@ -19,7 +19,7 @@ import math
 import numpy as np
 from numba import njit
 
-__all__ = ["build_grid", "cell_of", "ring_cells", "region_bound", "k_nearest"]
+__all__ = ["build_grid", "grid_ordered", "cell_of", "ring_cells", "region_bound", "k_nearest"]
 
 #: Relative shortfall of :func:`region_bound` (and absolute, times the coordinates' size).
 BOUND_SLACK = 1e-9
@@ -61,6 +61,16 @@ def build_grid(points, cell):  # pragma: no cover - jitted
         order[fill[ids[i]]] = i
         fill[ids[i]] += 1
     return xmin, ymin, cell, nx, ny, starts, order
+
+
+@njit(cache=True)
+def grid_ordered(values, order):  # pragma: no cover - jitted
+    """``values[order]`` for an (n, 2) array: the rows in grid order, contiguous cell by cell."""
+    out = np.empty((order.shape[0], 2))
+    for q in range(order.shape[0]):
+        out[q, 0] = values[order[q], 0]
+        out[q, 1] = values[order[q], 1]
+    return out
 
 
 @njit(cache=True, inline="always")
@@ -128,13 +138,15 @@ def k_nearest(positions, k_used, cell):  # pragma: no cover - jitted
         return chosen
     xmin, ymin, cell, nx, ny, starts, order = build_grid(positions, cell)
     ring = np.empty(8 * max(nx, ny) + 1, dtype=np.int64)
+    gpos = grid_ordered(positions, order)
     cand_j = np.empty(n, dtype=np.int64)
     cand_d = np.empty(n)
     best_j = np.empty(k_used, dtype=np.int64)
     best_d = np.empty(k_used)
-    for i in range(n):
-        xi = positions[i, 0]
-        yi = positions[i, 1]
+    for qi in range(n):  # in grid order: neighbouring queries read neighbouring memory
+        i = order[qi]
+        xi = gpos[qi, 0]
+        yi = gpos[qi, 1]
         gx = min(max(int((xi - xmin) / cell), 0), nx - 1)
         gy = min(max(int((yi - ymin) / cell), 0), ny - 1)
         n_cand = 0
@@ -144,12 +156,11 @@ def k_nearest(positions, k_used, cell):  # pragma: no cover - jitted
             for r in range(n_ring):
                 c = ring[r]
                 for q in range(starts[c], starts[c + 1]):
-                    j = order[q]
-                    if j == i:
+                    if q == qi:
                         continue
-                    dx = positions[j, 0] - xi
-                    dy = positions[j, 1] - yi
-                    cand_j[n_cand] = j
+                    dx = gpos[q, 0] - xi
+                    dy = gpos[q, 1] - yi
+                    cand_j[n_cand] = order[q]
                     cand_d[n_cand] = dx * dx + dy * dy
                     n_cand += 1
             bound = region_bound(xi, yi, gx, gy, kr, xmin, ymin, cell, nx, ny)

@@ -33,7 +33,7 @@ from numba import njit
 
 from .density import GaussianMixtureDensity, UniformDensity
 from .polygon import as_convex_polygon
-from .grid import build_grid, region_bound, ring_cells
+from .grid import build_grid, grid_ordered, region_bound, ring_cells
 from .quadrature import composite_rule
 
 __all__ = [
@@ -202,9 +202,11 @@ def _cell(i, rank_i, members, ranks, positions, area, tie_sq, buf_a, buf_b, dist
 
 
 @njit(cache=True)
-def _cell_grid(s_i, members, positions, area, tie_sq, buf_a, buf_b, grid, ring, cand_d, cand_s):  # pragma: no cover
-    """:func:`_cell` for the member in slot ``s_i``, its neighbours found nearest first on a
-    grid of the swarm (``grid`` from :func:`build_grid` on ``positions[members]``).
+def _cell_grid(q_i, gpos, area, tie_sq, buf_a, buf_b, grid, ring, cand_d, cand_q):  # pragma: no cover
+    """:func:`_cell` for the member at grid place ``q_i``, its neighbours found nearest first
+    on a grid of the swarm: ``grid`` from :func:`build_grid` on the members' positions in
+    slot order, ``gpos`` those positions in grid order (``grid_ordered``), so that slot
+    ``order[q]`` is at ``gpos[q]``.
 
     The same bisectors, clipped in the same order (distance, then slot), with the same exact
     early exit: a candidate is clipped only once the grid's distance bound proves that no
@@ -212,9 +214,9 @@ def _cell_grid(s_i, members, positions, area, tie_sq, buf_a, buf_b, grid, ring, 
     twice the cell's farthest vertex.
     """
     xmin, ymin, cell, nx, ny, starts, order = grid
-    i = members[s_i]
-    px = positions[i, 0]
-    py = positions[i, 1]
+    s_i = order[q_i]
+    px = gpos[q_i, 0]
+    py = gpos[q_i, 1]
     k = area.shape[0]
     for v in range(k):
         buf_a[v, 0] = area[v, 0] - px
@@ -227,7 +229,7 @@ def _cell_grid(s_i, members, positions, area, tie_sq, buf_a, buf_b, grid, ring, 
     ui_y = math.sin(s_i * _GOLDEN_ANGLE)
     gx = min(max(int((px - xmin) / cell), 0), nx - 1)
     gy = min(max(int((py - ymin) / cell), 0), ny - 1)
-    n_cand = 0  # cand_d/cand_s[used:n_cand] sorted by (distance, slot)
+    n_cand = 0  # candidates used..n_cand-1 (grid places cand_q) sorted by (distance, slot)
     used = 0
     kr = 0
     while True:
@@ -235,20 +237,19 @@ def _cell_grid(s_i, members, positions, area, tie_sq, buf_a, buf_b, grid, ring, 
         for r in range(n_ring):
             c = ring[r]
             for q in range(starts[c], starts[c + 1]):
-                s = order[q]
-                if s == s_i:
+                if q == q_i:
                     continue
-                j = members[s]
-                dx = positions[j, 0] - px
-                dy = positions[j, 1] - py
+                s = order[q]
+                dx = gpos[q, 0] - px
+                dy = gpos[q, 1] - py
                 d_sq = dx * dx + dy * dy
                 pos = n_cand
-                while pos > used and (cand_d[pos - 1] > d_sq or (cand_d[pos - 1] == d_sq and cand_s[pos - 1] > s)):
+                while pos > used and (cand_d[pos - 1] > d_sq or (cand_d[pos - 1] == d_sq and order[cand_q[pos - 1]] > s)):
                     cand_d[pos] = cand_d[pos - 1]
-                    cand_s[pos] = cand_s[pos - 1]
+                    cand_q[pos] = cand_q[pos - 1]
                     pos -= 1
                 cand_d[pos] = d_sq
-                cand_s[pos] = s
+                cand_q[pos] = q
                 n_cand += 1
         bound = region_bound(px, py, gx, gy, kr, xmin, ymin, cell, nx, ny)
         bound_sq = bound * bound
@@ -256,11 +257,11 @@ def _cell_grid(s_i, members, positions, area, tie_sq, buf_a, buf_b, grid, ring, 
             d_sq = cand_d[used]
             if d_sq > 4.0 * r_sq:  # bisector at distance d/2 > every vertex: exact early exit
                 return src, cnt
-            s = cand_s[used]
+            q = cand_q[used]
+            s = order[q]
             used += 1
-            j = members[s]
-            dx = positions[j, 0] - px
-            dy = positions[j, 1] - py
+            dx = gpos[q, 0] - px
+            dy = gpos[q, 1] - py
             if d_sq < tie_sq:
                 # Symbolic perturbation p + delta u: bisector through the midpoint, normal u_k - u_i.
                 nx_ = math.cos(s * _GOLDEN_ANGLE) - ui_x
@@ -413,7 +414,7 @@ def _grid_cell_side(points):  # pragma: no cover - jitted
     box = wx * wy
     if not box > 0.0:
         box = max(wx, wy) ** 2
-    return math.sqrt(2.0 * box / m)
+    return math.sqrt(4.0 * box / m)
 
 
 @njit(cache=True)
@@ -440,13 +441,16 @@ def _cell_pass(positions, swarm_ids, area, kind, means, precisions, scales, base
                 mpos[s, 0] = positions[members[s], 0]
                 mpos[s, 1] = positions[members[s], 1]
             grid = build_grid(mpos, _grid_cell_side(mpos))
+            gpos = grid_ordered(mpos, grid[6])
             ring = np.empty(8 * max(grid[3], grid[4]) + 1, dtype=np.int64)
             cand_d = np.empty(m)
-            cand_s = np.empty(m, dtype=np.int64)
-        for s in range(m):
+            cand_q = np.empty(m, dtype=np.int64)
+        for t in range(m):
+            # Large swarms in grid order (neighbouring cells read neighbouring memory).
+            s = grid[6][t] if big else t
             i = members[s]
             if big:
-                buf, cnt = _cell_grid(s, members, positions, area, tie_sq, buf_a, buf_b, grid, ring, cand_d, cand_s)
+                buf, cnt = _cell_grid(t, gpos, area, tie_sq, buf_a, buf_b, grid, ring, cand_d, cand_q)
             else:
                 buf, cnt = _cell(
                     i, ranks[i], members, member_ranks, positions, area, tie_sq, buf_a, buf_b, dist_sq, order_buf
