@@ -117,7 +117,7 @@ def build_parser() -> argparse.ArgumentParser:
 def _add_figure_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--ellipses", action=argparse.BooleanOptionalAction, default=None,
                         help="draw the wind-error ellipses, magnified (default: on in the wind)")
-    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bars (over the steps and the GIF frames)")
 
 
 def _add_shield_arguments(parser: argparse.ArgumentParser) -> None:
@@ -148,7 +148,7 @@ def _shield_from_args(parser: argparse.ArgumentParser, args):
 
 
 def _write_episode(result, recording, out: Path, *, wind=None, animation: bool = True, ellipses=None,
-                   dt: float) -> list[Path]:
+                   dt: float, progress: bool = False) -> list[Path]:
     from swarm_cov_env import figures
 
     out.mkdir(parents=True, exist_ok=True)
@@ -162,7 +162,7 @@ def _write_episode(result, recording, out: Path, *, wind=None, animation: bool =
     written.append(figures.speed_plot(result, out / "speed.png", dt=dt))
     if animation:
         written.append(figures.animation(result, out / "animation.gif", wind=wind, recording=recording,
-                                         ellipses=ellipses, title=title, dt=dt))
+                                         ellipses=ellipses, title=title, dt=dt, progress=progress))
     return written
 
 
@@ -215,7 +215,7 @@ def _cmd_run(scenario: str, *, shield, steps, seed, out: Path, animation=True, e
         if bar is not None:
             bar.close()
     written = _write_episode(result, recorder, out, wind=_wind_callable(config), animation=animation,
-                             ellipses=ellipses, dt=config.dt)
+                             ellipses=ellipses, dt=config.dt, progress=progress)
     _print_summary(result.summary(), written)
     print(f"  took {time.perf_counter() - started:.1f} s")
     return 0

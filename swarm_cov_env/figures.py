@@ -496,18 +496,20 @@ def montecarlo_plot(report: dict, area, swarm_ids, path, *, regions=None, dt: fl
 
 
 def animation(result, path, *, frames: int = 60, fps: int = 15, wind=None, recording=None,
-              ellipses: bool | None = None, title: str | None = None, dt: float | None = None):
+              ellipses: bool | None = None, title: str | None = None, dt: float | None = None,
+              progress: bool = False):
     """A GIF of the episode (Pillow writer), ``frames`` evenly spaced steps.
 
     Each frame carries the title (default: scenario, shielded or not), its step and time and
     every swarm's coverage cost H_j at that step; ``recording`` and ``ellipses`` as in
-    :func:`trajectory_panels`; ``dt`` (default: the recording's) gives the frames' times.
+    :func:`trajectory_panels`; ``dt`` (default: the recording's) gives the frames' times;
+    ``progress`` shows a tqdm bar over the frames.
     """
     from PIL import Image
 
     series = recording.series() if recording is not None else None
     show_ellipses, scale = _ellipse_settings(recording, ellipses, result.radii)
-    fig, (ax,), side = area_figure(result.area, panel_in=4.6, suptitle=True, dpi=80)
+    fig, (ax,), side = area_figure(result.area, panel_in=4.6, title_lines=0, suptitle=True, dpi=80)
     fig.suptitle(title or f"{result.scenario}, {'shielded' if result.shielded else 'no shield'}")
     last = len(result.trajectory) - 1
     picks = np.unique(np.linspace(0, last, min(frames, last + 1)).round().astype(int))
@@ -529,6 +531,10 @@ def animation(result, path, *, frames: int = 60, fps: int = 15, wind=None, recor
         draw_side_panel(side, marks, "\n".join(lines))
 
     images = []
+    if progress:
+        from tqdm import tqdm
+
+        picks = tqdm(picks, unit="frame", desc="animation")
     for s in picks:  # each frame drawn once (matplotlib's FuncAnimation draws it twice)
         draw(s)
         fig.canvas.draw()

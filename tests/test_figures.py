@@ -210,7 +210,7 @@ def test_figures_of_a_recorded_wind_episode_have_their_sizes(tmp_path):
     series = figures.timeseries_plot(recorder.series(), tmp_path / "ts.png", dt=0.01)
     assert _size(series) == ((935, 880), 1)
     gif = figures.animation(result, tmp_path / "a.gif", wind=wind, recording=recorder, frames=5)
-    fig, _, _ = render.area_figure(result.area, panel_in=4.6, suptitle=True, dpi=80)
+    fig, _, _ = render.area_figure(result.area, panel_in=4.6, title_lines=0, suptitle=True, dpi=80)
     assert _size(gif) == (fig.canvas.get_width_height(), 5)
     with pytest.raises(ValueError, match="in the wind"):
         calm = figures.EpisodeRecorder()
