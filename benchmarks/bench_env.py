@@ -1,8 +1,9 @@
 """Env step rate: the thesis scenarios (8 agents: bare, the thesis's shield, the default shield)
-beside PettingZoo's MPE simple_spread (v3, or mpe2's v4) with N=8, in the same run on the same
-machine. Actions are uniform random in the action Box.
+beside MPE's simple_spread with N=8 (mpe2's simple_spread_v4; mpe2 1.2 has no v3; the old
+pettingzoo.mpe v3 where pettingzoo still ships it), in the same run on the same machine.
+Actions are uniform random in the action Box.
 
-    pip install -e ".[bench]"
+    pip install -e ".[bench]"          # mpe2==1.2.0, which brings pygame-ce
     python benchmarks/bench_env.py [--steps 20000]
 
 Prints a table and the machine; the numbers go into BENCHMARKS.md.
@@ -63,7 +64,7 @@ def main() -> None:
         rows.append((f"swarm_cov_env {scenario} + OrcaShield() (default)",
                      steps_per_second(lambda: OrcaShield(msc.parallel_env(scenario, max_cycles=1000)), args.steps)))
     spread, name = None, None
-    for module, version in (("mpe2", "simple_spread_v3"), ("mpe2", "simple_spread_v4"), ("pettingzoo.mpe", "simple_spread_v3")):
+    for module, version in (("mpe2", "simple_spread_v4"), ("pettingzoo.mpe", "simple_spread_v3")):
         try:
             spread = getattr(__import__(module, fromlist=[version]), version)
             name = f"MPE {version} (N=8, continuous)"
@@ -75,7 +76,7 @@ def main() -> None:
         rows.append((name, mpe))
     else:
         mpe = None
-        print("MPE not installed (pip install mpe2): no peer measured")
+        print("MPE not installed (pip install -e '.[bench]'): no peer measured")
 
     print(f"machine: {describe_machine()}")
     print(f"{'env':<62} {'steps/s':>10} {'vs MPE':>8}")

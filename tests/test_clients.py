@@ -80,7 +80,7 @@ def _pins(extra: str) -> dict[str, str]:
 def test_ci_clients_are_installed_at_the_pinned_versions():
     if not REQUIRED and any(importlib.util.find_spec(m.split(".")[0]) is None for m in CI_CLIENTS):
         pytest.skip("not every client is installed (pip install -e '.[rl,ray,clients]')")
-    for module in CI_CLIENTS:
+    for module in ("torch", *CI_CLIENTS):
         importlib.import_module(module)  # fails (in CI) for a client that does not import
     pins = {**_pins("clients"), **_pins("ray")}
     assert {"supersuit", "torchrl", "tensordict", "tianshou", "ray"} <= set(pins), pins
@@ -108,6 +108,7 @@ def test_recipe_sb3_trains_ppo_on_the_shielded_vec_env():
 
 def test_recipe_supersuit_trains_ppo_without_a_seed():
     need("supersuit")
+    need("stable_baselines3")
     ns = run_recipe("supersuit")
     model, venv = ns["model"], ns["venv"]
     assert venv.num_envs == 16 and model.num_timesteps == 512
@@ -118,6 +119,7 @@ def test_recipe_supersuit_trains_ppo_without_a_seed():
 
 def _supersuit_venv(max_cycles: int, copies: int = 2):
     ss = need("supersuit")
+    need("stable_baselines3")  # base_class="stable_baselines3"
     venv = ss.pettingzoo_env_to_vec_env_v1(make_env("thesis", max_cycles=max_cycles))
     return ss.concat_vec_envs_v1(venv, copies, num_cpus=0, base_class="stable_baselines3")
 
