@@ -358,6 +358,36 @@ def ellipse_map(S) -> np.ndarray:
     return _ellipse_map_unchecked(_shape_matrices(S))
 
 
+#: det(S) below this share of S_00 S_11 counts as a needle in :func:`_ellipse_map_unchecked`.
+_NEEDLE_RATIO = 1e-6
+
+
+@njit(cache=True, inline="always")
+def _two_product(x, y):  # pragma: no cover - jitted
+    """(p, e) with p = fl(x y) and x y = p + e exactly (Dekker's split, no fma needed)."""
+    p = x * y
+    c = 134217729.0 * x  # 2^27 + 1
+    xh = c - (c - x)
+    xl = x - xh
+    c = 134217729.0 * y
+    yh = c - (c - y)
+    yl = y - yh
+    return p, ((xh * yh - p) + xh * yl + xl * yh) + xl * yl
+
+
+@njit(cache=True)
+def _needle_det(s00, s01, s11, scale):  # pragma: no cover - jitted
+    """det of [[s00, s01], [s01, s11]] / scale^2 to a few ulps of itself, also when it cancels."""
+    m, e = math.frexp(scale)
+    p2 = math.ldexp(1.0, e)  # a power of two near scale: dividing by it is exact
+    a, b, d = s00 / p2, s01 / p2, s11 / p2
+    ad, ad_err = _two_product(a, d)
+    bb, bb_err = _two_product(b, b)
+    det = (ad - bb) + (ad_err - bb_err)  # ad - bb is exact here (Sterbenz: they are close)
+    ratio = p2 / scale
+    return det * ratio * ratio
+
+
 @njit(cache=True)
 def _ellipse_map_unchecked(s):  # pragma: no cover - jitted
     n = s.shape[0]
@@ -371,6 +401,11 @@ def _ellipse_map_unchecked(s):  # pragma: no cover - jitted
         b = s[i, 0, 1] / scale
         d = s[i, 1, 1] / scale
         det = a * d - b * b
+        if det < _NEEDLE_RATIO * a * d:
+            # A needle (S singular up to rounding): a d - b^2 cancels, and its rounding error
+            # (~eps) would widen the needle to ~sqrt(eps) of its length. Recompute det exactly
+            # enough from the unrounded entries, scaled by a power of two.
+            det = _needle_det(s[i, 0, 0], s[i, 0, 1], s[i, 1, 1], scale)
         root_det = math.sqrt(det) if det > 0.0 else 0.0
         inv = math.sqrt(scale) / math.sqrt(a + d + 2.0 * root_det)  # a + d >= 1
         e[i, 0, 0] = (a + root_det) * inv
@@ -538,14 +573,28 @@ def _combine(s, beta, uniforms, mix, boundary):  # pragma: no cover - jitted
 
 @njit(cache=True)
 def _adversarial_unchecked(s, g):  # pragma: no cover - jitted
-    """xi = -S g / sqrt(g^T S g), 0 where g^T S g = 0."""
+    """xi = -S g / sqrt(g^T S g), 0 where g^T S g = 0.
+
+    For a needle (S singular up to rounding) g^T S g cancels where g is nearly across it, and
+    S g / h left the ellipse by up to several semi-axes; there the same point is taken as
+    -E (E g) / ||E g||, E = sqrt(S), which lies on the ellipse to rounding.
+    """
     n = s.shape[0]
     out = np.zeros((n, 2))
     for i in range(n):
         sgx = s[i, 0, 0] * g[i, 0] + s[i, 0, 1] * g[i, 1]
         sgy = s[i, 1, 0] * g[i, 0] + s[i, 1, 1] * g[i, 1]
         h_sq = g[i, 0] * sgx + g[i, 1] * sgy
-        if h_sq > 0.0:
+        diag = s[i, 0, 0] * s[i, 1, 1]
+        if diag - s[i, 0, 1] * s[i, 0, 1] < _NEEDLE_RATIO * diag:  # a needle
+            e = _ellipse_map_unchecked(s[i : i + 1])[0]
+            zx = e[0, 0] * g[i, 0] + e[0, 1] * g[i, 1]
+            zy = e[1, 0] * g[i, 0] + e[1, 1] * g[i, 1]
+            z = math.hypot(zx, zy)
+            if z > 0.0:
+                out[i, 0] = -(e[0, 0] * zx + e[0, 1] * zy) / z
+                out[i, 1] = -(e[1, 0] * zx + e[1, 1] * zy) / z
+        elif h_sq > 0.0:
             inv_h = 1.0 / math.sqrt(h_sq)
             out[i, 0] = -sgx * inv_h
             out[i, 1] = -sgy * inv_h
