@@ -138,6 +138,7 @@ class VectorMultiSwarmEnv:
     """
 
     metadata = {"autoreset_mode": "next_step", "name": "multiswarm_coverage_v0_vector"}
+    render_mode = None  # the batch does not render; a single env does (msc.parallel_env)
 
     def __init__(
         self,
@@ -362,7 +363,8 @@ class VectorMultiSwarmEnv:
         Args:
             seed: None (each world's generator goes on), an int s (world b gets ``s + b``, as
                 SB3's ``VecEnv.seed`` does) or a sequence of B ints.
-            options: None, or ``{"positions": (B, n, 2)}`` start positions.
+            options: None, or ``{"positions": starts}`` with starts a (B, n, 2) array, or a
+                sequence of B entries, each an (n, 2) array or None (that world draws its starts).
         """
         B = self.num_envs
         if seed is not None:
@@ -379,13 +381,9 @@ class VectorMultiSwarmEnv:
         positions = options.pop("positions", None)
         if options:
             raise ValueError(f"reset: unknown options {sorted(options)}; known: 'positions' ((B, n, 2) array)")
-        if positions is not None:
-            positions = np.asarray(positions, dtype=np.float64)
-            if positions.shape != (B, self.n_agents, 2):
-                raise ValueError(f"reset option 'positions' must have shape {(B, self.n_agents, 2)}, "
-                                 f"got {positions.shape}")
+        starts = self._start_options(positions)
         for b in range(B):
-            self._reset_world(b, None if positions is None else positions[b])
+            self._reset_world(b, starts[b])
         self._started = True
         self._needs_reset[:] = False
         everyone = np.ones(B, dtype=bool)
@@ -394,6 +392,20 @@ class VectorMultiSwarmEnv:
         infos = self._new_infos()
         self._fill_reset_infos(infos, everyone)
         return obs, infos
+
+    def _start_options(self, positions) -> list:
+        """One entry per world, None or (n, 2) float64, from the ``positions`` reset option."""
+        B, n = self.num_envs, self.n_agents
+        if positions is None:
+            return [None] * B
+        if isinstance(positions, np.ndarray) or not isinstance(positions, (list, tuple)):
+            array = np.asarray(positions, dtype=np.float64)
+            if array.shape != (B, n, 2):
+                raise ValueError(f"reset option 'positions' must have shape {(B, n, 2)}, got {array.shape}")
+            return list(array)
+        if len(positions) != B:
+            raise ValueError(f"reset option 'positions' must have one entry per world ({B}), got {len(positions)}")
+        return [None if p is None else np.asarray(p, dtype=np.float64) for p in positions]
 
     def reset_worlds(self, worlds, seeds=None) -> np.ndarray:
         """Reset only ``worlds`` (indices) now, optionally with ``seeds`` (one int each); returns

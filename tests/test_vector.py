@@ -306,3 +306,74 @@ def test_reset_positions_option():
     assert np.array_equal(infos["position"], positions)
     with pytest.raises(ValueError, match="outside the area"):
         venv.reset(options={"positions": np.stack([starts, starts - 10.0])})
+
+
+# ---------------------------------------------------------------------- the SB3 view
+
+sb3 = pytest.importorskip("stable_baselines3")
+
+
+def test_sb3_view_is_make_vec_env_bit_for_bit_across_truncations():
+    from swarm_cov_env.sb3 import make_vec_env
+    from swarm_cov_env.vector_sb3 import make_vector_vec_env
+
+    kwargs = dict(n_envs=3, shield=True, seed=11, max_cycles=5, monitor=False, correction_penalty=0.5)
+    reference = make_vec_env("thesis_montecarlo_wind", **kwargs)
+    batched = make_vector_vec_env("thesis_montecarlo_wind", **kwargs)
+    assert batched.num_envs == reference.num_envs == 24
+    assert batched.observation_space == reference.observation_space
+    assert batched.action_space == reference.action_space
+    assert np.array_equal(batched.reset(), reference.reset())
+    for a, b in zip(batched.reset_infos, reference.reset_infos):
+        assert a.keys() == b.keys() and all(np.array_equal(a[k], b[k]) for k in a)
+    rng = np.random.default_rng(0)
+    finished = 0
+    for t in range(12):
+        actions = rng.uniform(-1.2, 1.2, (24, 2)).astype(np.float32)
+        obs, rewards, dones, infos = batched.step(actions)
+        ref_obs, ref_rewards, ref_dones, ref_infos = reference.step(actions)
+        assert obs.dtype == ref_obs.dtype and np.array_equal(obs, ref_obs)
+        assert rewards.dtype == np.float32 and np.array_equal(rewards, ref_rewards)
+        assert np.array_equal(dones, ref_dones)
+        finished += int(dones.sum())
+        for a, b in zip(infos, ref_infos):
+            assert a.keys() == b.keys()
+            for key in a:
+                if isinstance(b[key], np.ndarray):
+                    assert np.array_equal(a[key], b[key]), key
+                else:
+                    assert a[key] == b[key] and type(a[key]) is type(b[key]), key
+    assert finished == 2 * 24  # truncations at steps 5 and 10
+
+
+def test_sb3_view_passes_the_vec_env_checks_and_ppo_learns_as_on_single_envs():
+    import torch
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.vec_env import VecEnv
+    from swarm_cov_env.sb3 import make_vec_env
+    from swarm_cov_env.vector_sb3 import VectorSwarmVecEnv, make_vector_vec_env
+
+    torch.set_num_threads(1)
+    venv = make_vector_vec_env("thesis", n_envs=2, seed=0, max_cycles=16)
+    assert isinstance(venv, VecEnv) and venv.num_envs == 16
+    obs = venv.reset()
+    assert obs.shape == (16, *venv.observation_space.shape) and obs.dtype == venv.observation_space.dtype
+    assert all(venv.observation_space.contains(o) for o in obs)
+    obs, rewards, dones, infos = venv.step(np.stack([venv.action_space.sample() for _ in range(16)]))
+    assert rewards.shape == (16,) and dones.shape == (16,) and len(infos) == 16
+    assert venv.get_attr("n_agents") == [8] * 16 and venv.env_is_wrapped(VectorSwarmVecEnv) == [False] * 16
+    with pytest.raises(ValueError, match=r"shape \(16, 2\)"):
+        venv.step(np.zeros((8, 2), np.float32))
+
+    def learn(make):
+        model = PPO("MlpPolicy", make("thesis", n_envs=2, seed=123, max_cycles=16), n_steps=16, batch_size=64,
+                    n_epochs=2, policy_kwargs={"net_arch": [16]}, seed=0, device="cpu")
+        before = np.concatenate([p.detach().numpy().ravel() for p in model.policy.parameters()])
+        model.learn(2048)
+        after = np.concatenate([p.detach().numpy().ravel() for p in model.policy.parameters()])
+        return model, before, after
+
+    model, before, after = learn(make_vector_vec_env)
+    assert model.num_timesteps >= 2048 and not np.allclose(before, after)
+    _, _, reference = learn(make_vec_env)
+    assert np.array_equal(after, reference)  # the same experience, so the same network
