@@ -61,7 +61,7 @@ def _configure_numba_cache():
 
 _configure_numba_cache()
 
-COMPILE_MESSAGE = "swarm_cov_env: compiling kernels (first run only, about 30 s)\u2026"
+COMPILE_MESSAGE = "swarm_cov_env: compiling kernels (first run only, about 40 s)\u2026"
 # The package folders that hold @njit(cache=True) kernels; numba keeps one cache subfolder each.
 _KERNEL_FOLDERS = ("", "geometry", "orca")
 
