@@ -131,6 +131,8 @@ def test_supersuit_pitfalls_that_the_page_names_still_hold():
     venv = _supersuit_venv(max_cycles=5)
     with pytest.raises(AttributeError, match="'ConcatVecEnv' object has no attribute 'seed'"):
         PPO("MlpPolicy", venv, seed=0, n_steps=8, batch_size=16)
+    with pytest.raises(AttributeError, match="'ConcatVecEnv' object has no attribute 'seed'"):
+        venv.reset(seed=0)
     # Copies are cloudpickles of one env: identical starts.
     obs = venv.reset()
     assert obs.shape == (16, 51)
