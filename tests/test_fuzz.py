@@ -369,6 +369,14 @@ def test_fuzz_invalid_configs_raise_informative_value_errors(what, broken, words
     assert len(message) > 30, f"{what}: message {message!r} is too short to say what is allowed"
 
 
+@pytest.mark.parametrize("thing", [object(), None, 3, "thesis", msc.raw_env()], ids=["object", "None", "int", "str", "aec"])
+def test_shield_of_something_that_is_no_parallel_env_is_a_value_error(thing):
+    """Before: ``OrcaShield(object())`` raised AttributeError ('object' has no 'unwrapped'), and
+    ``OrcaShield(msc.raw_env())`` was accepted and failed at reset with a TypeError."""
+    with pytest.raises(ValueError, match="OrcaShield wraps a multiswarm_coverage_v0 env"):
+        OrcaShield(thing)
+
+
 # ---------------------------------------------------------------------------- huge actions
 
 

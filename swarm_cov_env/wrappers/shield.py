@@ -15,6 +15,7 @@ import math
 import warnings
 
 import numpy as np
+from pettingzoo import ParallelEnv
 from pettingzoo.utils.wrappers import BaseParallelWrapper
 
 from swarm_cov_env.config import ShieldConfig
@@ -85,10 +86,17 @@ class OrcaShield(BaseParallelWrapper):
         correction_penalty: float | None = None,
     ):
         super().__init__(env)
-        base = env.unwrapped
+        base = getattr(env, "unwrapped", None)  # an object that is no env at all has none
         world = getattr(base, "world", None)
         if world is None or not hasattr(world, "wind_estimates"):
-            raise ValueError(f"OrcaShield wraps a multiswarm_coverage_v0 env, got {type(base).__name__}")
+            got = type(env if base is None else base).__name__
+            raise ValueError(f"OrcaShield wraps a multiswarm_coverage_v0 env, got {got}")
+        if not isinstance(env, ParallelEnv):  # e.g. msc.env(): its step takes one agent's action
+            raise ValueError(
+                f"OrcaShield wraps a multiswarm_coverage_v0 env as a ParallelEnv, got {type(env).__name__}; "
+                "shield msc.parallel_env(...) and convert the shielded env with "
+                "pettingzoo.utils.conversions.parallel_to_aec if an AEC env is needed"
+            )
         inner = env
         while inner is not base:
             if isinstance(inner, OrcaShield):
