@@ -212,6 +212,8 @@ def _candidates(positions, radii, prefs, max_speeds, S, tau, R_extra, seeds, mov
     speeds. ``gap = ||c|| - R (1 + margin) - b``. Returns a boolean mask.
     """
     n = len(positions)
+    if n > _DENSE_CANDIDATES_MAX:
+        return _candidates_sparse(positions, radii, prefs, max_speeds, S, tau, R_extra, seeds, movable)
     c = positions[None, :, :] - positions[:, None, :]
     dist = np.sqrt(np.einsum("ijk,ijk->ij", c, c))
     R = radii[:, None] + radii[None, :]
@@ -228,6 +230,52 @@ def _candidates(positions, radii, prefs, max_speeds, S, tau, R_extra, seeds, mov
     through = near & movable[:, None] & movable[None, :]
     reached = _components(through, seeds & movable) >= 0
     return reached | near[reached].any(axis=0)
+
+
+#: Above this many agents :func:`_candidates` evaluates only the pairs a k-d tree finds within
+#: the largest possible reach (the same mask, without n x n arrays).
+_DENSE_CANDIDATES_MAX = 256
+
+
+def _candidates_sparse(positions, radii, prefs, max_speeds, S, tau, R_extra, seeds, movable):
+    """:func:`_candidates` for many agents: the same per-pair test, on the pairs within the
+    largest distance at which it can hold (from a k-d tree), and the components of the
+    sparse graph (scipy.sparse.csgraph) instead of a dense breadth-first search."""
+    from scipy.sparse.csgraph import connected_components
+    from scipy.spatial import cKDTree
+
+    n = len(positions)
+    pref_speed = np.linalg.norm(prefs, axis=1)
+    a1 = np.zeros(n) if S is None else np.sqrt(np.maximum(np.linalg.eigvalsh(S)[:, 1], 0.0))
+    r_top = float(radii.max())
+    # Every term of the test at its largest (||v_AB|| <= 2 max ||v^pref||), widened for rounding.
+    reach_top = tau * (2.0 * float(max_speeds.max()) + 4.0 * float(pref_speed.max()) + 2.0 * float(a1.max()))
+    reach_top *= (1.0 + _CULL_SAFETY) * (1.0 + 1e-9)
+    cutoff = 2.0 * r_top * (1.0 + 1e-7) + R_extra + reach_top + _CULL_SAFETY * (2.0 * r_top + R_extra + 1e-12)
+    cutoff = cutoff * (1.0 + 1e-9) + 1e-300
+    pairs = cKDTree(positions).query_pairs(cutoff, output_type="ndarray")
+    i, j = pairs[:, 0], pairs[:, 1]
+    # The dense version's expressions, pair by pair (the test is symmetric in A and B).
+    c = positions[j] - positions[i]
+    dist = np.sqrt(np.einsum("pk,pk->p", c, c))
+    R = radii[i] + radii[j]
+    v_ab = np.linalg.norm(prefs[i] - prefs[j], axis=-1)
+    vm = np.maximum(max_speeds[i], max_speeds[j])
+    pm = np.maximum(pref_speed[i], pref_speed[j])
+    reach = tau * (2.0 * vm + 2.0 * pm + v_ab + a1[i] + a1[j]) * (1.0 + _CULL_SAFETY)
+    near = dist - R * (1.0 + 1e-7) - R_extra <= reach + _CULL_SAFETY * (R + R_extra + 1e-12)
+    near &= movable[i] | movable[j]
+    i, j = i[near], j[near]
+    through = movable[i] & movable[j]
+    graph = sp.coo_matrix((np.ones(int(through.sum()), dtype=np.int8), (i[through], j[through])), shape=(n, n))
+    _, labels = connected_components(graph, directed=False)
+    start = seeds & movable
+    reached = np.zeros(n, dtype=bool)
+    reached[np.isin(labels, np.unique(labels[start]))] = True
+    out = reached.copy()
+    out[j[reached[i]]] = True
+    out[i[reached[j]]] = True
+    return out
 
 
 class _Problem(NamedTuple):
