@@ -85,6 +85,8 @@ def run_beside(config, shield, *, num_envs=3, steps=14, seed=10, policy="random"
             actions = (rng.uniform(-1.5, 1.5, (num_envs, venv.n_agents, 2)) * lim[None, :, None]).astype(np.float32)
         else:
             actions = toward_points(venv, targets)
+        if config.normalized_actions:  # the action is u / u_max
+            actions = (actions / lim[None, :, None]).astype(np.float32)
         obs, rewards, terminations, truncations, infos = venv.step(actions)
         assert not terminations.any()
         for b, env in enumerate(envs):
@@ -153,6 +155,17 @@ def test_three_swarms_boundary_errors_and_fixed_plus_drawn_starts():
     counts = run_beside(config, ShieldConfig(), steps=16, policy="walls", seed=3)
     assert counts["intervened"] > 0 and counts["autoresets"] == 2 * 3
     run_beside(config, None, steps=9, seed=4)
+
+
+@pytest.mark.parametrize("shielded", [False, True], ids=["bare", "shielded"])
+def test_normalized_actions(shielded):
+    """Actions u / u_max with unequal u_max (1.2, 1.0, 0.8): the batch scales them as the env does,
+    and the shield hands the env u_new / u_max, which the env multiplies back."""
+    config = three_swarm_config(max_cycles=6, normalized_actions=True)
+    venv = VectorMultiSwarmEnv(config=config, num_envs=1, shield=None)
+    assert np.all(venv.single_action_space.high == 1.0)
+    counts = run_beside(config, ShieldConfig() if shielded else None, steps=14, policy="walls", seed=8)
+    assert counts["clipped"] > 0 and counts["autoresets"] == 2 * 3
 
 
 @pytest.mark.parametrize("error", ["adversarial", "uniform"])
@@ -313,14 +326,18 @@ def test_reset_positions_option():
 sb3 = pytest.importorskip("stable_baselines3")
 
 
-def test_sb3_view_is_make_vec_env_bit_for_bit_across_truncations():
+@pytest.mark.parametrize("world", ["thesis_montecarlo_wind", "three_swarms_normalized"])
+def test_sb3_view_is_make_vec_env_bit_for_bit_across_truncations(world):
     from swarm_cov_env.sb3 import make_vec_env
     from swarm_cov_env.vector_sb3 import make_vector_vec_env
 
+    if world == "three_swarms_normalized":  # unequal u_max share one Box(-1, 1) when normalised
+        world = three_swarm_config(normalized_actions=True)
     kwargs = dict(n_envs=3, shield=True, seed=11, max_cycles=5, monitor=False, correction_penalty=0.5)
-    reference = make_vec_env("thesis_montecarlo_wind", **kwargs)
-    batched = make_vector_vec_env("thesis_montecarlo_wind", **kwargs)
-    assert batched.num_envs == reference.num_envs == 24
+    reference = make_vec_env(world, **kwargs)
+    batched = make_vector_vec_env(world, **kwargs)
+    n = batched.n_agents
+    assert batched.num_envs == reference.num_envs == 3 * n
     assert batched.observation_space == reference.observation_space
     assert batched.action_space == reference.action_space
     assert np.array_equal(batched.reset(), reference.reset())
@@ -329,7 +346,7 @@ def test_sb3_view_is_make_vec_env_bit_for_bit_across_truncations():
     rng = np.random.default_rng(0)
     finished = 0
     for t in range(12):
-        actions = rng.uniform(-1.2, 1.2, (24, 2)).astype(np.float32)
+        actions = rng.uniform(-1.2, 1.2, (3 * n, 2)).astype(np.float32)
         obs, rewards, dones, infos = batched.step(actions)
         ref_obs, ref_rewards, ref_dones, ref_infos = reference.step(actions)
         assert obs.dtype == ref_obs.dtype and np.array_equal(obs, ref_obs)
@@ -343,7 +360,7 @@ def test_sb3_view_is_make_vec_env_bit_for_bit_across_truncations():
                     assert np.array_equal(a[key], b[key]), key
                 else:
                     assert a[key] == b[key] and type(a[key]) is type(b[key]), key
-    assert finished == 2 * 24  # truncations at steps 5 and 10
+    assert finished == 2 * 3 * n  # truncations at steps 5 and 10
 
 
 def test_sb3_view_passes_the_vec_env_checks_and_ppo_learns_as_on_single_envs():

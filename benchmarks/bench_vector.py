@@ -1,0 +1,250 @@
+"""Batched worlds against the single env: agent-steps per second of
+:class:`swarm_cov_env.vector.VectorMultiSwarmEnv` at B = 1, 16, 256, 1024 beside the single-env
+loop (``msc.parallel_env`` under ``OrcaShield``), measured in the same run, and the memory per
+batched world.
+
+    python benchmarks/bench_vector.py [--scenario thesis_wind] [--policy lloyd|random]
+                                      [--shield default|thesis|none] [--rounds 3] [--profile]
+
+One core: the step has no parallel code (``NUMBA_NUM_THREADS=1`` is set). Each round measures
+every configuration once, in turn (single env, then each B), so that a load change on a shared
+machine hits all of them alike; the table shows the median over the rounds and the spread
+(min-max), per wall second and per CPU second of the process (which other processes' time
+slices do not inflate). Only ``step`` is timed: the policy's actions are computed outside the
+timer. Every world plays the same part of an episode in every configuration: in each round
+each runner is reset (seed = the round) and steps ``--steps`` times; the single env and B = 1
+do that for ``--episodes`` seeds, so that the states (and so the work, jams and repairs
+included) are alike.
+
+Policies: ``lloyd`` is the thesis's controller (:class:`~swarm_cov_env.policies.LloydPolicy`,
+batched over the observations with the same function); it never needs the shield's joint
+repair in the thesis scenarios. ``random`` is uniform random actions in the action box, drawn
+afresh every step: where the agents jam, the default shield's joint repair (Python and
+Clarabel, about 1-2 ms per repaired world-step, the same in both) runs; the table reports the
+share of world-steps that needed it.
+
+``--profile`` splits the batched step at B = 256 into its parts (shield first pass, joint
+repair, world step, observations, the rest in Python).
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import gc
+import os
+import statistics
+import time
+import tracemalloc
+
+os.environ.setdefault("NUMBA_NUM_THREADS", "1")
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+
+import numpy as np  # noqa: E402
+from _common import describe_machine  # noqa: E402  (benchmarks/_common.py, beside this script)
+
+from swarm_cov_env import multiswarm_coverage_v0 as msc  # noqa: E402
+from swarm_cov_env import scenarios  # noqa: E402
+from swarm_cov_env import vector as vector_module  # noqa: E402
+from swarm_cov_env.config import ShieldConfig  # noqa: E402
+from swarm_cov_env.coverage import observation_commands  # noqa: E402
+from swarm_cov_env.policies import LloydPolicy  # noqa: E402
+from swarm_cov_env.vector import VectorMultiSwarmEnv  # noqa: E402
+from swarm_cov_env.wrappers import OrcaShield  # noqa: E402
+
+SHIELDS = {"default": ShieldConfig(), "thesis": ShieldConfig.thesis(), "none": None}
+
+
+def batched_lloyd(venv: VectorMultiSwarmEnv):
+    """LloydPolicy over a batch: the same observation_commands on all B * n rows at once."""
+    base = venv._template
+    layout = dict(venv.observation_layout)
+    B = venv.num_envs
+    params = {k: np.tile(getattr(base, k), B) for k in ("lloyd_gains", "coverage_weights", "energy_weights",
+                                                        "max_thrusts")}
+    scales = getattr(base, "action_scales", None)
+
+    def policy(obs):
+        u = observation_commands(obs.reshape(B * venv.n_agents, -1), centroid_slice=layout["centroid_offset"],
+                                 mass_slice=layout["cell_mass"], wind_slice=layout["wind_estimate"], **params)
+        if scales is not None:
+            u = u / np.tile(scales, B)[:, None].astype(np.float32)
+        return u.reshape(B, venv.n_agents, 2)
+
+    return policy
+
+
+class SingleRunner:
+    """The single-env loop: one ``msc.parallel_env`` (under OrcaShield), dict actions."""
+
+    def __init__(self, config, shield, policy, seed=0):
+        env = msc.parallel_env(config=config)
+        self.env = env if shield is None else OrcaShield(env, shield)
+        self.agents = self.env.possible_agents
+        self.obs, _ = self.env.reset(seed=seed)
+        self.repaired = 0
+        if policy == "lloyd":
+            lloyd = LloydPolicy(self.env)
+            self.act = lambda obs: lloyd(obs)
+        else:
+            rng = np.random.default_rng(seed)
+            high = np.stack([self.env.action_space(a).high for a in self.agents])
+            self.act = lambda obs: dict(zip(self.agents, (rng.uniform(-1.0, 1.0, high.shape) * high).astype(np.float32)))
+
+    def reset(self, seed: int) -> None:
+        self.obs, _ = self.env.reset(seed=seed)
+
+    def run(self, steps: int) -> tuple[float, float]:
+        """(wall, CPU) seconds spent in env.step (and resets) over ``steps`` steps."""
+        env, elapsed, cpu = self.env, 0.0, 0.0
+        for _ in range(steps):
+            actions = self.act(self.obs)
+            c0, t0 = time.process_time(), time.perf_counter()
+            if not env.agents:
+                self.obs, _ = env.reset()
+            else:
+                self.obs, _, _, _, infos = env.step(actions)
+            elapsed += time.perf_counter() - t0
+            cpu += time.process_time() - c0
+            if env.agents and "shield" in infos[self.agents[0]]:
+                self.repaired += any(infos[a]["shield"]["repaired"] for a in self.agents)
+        return elapsed, cpu
+
+
+class BatchRunner:
+    """One VectorMultiSwarmEnv of B worlds under the same policy."""
+
+    def __init__(self, config, shield, policy, num_envs, seed=0):
+        self.venv = VectorMultiSwarmEnv(config=config, num_envs=num_envs, shield=shield)
+        self.obs, _ = self.venv.reset(seed=seed)
+        self.repaired = 0
+        if policy == "lloyd":
+            self.act = batched_lloyd(self.venv)
+        else:
+            rng = np.random.default_rng(seed)
+            high = self.venv.single_action_space.high
+            self.act = lambda obs: (rng.uniform(-1.0, 1.0, (num_envs, *high.shape)) * high).astype(np.float32)
+
+    def reset(self, seed: int) -> None:
+        self.obs, _ = self.venv.reset(seed=seed)
+
+    def run(self, steps: int) -> tuple[float, float]:
+        """(wall, CPU) seconds spent in step over ``steps`` steps."""
+        elapsed, cpu = 0.0, 0.0
+        for _ in range(steps):
+            actions = self.act(self.obs)
+            c0, t0 = time.process_time(), time.perf_counter()
+            self.obs, _, _, _, infos = self.venv.step(actions)
+            elapsed += time.perf_counter() - t0
+            cpu += time.process_time() - c0
+            if "shield" in infos:
+                self.repaired += int(infos["shield"]["repaired"].any(axis=1).sum())
+        return elapsed, cpu
+
+
+def memory_per_world(config, shield, sizes=(16, 1024)) -> float:
+    """Bytes per world held by a batch after reset and one step (its state, its generators and the
+    step's returned arrays), from tracemalloc: (mem(B_large) - mem(B_small)) / (B_large - B_small)."""
+    held = []
+    for B in sizes:
+        gc.collect()
+        tracemalloc.start()
+        venv = VectorMultiSwarmEnv(config=config, num_envs=B, shield=shield)
+        venv.reset(seed=0)
+        out = venv.step(np.zeros((B, venv.n_agents, 2), np.float32))
+        held.append(tracemalloc.get_traced_memory()[0])
+        tracemalloc.stop()
+        del venv, out
+    return (held[1] - held[0]) / (sizes[1] - sizes[0])
+
+
+def profile(config, shield, policy, num_envs=256, steps=40) -> dict:
+    """Seconds per world-step in each part of the batched step (the kernels timed by wrapping)."""
+    runner = BatchRunner(config, shield, policy, num_envs)
+    parts = {"shield first pass": 0.0, "joint repair": 0.0, "world step": 0.0, "observations": 0.0}
+    bk = vector_module.bk
+    originals = (bk.shield_first_pass, vector_module.repair_jointly, bk.world_step, bk.observe)
+
+    def timed(name, fn):
+        def wrapper(*args, **kwargs):
+            t0 = time.perf_counter()
+            try:
+                return fn(*args, **kwargs)
+            finally:
+                parts[name] += time.perf_counter() - t0
+        return wrapper
+
+    bk.shield_first_pass = timed("shield first pass", originals[0])
+    vector_module.repair_jointly = timed("joint repair", originals[1])
+    bk.world_step = timed("world step", originals[2])
+    bk.observe = timed("observations", originals[3])
+    try:
+        total = runner.run(steps)[0]
+    finally:
+        bk.shield_first_pass, vector_module.repair_jointly, bk.world_step, bk.observe = originals
+    parts["Python rest (checks, resets, infos)"] = total - sum(parts.values())
+    return {k: v / (steps * num_envs) for k, v in parts.items()}
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--scenario", default="thesis_wind")
+    parser.add_argument("--policy", choices=("lloyd", "random"), default="lloyd")
+    parser.add_argument("--shield", choices=tuple(SHIELDS), default="default")
+    parser.add_argument("--sizes", type=int, nargs="+", default=[1, 16, 256, 1024])
+    parser.add_argument("--rounds", type=int, default=3)
+    parser.add_argument("--steps", type=int, default=150, help="steps of each world from its reset, per round")
+    parser.add_argument("--episodes", type=int, default=8, help="episodes per round for the single env and B = 1")
+    parser.add_argument("--profile", action="store_true")
+    args = parser.parse_args()
+
+    config = dataclasses.replace(scenarios.get(args.scenario), max_cycles=1000)
+    shield = SHIELDS[args.shield]
+    n = config.n_agents
+    runners = {"single env": SingleRunner(config, shield, args.policy)}
+    for B in args.sizes:
+        runners[f"B = {B}"] = BatchRunner(config, shield, args.policy, B)
+    for r in runners.values():  # compile and warm up
+        r.run(3)
+        r.repaired = 0
+    rates = {name: [] for name in runners}  # agent-steps per wall second
+    cpu_rates = {name: [] for name in runners}  # agent-steps per CPU second of this process
+    steps_done = dict.fromkeys(runners, 0)
+    for k in range(args.rounds):
+        for name, r in runners.items():
+            B = 1 if name == "single env" else r.venv.num_envs
+            episodes = args.episodes if B == 1 else 1
+            wall = cpu = 0.0
+            for e in range(episodes):
+                r.reset(seed=1000 * k + e)
+                w, c = r.run(args.steps)
+                wall, cpu = wall + w, cpu + c
+            work = episodes * args.steps * B
+            rates[name].append(work * n / wall)
+            cpu_rates[name].append(work * n / max(cpu, 1e-9))
+            steps_done[name] += work
+
+    print(f"machine: {describe_machine()}; load average {os.getloadavg()[0]:.1f} at the end")
+    print(f"scenario {args.scenario}, shield {args.shield}, policy {args.policy}, steps 1-{args.steps} of each "
+          f"episode; median of {args.rounds} interleaved rounds (min-max)")
+    single = statistics.median(rates["single env"])
+    single_cpu = statistics.median(cpu_rates["single env"])
+    print(f"{'':<11} {'agent-steps/s':>13} {'(min-max)':>21} {'vs single':>9} | {'per CPU-s':>10} {'vs single':>9} "
+          f"| {'repaired':>8}")
+    for name, values in rates.items():
+        med, cpu_med = statistics.median(values), statistics.median(cpu_rates[name])
+        share = runners[name].repaired / max(steps_done[name], 1)
+        print(f"{name:<11} {med:>13,.0f} {f'({min(values):,.0f}-{max(values):,.0f})':>21} {med / single:>8.1f}x | "
+              f"{cpu_med:>10,.0f} {cpu_med / single_cpu:>8.1f}x | {share:>8.1%}")
+    print("(per CPU-s: agent-steps per second of this process's CPU time, which time-slicing by other "
+          "processes does not inflate; repaired: share of world-steps with a joint repair)")
+    per_world = memory_per_world(config, shield)
+    print(f"memory per batched world (tracemalloc, B = 1024 vs 16): {per_world / 1024:.1f} kB")
+    if args.profile:
+        print("profile at B = 256, microseconds per world-step:")
+        for part, seconds in profile(config, shield, args.policy).items():
+            print(f"  {part:<38} {seconds * 1e6:8.2f}")
+
+
+if __name__ == "__main__":
+    main()
