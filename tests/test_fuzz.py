@@ -28,6 +28,7 @@ selects ``fuzz-long``: random examples, 10 times as many, and longer episodes
 
 from __future__ import annotations
 
+import json
 import math
 import os
 
@@ -43,6 +44,9 @@ from swarm_cov_env.geometry import GaussianMixtureDensity, convex_polygon_halfpl
 from swarm_cov_env.wrappers import OrcaShield
 
 LONG = os.environ.get("SWARM_COV_FUZZ", "") == "long"
+#: SWARM_COV_FUZZ_LOG=path appends one JSON line per example of the env fuzz (for the numbers
+#: in docs/reliability.md); shrinking re-runs append too.
+LOG = os.environ.get("SWARM_COV_FUZZ_LOG")
 PROFILE = settings.get_profile("fuzz-long" if LONG else "fuzz-ci")
 FACTOR = 10 if LONG else 1
 MAX_CYCLES = 60 if LONG else 25
@@ -317,6 +321,11 @@ def run_episode(config: EnvConfig, seed: int, kinds: list[str], action_seed: int
 def test_fuzz_shielded_env_invariants(config, seed, kinds, action_seed):
     counts = run_episode(config, seed, kinds, action_seed)
     note(f"counts: {counts}")
+    if LOG:
+        extent = float(np.ptp(np.array(config.area), axis=0).max())
+        with open(LOG, "a") as f:
+            f.write(json.dumps(dict(counts, agents=config.n_agents, swarms=config.n_swarms, extent=extent,
+                                    wind=config.wind.field, error=config.wind.error)) + "\n")
     assert counts["steps"] + counts["rejected"] == len(kinds)
 
 
