@@ -22,7 +22,7 @@ from swarm_cov_env.geometry.grid import build_grid, grid_ordered, region_bound, 
 __all__ = ["segment_clearances", "update_contacts", "contact_state"]
 
 #: Above this many agents the contact kernels search a grid instead of every pair.
-GRID_MIN_AGENTS = 32
+GRID_MIN_AGENTS = 40
 
 
 @njit(cache=True)

@@ -124,7 +124,7 @@ def observation_offsets(n_swarms: int) -> np.ndarray:
 
 
 #: Above this many agents :func:`observation_rows` finds the K nearest with a grid search.
-_GRID_MIN_AGENTS = 48
+_GRID_MIN_AGENTS = 32
 
 
 @njit(cache=True)

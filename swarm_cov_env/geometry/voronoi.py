@@ -402,7 +402,7 @@ _NO_MOMENTS = -1  # kind for a pass that only keeps the cells' vertices
 #: Swarms of more than this many agents find each cell's neighbours on a grid
 #: (:func:`_cell_grid`); smaller ones scan all members (:func:`_cell`). Both clip the same
 #: bisectors in the same order, so they agree to rounding (bit for bit without distance ties).
-GRID_CELLS_MIN = 64
+GRID_CELLS_MIN = 48
 
 
 @njit(cache=True)
