@@ -324,6 +324,21 @@ class VectorMultiSwarmEnv:
         return self._view(self._velocities)
 
     @property
+    def commands(self) -> np.ndarray:
+        """(B, n, 2) control inputs u applied in the last step, after the actuator clip (read-only view)."""
+        return self._view(self._commands)
+
+    @property
+    def cell_centroids(self) -> np.ndarray:
+        """(B, n, 2) centroids CM_V (2.6) of each agent's own-swarm cell (read-only view)."""
+        return self._view(self._cell_centroids)
+
+    @property
+    def cell_masses(self) -> np.ndarray:
+        """(B, n) masses M_V (2.5) of each agent's own-swarm cell (read-only view)."""
+        return self._view(self._cell_masses)
+
+    @property
     def wind_estimates(self) -> np.ndarray:
         """(B, n, 2) this step's wind estimates v_hat (read-only view)."""
         return self._view(self._wind_estimates)

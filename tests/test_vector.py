@@ -394,3 +394,21 @@ def test_sb3_view_passes_the_vec_env_checks_and_ppo_learns_as_on_single_envs():
     assert model.num_timesteps >= 2048 and not np.allclose(before, after)
     _, _, reference = learn(make_vec_env)
     assert np.array_equal(after, reference)  # the same experience, so the same network
+
+
+def test_state_views_are_the_single_envs_arrays_and_read_only():
+    config = short("thesis_montecarlo_wind", 10)
+    venv = VectorMultiSwarmEnv(config=config, num_envs=2)
+    env = OrcaShield(msc.parallel_env(config=config))
+    venv.reset(seed=3)
+    env.reset(seed=4)
+    actions = np.full((2, 8, 2), 0.5, np.float32)
+    venv.step(actions)
+    env.step({a: actions[1, i] for i, a in enumerate(env.possible_agents)})
+    world = env.unwrapped.world
+    for name in ("positions", "velocities", "commands", "cell_centroids", "cell_masses", "wind_estimates",
+                 "coverage_costs"):
+        view = getattr(venv, name)
+        assert np.array_equal(view[1], getattr(world, name)), name
+        with pytest.raises(ValueError):
+            view[...] = 0
