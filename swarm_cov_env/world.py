@@ -20,6 +20,7 @@ One step, in the order the physics happens (:meth:`SwarmWorld.step`):
 
 from __future__ import annotations
 
+import bisect
 import math
 from typing import NamedTuple
 
@@ -166,20 +167,16 @@ class SwarmWorld:
         the boundary and more than r_A + r_B from every agent placed before, swarm by swarm.
         """
         fixed = [np.asarray(s.starts, float) if s.starts is not None else None for s in self.config.swarms]
-        placed = [f for f in fixed if f is not None]
-        placed_radii = [self.radii[self.swarm_ids == j] for j, f in enumerate(fixed) if f is not None]
+        # One grid of the agents placed so far, shared by the swarms (StartSampler.sample
+        # builds its own from ``others``; the draws are the same either way).
+        grid = _PlacedGrid(float(self.radii.max()))
+        for j, f in enumerate(fixed):
+            if f is not None:
+                grid.add_many(f, self.radii[self.swarm_ids == j])
         out = []
         for j, (sampler, f) in enumerate(zip(self.start_samplers, fixed)):
             if f is None:
-                radii = self.radii[self.swarm_ids == j]
-                f = sampler.sample(
-                    rng,
-                    np.concatenate(placed) if placed else np.zeros((0, 2)),
-                    np.concatenate(placed_radii) if placed_radii else np.zeros(0),
-                    radii,
-                )
-                placed.append(f)
-                placed_radii.append(radii)
+                f = sampler.draw(rng, grid, self.radii[self.swarm_ids == j])
             out.append(f)
         return np.concatenate(out).astype(np.float64)
 
@@ -331,48 +328,63 @@ class StartSampler:
         others = np.asarray(others, dtype=np.float64).reshape(-1, 2)
         other_radii = np.asarray(other_radii, dtype=np.float64).reshape(-1)
         radii = np.asarray(radii, dtype=np.float64).reshape(-1)
-        r_top = max(float(other_radii.max(initial=0.0)), float(radii.max(initial=0.0)))
-        # Any two agents closer than r_p + r_q <= 2 r_top are in neighbouring cells; the margin
-        # keeps that true through the rounding of the cell index.
-        side = max(2.0 * r_top * (1.0 + 1e-9), 1e-200)
-        grid: dict[tuple[int, int], list[tuple[float, float, float]]] = {}
+        grid = _PlacedGrid(max(float(other_radii.max(initial=0.0)), float(radii.max(initial=0.0))))
+        grid.add_many(others, other_radii)
+        return self.draw(rng, grid, radii)
 
-        def place(x: float, y: float, r: float) -> None:
-            grid.setdefault((math.floor(x / side), math.floor(y / side)), []).append((x, y, r))
-
-        for (x, y), r in zip(others.tolist(), other_radii.tolist()):
-            place(x, y, r)
-        sqrt = math.sqrt
+    def draw(self, rng: np.random.Generator, grid: "_PlacedGrid", radii: np.ndarray) -> np.ndarray:
+        """:meth:`sample` against the agents already in ``grid``, which the draws join."""
+        if not hasattr(self, "_triangle_list"):  # plain floats: the same IEEE arithmetic, faster
+            self._triangle_list = self.triangles.tolist()
+            self._cumulative_list = self.cumulative.tolist()
+        triangles, cumulative, last = self._triangle_list, self._cumulative_list, len(self._triangle_list) - 1
         out = []
-        for r in radii.tolist():
+        for r in np.asarray(radii, dtype=np.float64).reshape(-1).tolist():
             for _ in range(self.MAX_TRIES):
-                t = self.triangles[min(int(np.searchsorted(self.cumulative, rng.random())), len(self.triangles) - 1)]
-                s1, s2 = rng.random(2)
+                # bisect_left on the sorted cumulative areas is np.searchsorted's side='left'
+                (ax, ay), (bx, by), (cx, cy) = triangles[min(bisect.bisect_left(cumulative, rng.random()), last)]
+                s1, s2 = rng.random(2).tolist()
                 if s1 + s2 > 1.0:
                     s1, s2 = 1.0 - s1, 1.0 - s2
-                p = t[0] + s1 * (t[1] - t[0]) + s2 * (t[2] - t[0])
-                px, py = float(p[0]), float(p[1])
-                cx, cy = math.floor(px / side), math.floor(py / side)
-                free = True
-                for gx in (cx - 1, cx, cx + 1):
-                    for gy in (cy - 1, cy, cy + 1):
-                        for qx, qy, qr in grid.get((gx, gy), ()):
-                            dx = qx - px
-                            dy = qy - py
-                            if not sqrt(dx * dx + dy * dy) > qr + r:
-                                free = False
-                                break
-                        if not free:
-                            break
-                    if not free:
-                        break
-                if free:
+                px = ax + s1 * (bx - ax) + s2 * (cx - ax)
+                py = ay + s1 * (by - ay) + s2 * (cy - ay)
+                if grid.is_free(px, py, r):
                     break
             else:
                 raise RuntimeError(
                     f"could not place {len(radii)} agents of {self.swarm.name or 'swarm'} in its start region "
                     f"more than r_A + r_B apart after {self.MAX_TRIES} tries; the region is too crowded"
                 )
-            place(px, py, r)
-            out.append(p)
-        return np.asarray(out)
+            grid.add(px, py, r)
+            out.append((px, py))
+        return np.array(out, dtype=np.float64) if out else np.asarray(out)
+
+
+class _PlacedGrid:
+    """Placed agents in a hash grid of side ``2 r_max (1 + 1e-9)``: two agents closer than
+    r_A + r_B <= 2 r_max lie in neighbouring cells (the margin keeps that true through the
+    rounding of the cell index), so a candidate is checked against the 3 x 3 cells around it."""
+
+    def __init__(self, r_max: float):
+        self.side = max(2.0 * r_max * (1.0 + 1e-9), 1e-200)
+        self.cells: dict[tuple[int, int], list[tuple[float, float, float]]] = {}
+
+    def add(self, x: float, y: float, r: float) -> None:
+        self.cells.setdefault((math.floor(x / self.side), math.floor(y / self.side)), []).append((x, y, r))
+
+    def add_many(self, points: np.ndarray, radii: np.ndarray) -> None:
+        for (x, y), r in zip(np.asarray(points, float).reshape(-1, 2).tolist(), np.asarray(radii, float).tolist()):
+            self.add(x, y, r)
+
+    def is_free(self, px: float, py: float, r: float) -> bool:
+        """Every agent in the grid is more than r + its radius from (px, py)."""
+        cx, cy = math.floor(px / self.side), math.floor(py / self.side)
+        cells, sqrt = self.cells, math.sqrt
+        for gx in (cx - 1, cx, cx + 1):
+            for gy in (cy - 1, cy, cy + 1):
+                for qx, qy, qr in cells.get((gx, gy), ()):
+                    dx = qx - px
+                    dy = qy - py
+                    if not sqrt(dx * dx + dy * dy) > qr + r:
+                        return False
+        return True
