@@ -367,7 +367,11 @@ class VectorMultiSwarmEnv:
 
     @property
     def np_random(self) -> list[np.random.Generator]:
-        """The worlds' generators (their states as of the last reset of each world)."""
+        """The worlds' generators, in the state the single envs' ``np_random`` would have now
+        (the compiled loop advances a packed copy of each state; this writes it back)."""
+        for b, rng in enumerate(self._rngs):
+            if not self._rng_fresh[b]:
+                bk.pcg64_unpack(rng, self._rng_state[b])
         return list(self._rngs)
 
     # ------------------------------------------------------------------ reset

@@ -412,3 +412,41 @@ def test_state_views_are_the_single_envs_arrays_and_read_only():
         assert np.array_equal(view[1], getattr(world, name)), name
         with pytest.raises(ValueError):
             view[...] = 0
+
+
+def test_generators_copies_and_pickles_continue_the_episode():
+    import copy
+    import pickle
+
+    config = short("thesis_montecarlo_wind", 6)
+    venv = VectorMultiSwarmEnv(config=config, num_envs=2)
+    env = OrcaShield(msc.parallel_env(config=config))
+    venv.reset(seed=5)
+    env.reset(seed=6)
+    rng = np.random.default_rng(2)
+    for _ in range(3):
+        actions = rng.uniform(-1, 1, (2, 8, 2)).astype(np.float32)
+        venv.step(actions)
+        env.step({a: actions[1, i] for i, a in enumerate(env.possible_agents)})
+    assert venv.np_random[1].bit_generator.state == env.unwrapped.np_random.bit_generator.state
+    twins = [copy.deepcopy(venv), pickle.loads(pickle.dumps(venv))]
+    for _ in range(6):  # across the auto-reset at step 6
+        actions = rng.uniform(-1, 1, (2, 8, 2)).astype(np.float32)
+        out = venv.step(actions)
+        for twin in twins:
+            again = twin.step(actions)
+            assert np.array_equal(out[0], again[0]) and np.array_equal(out[1], again[1])
+
+
+@pytest.mark.parametrize("shielded", [False, True], ids=["bare", "shielded"])
+def test_one_agent_and_seventy_agents(shielded):
+    """A lone agent (no neighbours, no pairs) and 70 agents (the grid searches of the contact
+    check and the shield's exact culling, above 32 and 64 agents)."""
+    shield = ShieldConfig() if shielded else None
+    square = ((0.0, 0.0), (12.0, 0.0), (12.0, 12.0), (0.0, 12.0))
+    one = EnvConfig(area=square, swarms=(SwarmConfig(1, radius=0.3),), wind=WindConfig(field="thesis"), max_cycles=4)
+    run_beside(one, shield, num_envs=2, steps=9)
+    crowd = EnvConfig(area=square, swarms=(SwarmConfig(40, radius=0.15), SwarmConfig(30, radius=0.1)),
+                      wind=WindConfig(field="thesis", error="boundary"), max_cycles=4)
+    counts = run_beside(crowd, shield, num_envs=2, steps=9, policy="jam")
+    assert counts["intervened"] > 0 if shielded else counts["clipped"] > 0
