@@ -40,6 +40,7 @@ __all__ = [
     "ObservationConfig",
     "EnvConfig",
     "ShieldConfig",
+    "PositionErrorConfig",
     "Density",
 ]
 
@@ -48,6 +49,7 @@ Points = tuple[tuple[float, float], ...]
 
 WIND_FIELDS = ("none", "uniform", "thesis")
 WIND_ERRORS = ("uniform", "boundary", "adversarial")
+POSITION_ERRORS = WIND_ERRORS
 REWARD_KINDS = ("coverage_progress", "energy", "swarm_cost")
 SHIELD_OTHERS = ("proposed", "model")
 
@@ -256,6 +258,75 @@ class WindConfig:
 
 
 @dataclass(frozen=True)
+class PositionErrorConfig:
+    """The position measurement model: each agent knows only an estimate ``x_hat = x + zeta``.
+
+    Beyond the thesis, which assumes exact positions (its conclusion lists position and
+    velocity uncertainty together as future work). ``zeta`` lies in the disc
+    ``||zeta|| <= rho`` of its swarm; the estimate is then projected onto the area Q (the
+    agent knows it is inside Q; the projection never moves an estimate farther from the true
+    position, so the bound holds). ``docs/safety.md`` (section 8) states what the shield
+    guarantees with both errors.
+
+    Args:
+        radius: rho >= 0, the error bound: one number for every swarm, or one per swarm
+            (a sequence of ``len(EnvConfig.swarms)`` numbers).
+        error: how zeta is drawn inside its disc each step, as the wind error is
+            (:class:`WindConfig`): ``"uniform"`` (a per-episode bias plus per-step noise,
+            ``zeta = rho (mix beta + (1 - mix) eta_t)``), ``"boundary"`` (the same point
+            scaled onto the circle ``||zeta|| = rho``) or ``"adversarial"`` (on the circle,
+            such that the TRUE position lies rho toward the agent's nearest other agent from
+            where the agent believes it is: every agent thinks itself farther from its nearest
+            neighbour than it is).
+        bias_mix: the share of the disc spent on the per-episode bias, in [0, 1].
+        wind_lipschitz: L, a Lipschitz constant of the wind field in space,
+            ``||v_d(x, t) - v_d(y, t)|| <= L ||x - y||``. The agent reads the wind at its
+            estimated position, so its wind estimate carries the extra error
+            ``v_d(x_hat) - v_d(x)``, at most ``L rho``. ``None``: from the built-in field
+            (``"none"`` and ``"uniform"``: 0; ``"thesis"``: ``0.05 sqrt(2)``, exact); a wind
+            callable must declare it, or the shield reports that its guarantee does not hold.
+    """
+
+    radius: float | tuple[float, ...] = 0.0
+    error: str = "uniform"
+    bias_mix: float = 0.5
+    wind_lipschitz: float | None = None
+
+    def __post_init__(self) -> None:
+        set_ = object.__setattr__
+        values = np.atleast_1d(np.asarray(self.radius, dtype=float)) if not isinstance(self.radius, str) else None
+        if values is None or values.ndim != 1 or values.size == 0:
+            raise ValueError(
+                f"PositionErrorConfig.radius must be a number or a sequence of numbers (one per swarm), "
+                f"got {self.radius!r}"
+            )
+        if not np.all(np.isfinite(values)) or np.any(values < 0):
+            raise ValueError(f"PositionErrorConfig.radius must be finite and >= 0, got {self.radius!r}")
+        scalar = np.ndim(self.radius) == 0
+        set_(self, "radius", float(values[0]) if scalar else tuple(float(v) for v in values))
+        if self.error not in POSITION_ERRORS:
+            raise ValueError(f"PositionErrorConfig.error must be one of {POSITION_ERRORS}, got {self.error!r}")
+        mix = _finite_positive("PositionErrorConfig.bias_mix", self.bias_mix, allow_zero=True)
+        if mix > 1.0:
+            raise ValueError(f"PositionErrorConfig.bias_mix must be in [0, 1], got {self.bias_mix!r}")
+        set_(self, "bias_mix", mix)
+        if self.wind_lipschitz is not None:
+            set_(self, "wind_lipschitz",
+                 _finite_positive("PositionErrorConfig.wind_lipschitz", self.wind_lipschitz, allow_zero=True))
+
+    def radii(self, n_swarms: int) -> tuple[float, ...]:
+        """rho of each swarm, (N,)."""
+        if isinstance(self.radius, tuple):
+            if len(self.radius) != n_swarms:
+                raise ValueError(
+                    f"PositionErrorConfig.radius has {len(self.radius)} entries but the world has "
+                    f"{n_swarms} swarms; give one number, or one per swarm"
+                )
+            return self.radius
+        return (self.radius,) * n_swarms
+
+
+@dataclass(frozen=True)
 class RewardConfig:
     """Per-agent reward; swarms are non-cooperative, so each agent gets its own.
 
@@ -355,6 +426,9 @@ class EnvConfig:
         observation: :class:`ObservationConfig`.
         start_clearance: smallest distance from a drawn start to the area's boundary;
             ``None`` means the agent's own radius (its disc starts inside Q).
+        position_error: ``None`` (default): every agent knows its position exactly (the thesis).
+            A :class:`PositionErrorConfig`: agents know only estimates ``x_hat = x + zeta``
+            (observations, cells and wind readings come from them; ``docs/design.md``).
         normalized_actions: ``False`` (default): the action is the control input u itself,
             ``Box(-u_max, u_max)``. ``True``: the action is ``u / u_max`` with each agent's own
             u_max, ``Box(-1, 1)`` for every agent, the unit disc its actuator limit; one shared
@@ -374,6 +448,7 @@ class EnvConfig:
     start_clearance: float | None = None
     normalized_actions: bool = False
     name: str = "custom"
+    position_error: PositionErrorConfig | None = None
 
     def __post_init__(self) -> None:
         set_ = object.__setattr__
@@ -406,6 +481,12 @@ class EnvConfig:
         if not isinstance(self.normalized_actions, (bool, np.bool_)):
             raise ValueError(f"EnvConfig.normalized_actions must be True or False, got {self.normalized_actions!r}")
         set_(self, "normalized_actions", bool(self.normalized_actions))
+        if self.position_error is not None:
+            if not isinstance(self.position_error, PositionErrorConfig):
+                raise ValueError(
+                    f"EnvConfig.position_error must be None or a PositionErrorConfig, got {self.position_error!r}"
+                )
+            self.position_error.radii(len(swarms))  # one rho per swarm, or a ValueError
         self._validate_fixed_starts(area)
 
     def _validate_fixed_starts(self, area: np.ndarray) -> None:
@@ -503,7 +584,8 @@ class ShieldConfig:
             Pairs a limit drops although they could meet within tau are reported.
         safety_buffer: b >= 0, extra clearance kept between agents: pairs plan with the
             combined radius plus b. ``None`` (default): ``2 max(v_max) dt``, the most two
-            steps can close. 0 is the thesis.
+            steps can close, plus ``2 max(rho_A + rho_B)`` with position errors
+            (:meth:`buffer`). 0 is the thesis.
         joint_repair: where an agent's own LP is infeasible, choose the velocities of its
             cluster jointly (``"proposed"`` mode only: ``"model"`` mode is decentralised and
             keeps the per-agent fallback). False is the thesis.
@@ -552,11 +634,22 @@ class ShieldConfig:
         """tau in seconds for a world with step ``dt``."""
         return float(dt) if self.time_horizon is None else self.time_horizon
 
-    def buffer(self, max_speeds, dt: float) -> float:
-        """b for a world with speeds ``max_speeds`` (n,) and step ``dt``."""
+    def buffer(self, max_speeds, dt: float, position_radii=None) -> float:
+        """b for a world with speeds ``max_speeds`` (n,) and step ``dt``.
+
+        With position errors (``position_radii``: rho per agent, (n,)) the default grows by
+        the largest ``2 (rho_A + rho_B)`` over pairs: the most that two fresh estimates can
+        shrink a pair's estimated distance from one step to the next, so that a pair the
+        shield kept outside the buffer is still known to be apart in the next step
+        (docs/safety.md, section 8). An explicit ``safety_buffer`` is used as given.
+        """
         if self.safety_buffer is not None:
             return self.safety_buffer
-        return 2.0 * float(np.max(max_speeds)) * float(dt)
+        b = 2.0 * float(np.max(max_speeds)) * float(dt)
+        if position_radii is not None and len(position_radii) > 1:
+            top = np.sort(np.asarray(position_radii, dtype=float))[-2:]
+            b += 2.0 * float(top.sum())
+        return b
 
     @property
     def repairs_jointly(self) -> bool:

@@ -144,7 +144,9 @@ class MultiSwarmCoverageEnv(ParallelEnv, EzPickle):
     No termination; every agent is truncated after ``max_cycles`` steps.
 
     ## Infos
-    ``position``, ``velocity`` (realised this step), ``collision`` (touched another agent this
+    ``position`` (true), ``position_estimate`` (x_hat, what the agent knows; only with
+    ``EnvConfig.position_error``), ``velocity`` (realised this step),
+    ``collision`` (touched another agent this
     step), ``collision_onsets``, ``min_separation`` (smallest clearance
     ``||x_A - x_B|| - r_A - r_B`` to any other agent during the step), ``coverage_cost`` (H_j of
     its swarm), ``action_clipped``, ``boundary_contact``.
@@ -180,6 +182,8 @@ class MultiSwarmCoverageEnv(ParallelEnv, EzPickle):
     measurement_errors = _WorldView("measurement_errors", "(n, 2) xi = v_hat - v_d (4.11)")
     wind_estimates = _WorldView("wind_estimates", "(n, 2) v_hat (4.4)")
     metrics = _WorldView("metrics", "episode counters (collisions, min_separation, ...)")
+    position_estimates = _WorldView("position_estimates", "(n, 2) x_hat, what each agent knows of its position")
+    position_errors = _WorldView("position_errors", "(n, 2) x_hat - x")
     area = _WorldView("area", "(k, 2) vertices of Q, counter-clockwise")
     radii = _WorldView("radii", "(n,) agent radii r")
     swarm_ids = _WorldView("swarm_ids", "(n,) swarm index of each agent")
@@ -401,8 +405,11 @@ class MultiSwarmCoverageEnv(ParallelEnv, EzPickle):
 
     def _observations(self) -> dict:
         w = self.world
+        # What the agents know: the position estimates and the cells computed from them (the
+        # true arrays themselves without EnvConfig.position_error).
         obs = observation_rows(
-            w.positions, w.velocities, w.swarm_ids, w.wind_estimates, w.cell_centroids, w.cell_masses,
+            w.position_estimates, w.velocities, w.swarm_ids, w.wind_estimates, w.estimate_cell_centroids,
+            w.estimate_cell_masses,
             self._n_neighbors, self._obs_offsets, self._obs_low, self._obs_high,
         )
         return dict(zip(self.possible_agents, obs))
@@ -429,7 +436,7 @@ class MultiSwarmCoverageEnv(ParallelEnv, EzPickle):
         touched, onsets, min_clear = touched.tolist(), onsets.tolist(), min_clear.tolist()
         clipped, boundary = clipped.tolist(), boundary.tolist()
         positions, velocities = w.positions.copy(), w.velocities.copy()
-        return {
+        infos = {
             a: {
                 "position": positions[i],
                 "velocity": velocities[i],
@@ -442,6 +449,11 @@ class MultiSwarmCoverageEnv(ParallelEnv, EzPickle):
             }
             for i, a in enumerate(self.possible_agents)
         }
+        if w.position_error is not None:  # only then: without it the infos are unchanged
+            estimates = w.position_estimates.copy()
+            for i, a in enumerate(self.possible_agents):
+                infos[a]["position_estimate"] = estimates[i]
+        return infos
 
     def state(self) -> np.ndarray:
         """Global state, float32: positions (2n), velocities (2n), wind estimates (2n), cell

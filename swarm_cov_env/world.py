@@ -16,6 +16,13 @@ One step, in the order the physics happens (:meth:`SwarmWorld.step`):
 5. each swarm's Voronoi cells, their masses (2.5), centroids (2.6) and coverage costs (2.3);
 6. the wind at the new positions, its uncertainty ellipses (4.71)-(4.72) and this step's
    estimate v_hat = v_d + xi (4.4)-(4.10).
+
+With ``EnvConfig.position_error`` (beyond the thesis) step 6 is preceded by the position
+measurement: each agent's estimate ``x_hat = P_Q(x + zeta)`` (:mod:`swarm_cov_env.position`),
+the Voronoi cells its swarm computes from the estimates, and the wind read at the estimate,
+``v_hat = v_d(x_hat) + xi`` with xi in the ellipse of ``v_d(x_hat)``. The physics (steps 1-5)
+and the metrics use the true positions. Without it the estimates are the true arrays
+themselves and nothing is drawn, so every result is unchanged bit for bit.
 """
 
 from __future__ import annotations
@@ -35,6 +42,7 @@ from swarm_cov_env.geometry import (
     project_onto_convex_polygon,
     swarm_cell_moments,
 )
+from swarm_cov_env.position import estimate_positions, sample_position_errors, wind_lipschitz
 from swarm_cov_env.wind import (
     draw_bias_directions,
     nearest_other_directions,
@@ -79,7 +87,10 @@ class SwarmWorld:
     ``velocities`` (realised over the last step), ``commands``, ``num_steps``, ``time``,
     ``cell_masses``, ``cell_centroids``, ``coverage_costs`` (H_j per swarm), ``true_wind``,
     ``uncertainty`` ((n, 2, 2) ellipse shape matrices S), ``measurement_errors`` (xi),
-    ``wind_estimates`` (v_hat), and ``metrics`` (episode counters: ``steps``,
+    ``wind_estimates`` (v_hat), the position measurement ``position_estimates`` (x_hat),
+    ``position_errors`` (x_hat - x), ``estimate_cell_masses``, ``estimate_cell_centroids`` (the
+    cells each swarm computes from its estimates) and ``wind_at_estimates`` (v_d(x_hat)) -- the
+    true arrays themselves when ``position_error`` is None -- and ``metrics`` (episode counters: ``steps``,
     ``collisions`` (contact onsets), ``contact_steps`` (pair-steps in contact),
     ``min_separation``, ``boundary_contacts``, ``clipped_actions``).
     """
@@ -104,6 +115,13 @@ class SwarmWorld:
         self.wind = config.wind
         self.wind_at = self._wind_function()
         self.start_samplers = [StartSampler(s, self.area, config.start_clearance) for s in config.swarms]
+        pe = config.position_error
+        self.position_error = pe
+        rho = np.zeros(self.n_swarms) if pe is None else np.asarray(pe.radii(self.n_swarms), dtype=np.float64)
+        self.position_radii = np.ascontiguousarray(rho[self.swarm_ids])  # (n,) rho per agent
+        #: L of the wind field in space (0 without position error: no term needs it).
+        self.wind_lipschitz = 0.0 if pe is None else wind_lipschitz(self.wind, pe.wind_lipschitz)
+        self._no_position_errors = np.zeros((self.n_agents, 2))
 
     def _wind_function(self):
         """v_d(points, t), from the one dispatcher (:func:`swarm_cov_env.wind.wind_field`)."""
@@ -207,6 +225,8 @@ class SwarmWorld:
         self.time = 0.0
         clearance, self.in_contact = contact_state(positions, self.radii)  # (n,), (n, n) bool
         self.bias_directions = draw_bias_directions(rng, n)
+        if self.position_error is not None:  # drawn only when on: the stream is unchanged when off
+            self.position_bias_directions = draw_bias_directions(rng, n)
         self.metrics = {
             "steps": 0,
             "collisions": 0,
@@ -216,6 +236,7 @@ class SwarmWorld:
             "clipped_actions": 0,
         }
         self._update_cells()
+        self._measure_positions(rng)
         self._measure_wind(rng)
         return clearance
 
@@ -242,6 +263,7 @@ class SwarmWorld:
         self.num_steps += 1
         self.time = self.num_steps * self.dt
         self._update_cells()
+        self._measure_positions(rng)
         self._measure_wind(rng)
 
         m = self.metrics
@@ -263,10 +285,38 @@ class SwarmWorld:
         self.cell_centroids = cells.centroids
         self.coverage_costs = np.bincount(self.swarm_ids, weights=cells.costs, minlength=self.n_swarms)
 
+    def _measure_positions(self, rng: np.random.Generator) -> None:
+        """The position estimates x_hat = P_Q(x + zeta) and the cells computed from them
+        (:mod:`swarm_cov_env.position`); without position error, the true arrays themselves."""
+        pe = self.position_error
+        if pe is None:
+            self.position_estimates = self.positions
+            self.position_errors = self._no_position_errors
+            self.estimate_cell_masses = self.cell_masses
+            self.estimate_cell_centroids = self.cell_centroids
+            return
+        zeta = sample_position_errors(
+            rng, self.positions, self.position_radii, pe.error, bias_directions=self.position_bias_directions,
+            mix=pe.bias_mix,
+        )
+        self.position_estimates = estimate_positions(self.positions, zeta, self.area, (self.area_normals, self.area_offsets))
+        self.position_errors = self.position_estimates - self.positions
+        cells = swarm_cell_moments(self.position_estimates, self.swarm_ids, self.area, self.density, validate=False)
+        self.estimate_cell_masses = cells.masses
+        self.estimate_cell_centroids = cells.centroids
+
     def _measure_wind(self, rng: np.random.Generator) -> None:
-        """v_d at the agents, its uncertainty ellipses, and this step's estimate v_hat (4.4)-(4.10)."""
+        """v_d at the agents, its uncertainty ellipses, and this step's estimate v_hat (4.4)-(4.10).
+
+        With position error the agent reads the wind at its estimate: the ellipse is that of
+        ``v_d(x_hat)`` and ``v_hat = v_d(x_hat) + xi``; ``true_wind`` (the physics) stays ``v_d(x)``.
+        """
         w = self.wind
         self.true_wind = self.wind_at(self.positions, self.time)
+        if self.position_error is None:
+            read = self.wind_at_estimates = self.true_wind
+        else:
+            read = self.wind_at_estimates = self.wind_at(self.position_estimates, self.time)
         if w.max_speed is not None:
             speed = float(np.sqrt(np.einsum("ij,ij->i", self.true_wind, self.true_wind)).max(initial=0.0))
             if speed > w.max_speed * (1 + 1e-9):
@@ -274,13 +324,13 @@ class SwarmWorld:
                     f"the wind callable gave a speed of {speed:.6g} at t = {self.time:.6g}, above its declared "
                     f"WindConfig.max_speed = {w.max_speed:.6g}; raise max_speed or fix the field"
                 )
-        self.uncertainty = uncertainty_ellipses(self.true_wind, w.along, w.across, w.uncertainty_floor, validate=False)  # (4.71)-(4.72)
+        self.uncertainty = uncertainty_ellipses(read, w.along, w.across, w.uncertainty_floor, validate=False)  # (4.71)-(4.72)
         toward = nearest_other_directions(self.positions, validate=False) if w.error == "adversarial" else None
         self.measurement_errors = sample_measurement_errors(
             rng, self.uncertainty, w.error, bias_directions=self.bias_directions, mix=w.bias_mix, toward=toward,
             validate=False,
         )
-        self.wind_estimates = self.true_wind + self.measurement_errors  # (4.10)
+        self.wind_estimates = read + self.measurement_errors  # (4.10)
 
 
 class StartSampler:

@@ -39,7 +39,7 @@ import numpy as np
 
 from swarm_cov_env.wind import ellipse_support
 
-from .driver import _core
+from .driver import _core, _core_with_errors
 from .lines import (
     BRANCH_NAMES,
     DX,
@@ -53,6 +53,7 @@ from .lines import (
     actuator_lines,
     area_lines,
     closest_approach_time,
+    error_bounds,
     in_velocity_obstacle,
     orca_half_plane,
     orca_lines,
@@ -150,6 +151,8 @@ def safe_velocities(
     safety_buffer=0.0,
     joint_repair=False,
     actuator_limits=None,
+    position_bounds=None,
+    extra_velocity_errors=None,
 ):
     """Collision-avoiding velocities for all agents: ORCA (2.22)-(2.29) with (4.37)-(4.39).
 
@@ -220,6 +223,16 @@ def safe_velocities(
         validate: False skips the value checks (NaN/inf, signs, ellipses) for internal callers
             that already validated; shapes are always checked.
         actuator_limits: deprecated alias of ``max_thrusts`` (emits a DeprecationWarning).
+        position_bounds: None (default: exact positions, the thesis), or (n,) rho_A >= 0:
+            ``positions`` are estimates and each agent's true position lies within rho_A of
+            its row (beyond the thesis; docs/safety.md, section 8). Every pair plans with the
+            combined radius r_A + r_B + rho_A + rho_B (the disc bound along the pair's
+            direction), and the area lines keep the TRUE position in Q:
+            ``m . v <= (b - m . x_hat - rho_A) / dt - h_A(m) - delta_A``.
+        extra_velocity_errors: None, or (n,) delta_A >= 0: a disc of radius delta_A added to
+            each agent's velocity-error set (with position error: the wind read at x_hat is
+            off from the wind at x by at most L rho_A for an L-Lipschitz field). The support
+            becomes h_A(n) + delta_A in (4.38), in the area lines and in the culling bound.
 
     Returns:
         SafeVelocities(velocities, fallback, saturated, max_violation, n_neighbors,
@@ -259,11 +272,21 @@ def safe_velocities(
             np.zeros((0, 2)), np.zeros(0, bool), np.zeros(0, bool), np.zeros(0),
             np.zeros(0, np.int64), np.zeros((0, 2), np.int64), np.zeros(0, bool),
         )
-    code, k, *arrays = _core(
-        positions, radii, pref_velocities, others, max_speeds, S, area_n, area_b,
-        act_c, act_l, poly_n, apothem, time_horizon, time_step, radius_margin, safety_buffer,
-        search, nd, mn, bool(validate),
-    )
+    rho, delta = error_bounds(position_bounds, extra_velocity_errors, n)
+    if rho.shape[0] == 0:
+        code, k, *arrays = _core(
+            positions, radii, pref_velocities, others, max_speeds, S, area_n, area_b,
+            act_c, act_l, poly_n, apothem, time_horizon, time_step, radius_margin, safety_buffer,
+            search, nd, mn, bool(validate),
+        )
+        plan_radii = radii
+    else:
+        plan_radii = radii + rho  # R + rho_A + rho_B for every pair (docs/safety.md, section 8)
+        code, k, *arrays = _core_with_errors(
+            positions, plan_radii, pref_velocities, others, max_speeds, S, area_n, area_b,
+            act_c, act_l, poly_n, apothem, time_horizon, time_step, radius_margin, safety_buffer,
+            search, nd, mn, bool(validate), rho, delta,
+        )
     _raise_for(code, k)
     first = SafeVelocities(*arrays, np.zeros(n, bool))
     if not joint_repair or not (first.fallback.any() or first.saturated.any()):
@@ -273,6 +296,7 @@ def safe_velocities(
         time_horizon=time_horizon, time_step=time_step, uncertainty=None if uncertainty is None else S,
         area=area, actuator_centers=actuator_centers, max_thrusts=max_thrusts,
         safety_buffer=safety_buffer, radius_margin=radius_margin, fixed=first.saturated,
+        position_bounds=None if rho.shape[0] == 0 else rho, extra_velocity_errors=None if rho.shape[0] == 0 else delta,
     )
     return first._replace(velocities=joint.velocities, fallback=first.fallback & ~joint.repaired, repaired=joint.repaired)
 

@@ -36,7 +36,8 @@ from .validate import _OK, _validate_values
 #: The agents: inputs of safe_velocities plus each one's preferred speed, the speed the others
 #: assume it prefers, and its largest ellipse semi-axis a1.
 Scene = namedtuple(
-    "Scene", ["positions", "radii", "prefs", "others", "max_speeds", "S", "speeds", "other_speeds", "a1"]
+    "Scene", ["positions", "radii", "prefs", "others", "max_speeds", "S", "speeds", "other_speeds", "a1", "pos_err",
+              "vel_err"]
 )
 #: The hard lines' data: area normals and offsets, actuator centres, limits, polygon normals.
 Hard = namedtuple("Hard", ["area_n", "area_b", "act_c", "act_l", "poly_n", "apothem_factor"])
@@ -64,11 +65,12 @@ def _speeds_and_axes(prefs, others, S):
 
 
 @numba.njit(cache=True, inline="always")
-def _fill_hard_lines(lines, area_n, area_b, act_c, act_l, poly_n, apothem_factor, positions, S, i, inv_dt):
+def _fill_hard_lines(lines, area_n, area_b, act_c, act_l, poly_n, apothem_factor, positions, S, i, inv_dt, pos_err,
+                     vel_err):
     """Agent i's area lines, then its actuator lines; returns their count."""
     n_area = area_n.shape[0]
     if n_area > 0:
-        _fill_area_lines(lines, area_n, area_b, positions[i, 0], positions[i, 1], S, i, inv_dt)
+        _fill_area_lines(lines, area_n, area_b, positions[i, 0], positions[i, 1], S, i, inv_dt, pos_err, vel_err)
     if act_c.shape[0] == 0:
         return n_area
     _fill_actuator_lines(lines, n_area, act_c[i, 0], act_c[i, 1], act_l[i] * apothem_factor, poly_n)
@@ -77,7 +79,7 @@ def _fill_hard_lines(lines, area_n, area_b, act_c, act_l, poly_n, apothem_factor
 
 @numba.njit(cache=True, inline="always")
 def _add_orca_lines(lines, m, line_j, i, others_j, count, positions, radii, prefs, others, max_speeds, S, speeds, a1,
-                    hz):
+                    hz, vel_err):
     """Append agent i's ORCA lines against others_j[:count] from row m; returns the new end.
 
     A pair the exact rejection proves harmless, or whose half-plane contains the whole speed
@@ -102,8 +104,9 @@ def _add_orca_lines(lines, m, line_j, i, others_j, count, positions, radii, pref
         vy = vay - others[j, 1]
         if _cannot_bind(cx * cx + cy * cy, R_infl, math.sqrt(vx * vx + vy * vy), pref_speed, vmax, a1[i], a1[j], tau):
             continue
+        extra = vel_err[i] + vel_err[j] if vel_err.shape[0] > 0 else 0.0
         px, py, nx, ny, _ = _pair_line(cx, cy, vx, vy, vax, vay, R_true, R_sep, R_infl, inv_tau, inv_dt,
-                                       1.0 if i > j else -1.0, S, i, j, 0.0)
+                                       1.0 if i > j else -1.0, S, i, j, extra)
         if px * nx + py * ny <= -vmax:
             continue  # the half-plane contains the whole speed disc
         _store_line(lines, m, px, py, nx, ny)
@@ -135,7 +138,7 @@ def _solve_all(scene, hard, hz, search, neighbor_dist, max_neighbors):
         (velocities, fallback, saturated, max_violation, n_neighbors, dropped).
     """
     # Plain arrays from here on: a tuple handed to a helper would reference-count every member.
-    positions, radii, prefs, others, max_speeds, S, speeds, other_speeds, a1 = scene
+    positions, radii, prefs, others, max_speeds, S, speeds, other_speeds, a1, pos_err, vel_err = scene
     area_n, area_b, act_c, act_l, poly_n, apothem_factor = hard
     n = positions.shape[0]
     if n <= 1:
@@ -170,7 +173,7 @@ def _solve_all(scene, hard, hz, search, neighbor_dist, max_neighbors):
     starts, order = grid.starts, grid.order
     for i in range(n):
         n_hard = _fill_hard_lines(lines, area_n, area_b, act_c, act_l, poly_n, apothem_factor, positions, S, i,
-                                  hz.inv_dt)
+                                  hz.inv_dt, pos_err, vel_err)
         if search == ALL_PAIRS:
             count = _all_candidates(i, n, cand)
         else:
@@ -188,7 +191,7 @@ def _solve_all(scene, hard, hz, search, neighbor_dist, max_neighbors):
             others_j = nb_j
             count = n_nb
         m = _add_orca_lines(lines, n_hard, line_j, i, others_j, count, positions, radii, prefs, others, max_speeds,
-                            S, speeds, a1, hz)
+                            S, speeds, a1, hz, vel_err)
         if search == EXACT_GRID:
             _sort_lines_by_other(lines, n_hard, m, line_j)  # index order, as all pairs: same LP
         x, y, fb, sat, worst = _solve_lines(lines, n_area, n_hard, m, act_c, act_l, max_speeds, prefs, i, proj)
@@ -212,7 +215,20 @@ def _solve_all(scene, hard, hz, search, neighbor_dist, max_neighbors):
 @numba.njit(cache=True)
 def _core(positions, radii, prefs, others, max_speeds, S, area_n, area_b, act_c, act_l, poly_n, apothem_factor,
           time_horizon, time_step, radius_margin, clearance, search, neighbor_dist, max_neighbors, validate):
-    """Validate (optionally) and solve, in one compiled call.
+    """Validate (optionally) and solve, in one compiled call (exact positions)."""
+    empty = np.empty(0)
+    return _core_with_errors(positions, radii, prefs, others, max_speeds, S, area_n, area_b, act_c, act_l, poly_n,
+                             apothem_factor, time_horizon, time_step, radius_margin, clearance, search, neighbor_dist,
+                             max_neighbors, validate, empty, empty)
+
+
+@numba.njit(cache=True)
+def _core_with_errors(positions, radii, prefs, others, max_speeds, S, area_n, area_b, act_c, act_l, poly_n,
+                      apothem_factor, time_horizon, time_step, radius_margin, clearance, search, neighbor_dist,
+                      max_neighbors, validate, pos_err, vel_err):
+    """:func:`_core` with position bounds and extra velocity-error discs ((n,) each, or both
+    empty; ``radii`` already grown by ``pos_err``): the area lines tighten by rho / dt + delta,
+    the support sums grow by delta_A + delta_B, and the culling uses a1 + delta.
 
     Returns:
         (code, index, velocities, fallback, saturated, max_violation, n_neighbors, dropped):
@@ -226,7 +242,11 @@ def _core(positions, radii, prefs, others, max_speeds, S, area_n, area_b, act_c,
                 np.empty(0), np.empty(0, dtype=np.int64), np.empty((0, 2), dtype=np.int64),
             )
     speeds, other_speeds, a1 = _speeds_and_axes(prefs, others, S)
-    scene = Scene(positions, radii, prefs, others, max_speeds, S, speeds, other_speeds, a1)
+    if vel_err.shape[0] > 0:
+        # The largest error of an agent's ground velocity is a1 + delta: the culling bound and
+        # the dropped-pair reach hold with it (h_A(n) + delta_A <= a1_A + delta_A).
+        a1 = a1 + vel_err
+    scene = Scene(positions, radii, prefs, others, max_speeds, S, speeds, other_speeds, a1, pos_err, vel_err)
     hard = Hard(area_n, area_b, act_c, act_l, poly_n, apothem_factor)
     hz = Horizon(time_horizon, 1.0 / time_horizon, 1.0 / time_step, 1.0 + radius_margin, clearance)
     v, fb, sat, viol, nn, dropped = _solve_all(scene, hard, hz, search, neighbor_dist, max_neighbors)

@@ -189,8 +189,9 @@ def _pair_line(cx, cy, vx, vy, own_x, own_y, R_true, R_sep, R_infl, inv_tau, inv
 
 
 @numba.njit(cache=True)
-def _all_lines(positions, radii, prefs, others, max_speeds, S, time_horizon, time_step, margin, clearance):
-    """Every pair's line (no culling), for :func:`orca_lines`."""
+def _all_lines(positions, radii, prefs, others, max_speeds, S, time_horizon, time_step, margin, clearance, extra):
+    """Every pair's line (no culling), for :func:`orca_lines`. ``extra``: (n,) extra
+    velocity-error discs (support added to h), or empty."""
     n = positions.shape[0]
     m = max(n - 1, 0)
     out = np.empty((n, m, LINE_WIDTH))
@@ -208,7 +209,8 @@ def _all_lines(positions, radii, prefs, others, max_speeds, S, time_horizon, tim
             px, py, nx, ny, branch = _pair_line(
                 positions[j, 0] - positions[i, 0], positions[j, 1] - positions[i, 1],
                 prefs[i, 0] - others[j, 0], prefs[i, 1] - others[j, 1], prefs[i, 0], prefs[i, 1],
-                R_true, R_sep, R_sep + clearance, inv_tau, inv_dt, 1.0 if i > j else -1.0, S, i, j, 0.0,
+                R_true, R_sep, R_sep + clearance, inv_tau, inv_dt, 1.0 if i > j else -1.0, S, i, j,
+                extra[i] + extra[j] if extra.shape[0] > 0 else 0.0,
             )
             _store_line(out[i], k, px, py, nx, ny)
             js[i, k] = j
@@ -239,13 +241,20 @@ def _sort_lines_by_other(lines, start, stop, line_j):
 
 
 @numba.njit(cache=True)
-def _fill_area_lines(lines, area_n, area_b, x, y, S, i, inv_dt):
-    """Area lines of agent i: m . v <= (b - m . x_A) / dt - h_A(m) for each edge."""
+def _fill_area_lines(lines, area_n, area_b, x, y, S, i, inv_dt, pos_err, vel_err):
+    """Area lines of agent i: m . v <= (b - m . x_A) / dt - h_A(m) for each edge.
+
+    With position bounds (``pos_err``, (n,), else empty): m . v <= (b - m . x_hat - rho_A) / dt
+    - h_A(m) - delta_A, delta_A = ``vel_err[i]`` (docs/safety.md, section 8).
+    """
     for e in range(area_n.shape[0]):
         mx = area_n[e, 0]
         my = area_n[e, 1]
         h = ellipse_support_at(S, i, mx, my) if S.shape[0] > 0 else 0.0
-        off = (area_b[e] - (mx * x + my * y)) * inv_dt - h
+        if pos_err.shape[0] > 0:
+            off = (area_b[e] - (mx * x + my * y) - pos_err[i]) * inv_dt - h - vel_err[i]
+        else:
+            off = (area_b[e] - (mx * x + my * y)) * inv_dt - h
         # The permitted normal is -m.
         _store_line(lines, e, mx * off, my * off, -mx, -my)
 
@@ -442,10 +451,14 @@ def orca_lines(
     others_pref_velocities=None,
     radius_margin=1e-8,
     safety_buffer=0.0,
+    position_bounds=None,
+    extra_velocity_errors=None,
 ):
     """Every agent's ORCA lines against every other agent (no culling), for plots and tests.
 
-    Same arguments and geometry as :func:`safe_velocities`. Returns a list of n
+    Same arguments and geometry as :func:`safe_velocities` (``position_bounds`` grows each
+    pair's combined radius by rho_A + rho_B; ``extra_velocity_errors`` adds delta_A + delta_B
+    to the support sum). Returns a list of n
     :class:`OrcaLines`, agent i's lines in the order of the other agents' indices;
     ``redundant`` marks lines that :func:`safe_velocities` drops.
     """
@@ -458,7 +471,11 @@ def orca_lines(
     margin = _radius_margin(radius_margin)
     buffer = _safety_buffer(safety_buffer)
     _raise_for(*_validate_values(positions, radii, prefs, others, max_speeds, S, _EMPTY_2, _EMPTY_2, _EMPTY_1))
-    out, js, branches, redundant = _all_lines(positions, radii, prefs, others, max_speeds, S, tau, dt, margin, buffer)
+    rho, delta = error_bounds(position_bounds, extra_velocity_errors, n)
+    if rho.shape[0] > 0:
+        radii = radii + rho  # the disc bound: R + rho_A + rho_B (docs/safety.md, section 8)
+    out, js, branches, redundant = _all_lines(positions, radii, prefs, others, max_speeds, S, tau, dt, margin, buffer,
+                                              delta)
     result = []
     for i in range(n):
         direction = out[i, :, DX : DY + 1].copy()
@@ -468,8 +485,31 @@ def orca_lines(
     return result
 
 
-def area_lines(area, position, time_step, shape_matrix=None):
+def error_bounds(position_bounds, extra_velocity_errors, n):
+    """(rho (n,), delta (n,)) as float64 arrays, both empty when neither is given, or a ValueError.
+
+    rho: each agent's position-error bound (its true position is within rho of the one given);
+    delta: the radius of an extra disc in its velocity-error set (with position error, the
+    wind read at the estimate is off by at most L rho for an L-Lipschitz field).
+    """
+    if position_bounds is None and extra_velocity_errors is None:
+        return _EMPTY_1, _EMPTY_1
+    out = []
+    for name, value in (("position_bounds", position_bounds), ("extra_velocity_errors", extra_velocity_errors)):
+        a = np.zeros(n) if value is None else np.ascontiguousarray(np.asarray(value, dtype=np.float64)).reshape(-1)
+        if a.shape != (n,):
+            raise ValueError(f"{name} must have shape ({n},), one value per agent, got {np.shape(value)}")
+        if not np.all(np.isfinite(a)) or np.any(a < 0):
+            raise ValueError(f"{name} must be finite and >= 0, got {a.tolist()}")
+        out.append(a)
+    return out[0], out[1]
+
+
+def area_lines(area, position, time_step, shape_matrix=None, position_bound=0.0, extra_velocity_error=0.0):
     """Hard area lines of one agent: m . v <= (b - m . x_A) / dt - h_A(m) per edge.
+
+    With a position bound rho and an extra velocity error delta (docs/safety.md, section 8):
+    m . v <= (b - m . x_hat - rho) / dt - h_A(m) - delta.
 
     Returns:
         (point, direction): (k, 2) each, permitted side to the left of direction.
@@ -482,6 +522,8 @@ def area_lines(area, position, time_step, shape_matrix=None):
         S = np.broadcast_to(np.asarray(shape_matrix, dtype=np.float64), (len(normals), 2, 2))
         h = ellipse_support(S, normals)
     off = (offsets - normals @ x) / dt - h
+    if position_bound or extra_velocity_error:
+        off = (offsets - normals @ x - float(position_bound)) / dt - h - float(extra_velocity_error)
     return normals * off[:, None], np.column_stack((-normals[:, 1], normals[:, 0]))
 
 

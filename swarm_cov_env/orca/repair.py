@@ -88,7 +88,7 @@ import scipy.sparse as sp
 from swarm_cov_env.geometry import as_convex_polygon, convex_polygon_halfplanes
 from swarm_cov_env.wind import ellipse_support
 
-from .lines import orca_lines
+from .lines import error_bounds, orca_lines
 
 __all__ = ["JointRepair", "repair_jointly", "joint_pair_rows", "SOFT_MODES"]
 
@@ -203,7 +203,7 @@ def _components(adjacency, seeds):
     return labels
 
 
-def _candidates(positions, radii, prefs, max_speeds, S, tau, R_extra, seeds, movable):
+def _candidates(positions, radii, prefs, max_speeds, S, tau, R_extra, seeds, movable, extra=None):
     """Agents that can be tied to ``seeds`` by a chain of pairs whose lines may bind.
 
     Per-pair exact culling bound (proof in ``swarm_cov_env.orca.exact_cull_radius``): A's line
@@ -213,13 +213,15 @@ def _candidates(positions, radii, prefs, max_speeds, S, tau, R_extra, seeds, mov
     """
     n = len(positions)
     if n > _DENSE_CANDIDATES_MAX:
-        return _candidates_sparse(positions, radii, prefs, max_speeds, S, tau, R_extra, seeds, movable)
+        return _candidates_sparse(positions, radii, prefs, max_speeds, S, tau, R_extra, seeds, movable, extra)
     c = positions[None, :, :] - positions[:, None, :]
     dist = np.sqrt(np.einsum("ijk,ijk->ij", c, c))
     R = radii[:, None] + radii[None, :]
     pref_speed = np.linalg.norm(prefs, axis=1)
     v_ab = np.linalg.norm(prefs[:, None, :] - prefs[None, :, :], axis=-1)
     a1 = np.zeros(n) if S is None else np.sqrt(np.maximum(np.linalg.eigvalsh(S)[:, 1], 0.0))
+    if extra is not None:
+        a1 = a1 + extra  # the largest ground-velocity error: a1 + delta
     vm = np.maximum(max_speeds[:, None], max_speeds[None, :])
     pm = np.maximum(pref_speed[:, None], pref_speed[None, :])
     reach = tau * (2.0 * vm + 2.0 * pm + v_ab + a1[:, None] + a1[None, :]) * (1.0 + _CULL_SAFETY)
@@ -237,7 +239,7 @@ def _candidates(positions, radii, prefs, max_speeds, S, tau, R_extra, seeds, mov
 _DENSE_CANDIDATES_MAX = 256
 
 
-def _candidates_sparse(positions, radii, prefs, max_speeds, S, tau, R_extra, seeds, movable):
+def _candidates_sparse(positions, radii, prefs, max_speeds, S, tau, R_extra, seeds, movable, extra=None):
     """:func:`_candidates` for many agents: the same per-pair test, on the pairs within the
     largest distance at which it can hold (from a k-d tree), and the components of the
     sparse graph (scipy.sparse.csgraph) instead of a dense breadth-first search."""
@@ -247,6 +249,8 @@ def _candidates_sparse(positions, radii, prefs, max_speeds, S, tau, R_extra, see
     n = len(positions)
     pref_speed = np.linalg.norm(prefs, axis=1)
     a1 = np.zeros(n) if S is None else np.sqrt(np.maximum(np.linalg.eigvalsh(S)[:, 1], 0.0))
+    if extra is not None:
+        a1 = a1 + extra  # the largest ground-velocity error: a1 + delta
     r_top = float(radii.max())
     # Every term of the test at its largest (||v_AB|| <= 2 max ||v^pref||), widened for rounding.
     reach_top = tau * (2.0 * float(max_speeds.max()) + 4.0 * float(pref_speed.max()) + 2.0 * float(a1.max()))
@@ -405,6 +409,8 @@ def repair_jointly(
     radius_margin=1e-8,
     fixed=None,
     soft="hard_first",
+    position_bounds=None,
+    extra_velocity_errors=None,
 ):
     """Choose the velocities of the clusters around infeasible agents jointly (module docstring).
 
@@ -426,6 +432,10 @@ def repair_jointly(
         fixed: None or (n,) bool, agents whose own hard lines are infeasible (the first pass's
             ``saturated``): they keep their velocity and never join a cluster.
         soft: ``"hard_first"`` or ``"penalty"`` (module docstring, tiers).
+        position_bounds, extra_velocity_errors: None or (n,) rho and delta, as in
+            ``safe_velocities``: the pair rows plan with r_A + r_B + rho_A + rho_B and the
+            support sum grows by delta_A + delta_B; the area rows are
+            ``m . v <= (b - m . x - rho) / dt - h(m) - delta`` (docs/safety.md, section 8).
     Returns:
         :class:`JointRepair`.
     """
@@ -451,17 +461,24 @@ def repair_jointly(
         raise ValueError(f"soft must be one of {SOFT_MODES}, got {soft!r}")
     buffer = float(safety_buffer)
     tau, dt = float(time_horizon), float(time_step)
+    rho, delta = error_bounds(position_bounds, extra_velocity_errors, n)
+    errors = rho.shape[0] > 0
+    if errors:
+        radii = radii + rho  # the disc bound of the position errors along every pair direction
     empty = JointRepair(out, np.zeros(n, bool), np.zeros(n, bool), np.full(n, -1, np.int64),
                         np.zeros(0, np.int64), np.zeros(0), np.zeros(0, bool), np.zeros(0, bool))
     movable = ~fixed
     if not (seeds & movable).any():
         return empty
 
-    cand = np.flatnonzero(_candidates(x, radii, prefs, vmax_all, S, tau, buffer, seeds, movable))
+    cand = np.flatnonzero(_candidates(x, radii, prefs, vmax_all, S, tau, buffer, seeds, movable,
+                                      delta if errors else None))
     sub = dict(
         time_horizon=tau, time_step=dt, radius_margin=radius_margin,
         uncertainty=None if S is None else S[cand],
     )
+    if errors:
+        sub["extra_velocity_errors"] = delta[cand]
     hard_lines = orca_lines(x[cand], radii[cand], prefs[cand], vmax_all[cand], **sub)
     normal, rhs, binding, branch = joint_pair_rows(hard_lines, prefs[cand], cand)
     if buffer > 0.0:
@@ -521,7 +538,10 @@ def repair_jointly(
             if S is not None:
                 h = ellipse_support(np.repeat(S[glob], len(area_m), axis=0), np.tile(area_m, (len(glob), 1)))
                 h = h.reshape(len(glob), len(area_m))
-            off = (area_b[None, :] - x[glob] @ area_m.T) / dt - h  # docs/safety.md 3.2
+            if errors:  # the TRUE position stays in Q (docs/safety.md, section 8)
+                off = (area_b[None, :] - x[glob] @ area_m.T - rho[glob, None]) / dt - h - delta[glob, None]
+            else:
+                off = (area_b[None, :] - x[glob] @ area_m.T) / dt - h  # docs/safety.md 3.2
         scale = float(vm.max())  # v_max > 0: the solver's unit of velocity
         v = None
         was_relaxed = False

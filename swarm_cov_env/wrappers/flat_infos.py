@@ -56,7 +56,7 @@ class FlatInfos(BaseParallelWrapper):
         for key, value in info.items():
             if key == "shield":
                 continue
-            if key in ("position", "velocity"):
+            if key in ("position", "velocity", "position_estimate"):
                 out[f"{key}_x"], out[f"{key}_y"] = float(value[0]), float(value[1])
             else:
                 out[key] = value

@@ -23,7 +23,7 @@ from swarm_cov_env.coverage import clip_to_disc
 from swarm_cov_env.orca import safe_velocities
 from swarm_cov_env.wrappers.rewards import apply_correction_penalty
 
-__all__ = ["OrcaShield", "SHIELD_REPORT_AT_RESET"]
+__all__ = ["OrcaShield", "SHIELD_REPORT_AT_RESET", "known_apart"]
 
 _UNSET = object()
 
@@ -34,6 +34,23 @@ SHIELD_REPORT_AT_RESET = {
     "saturated": False, "repaired": False, "n_neighbors": 0, "max_violation": 0.0, "dropped_pairs": 0,
     "model_consistent": True, "guarantee_holds": True,
 }
+
+
+def known_apart(positions, radii) -> bool:
+    """True when every pair is farther apart than ``radii_A + radii_B`` (strictly); with
+    position estimates and ``radii = r + rho`` this is "known to be apart" (docs/safety.md,
+    section 8). A k-d tree finds the pairs within twice the largest radius."""
+    n = len(positions)
+    if n < 2:
+        return True
+    from scipy.spatial import cKDTree
+
+    pairs = cKDTree(positions).query_pairs(2.0 * float(np.max(radii)), output_type="ndarray")
+    if not len(pairs):
+        return True
+    d = positions[pairs[:, 1]] - positions[pairs[:, 0]]
+    dist = np.sqrt(np.einsum("ij,ij->i", d, d))
+    return bool(np.all(dist > radii[pairs[:, 0]] + radii[pairs[:, 1]]))
 
 
 class OrcaShield(BaseParallelWrapper):
@@ -51,6 +68,11 @@ class OrcaShield(BaseParallelWrapper):
             ``OrcaShield(env, ShieldConfig(safety_buffer=0.02))``).
         correction_penalty: deprecated; use :class:`~swarm_cov_env.wrappers.CorrectionPenalty`
             over the shield.
+        account_position_error: with ``EnvConfig.position_error`` the shield plans from the
+            position estimates and accounts for their bounds (docs/safety.md, section 8).
+            ``False`` is for comparisons only: the estimates are taken as exact (the shield
+            of sections 1-7 fed with estimates), and ``guarantee_holds`` is False in every
+            step of a world with a position error.
 
     A proposal is first clipped onto the actuator disc ``||u|| <= u_max`` (reported as
     ``proposal_clipped``), and a ground velocity ``u_prop + v_hat`` beyond v_max is scaled onto
@@ -84,6 +106,7 @@ class OrcaShield(BaseParallelWrapper):
         joint_repair=_UNSET,
         energy_efficient=_UNSET,
         correction_penalty: float | None = None,
+        account_position_error: bool = True,
     ):
         super().__init__(env)
         base = getattr(env, "unwrapped", None)  # an object that is no env at all has none
@@ -124,7 +147,32 @@ class OrcaShield(BaseParallelWrapper):
             config = dataclasses.replace(config, **overrides)
         self.config = config
         self.time_horizon = config.horizon(world.dt)
-        self.safety_buffer = config.buffer(world.max_speeds, world.dt)
+        if not isinstance(account_position_error, (bool, np.bool_)):
+            raise ValueError(f"account_position_error must be True or False, got {account_position_error!r}")
+        # Position errors (beyond the thesis, docs/safety.md section 8): each agent's bound
+        # rho, and delta = L rho, the bound of v_d(x_hat) - v_d(x) for an L-Lipschitz wind.
+        self._position_aware = world.position_error is not None and bool(account_position_error)
+        self._position_ignored = world.position_error is not None and not account_position_error
+        self._position_bounds = self._extra_velocity_errors = None
+        self._wind_shift_known = True
+        self._known_apart = True
+        if self._position_aware:
+            rho = world.position_radii
+            lipschitz = world.wind_lipschitz
+            self._wind_shift_known = math.isfinite(lipschitz)
+            if not self._wind_shift_known:
+                warnings.warn(
+                    "the wind is a callable without a declared Lipschitz constant: the shield cannot bound "
+                    "v_d(x_hat) - v_d(x) and reports guarantee_holds False; declare "
+                    "PositionErrorConfig(wind_lipschitz=...)",
+                    stacklevel=2,
+                )
+                lipschitz = 0.0
+            self._position_bounds = rho
+            self._extra_velocity_errors = np.ascontiguousarray(lipschitz * rho)
+        self.safety_buffer = config.buffer(
+            world.max_speeds, world.dt, world.position_radii if self._position_aware else None
+        )
         if self.time_horizon < world.dt:
             warnings.warn(
                 f"time_horizon {self.time_horizon} < dt {world.dt}: the collision guarantee needs tau >= dt",
@@ -220,6 +268,8 @@ class OrcaShield(BaseParallelWrapper):
             and not len(pairs)
             and all(consistent)
         )
+        if world.position_error is not None:  # docs/safety.md, section 8: conditions 7 and 8
+            holds = holds and self._position_aware and self._wind_shift_known and self._known_apart
         self._count(report, len(pairs), holds)
         keys = tuple(report)
         for i, row in enumerate(zip(*report.values())):
@@ -241,8 +291,14 @@ class OrcaShield(BaseParallelWrapper):
 
     def _safe_velocities(self, v_pref, others_pref, v_hat):
         world, cfg = self._world, self.config
+        if world.position_error is not None:
+            # The shield knows only the estimates; a pair is known to be apart when its
+            # estimated distance exceeds r_A + r_B + rho_A + rho_B (condition 7).
+            self._known_apart = self._position_ignored or known_apart(
+                world.position_estimates, world.radii + world.position_radii
+            )
         return safe_velocities(
-            world.positions,
+            world.position_estimates,  # the true positions themselves without position error
             world.radii,
             v_pref,
             world.max_speeds,
@@ -259,6 +315,8 @@ class OrcaShield(BaseParallelWrapper):
             validate=False,  # every input comes from the world, which validated it
             safety_buffer=self.safety_buffer,
             joint_repair=cfg.repairs_jointly,
+            position_bounds=self._position_bounds,
+            extra_velocity_errors=self._extra_velocity_errors,
         )
 
     def _count(self, report: dict, n_dropped_pairs: int, holds: bool) -> None:
