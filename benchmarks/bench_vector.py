@@ -24,7 +24,7 @@ Clarabel, about 1-2 ms per repaired world-step, the same in both) runs; the tabl
 share of world-steps that needed it.
 
 ``--profile`` splits the batched step at B = 256 into its parts (shield first pass, joint
-repair, world step, observations, the rest in Python).
+repair, world step, observations, the rest in Python), in CPU time.
 """
 
 from __future__ import annotations
@@ -89,7 +89,8 @@ class SingleRunner:
         else:
             rng = np.random.default_rng(seed)
             high = np.stack([self.env.action_space(a).high for a in self.agents])
-            self.act = lambda obs: dict(zip(self.agents, (rng.uniform(-1.0, 1.0, high.shape) * high).astype(np.float32)))
+            self.act = lambda obs: dict(zip(self.agents,
+                                            (rng.uniform(-1.0, 1.0, high.shape) * high).astype(np.float32)))
 
     def reset(self, seed: int) -> None:
         self.obs, _ = self.env.reset(seed=seed)
@@ -159,31 +160,32 @@ def memory_per_world(config, shield, sizes=(16, 1024)) -> float:
 
 
 def profile(config, shield, policy, num_envs=256, steps=40) -> dict:
-    """Seconds per world-step in each part of the batched step (the kernels timed by wrapping)."""
+    """CPU microseconds per world-step in each part of the batched step (the kernels timed by
+    wrapping them), after 100 untimed steps."""
     runner = BatchRunner(config, shield, policy, num_envs)
-    parts = {"shield first pass": 0.0, "joint repair": 0.0, "world step": 0.0, "observations": 0.0}
+    runner.run(100)
+    names = ("shield first pass", "joint repair", "world step", "observations")
+    parts = dict.fromkeys(names, 0.0)
     bk = vector_module.bk
     originals = (bk.shield_first_pass, vector_module.repair_jointly, bk.world_step, bk.observe)
 
     def timed(name, fn):
         def wrapper(*args, **kwargs):
-            t0 = time.perf_counter()
+            c0 = time.process_time()
             try:
                 return fn(*args, **kwargs)
             finally:
-                parts[name] += time.perf_counter() - t0
+                parts[name] += time.process_time() - c0
         return wrapper
 
-    bk.shield_first_pass = timed("shield first pass", originals[0])
-    vector_module.repair_jointly = timed("joint repair", originals[1])
-    bk.world_step = timed("world step", originals[2])
-    bk.observe = timed("observations", originals[3])
+    bk.shield_first_pass, vector_module.repair_jointly, bk.world_step, bk.observe = (
+        timed(name, fn) for name, fn in zip(names, originals))
     try:
-        total = runner.run(steps)[0]
+        total = runner.run(steps)[1]
     finally:
         bk.shield_first_pass, vector_module.repair_jointly, bk.world_step, bk.observe = originals
     parts["Python rest (checks, resets, infos)"] = total - sum(parts.values())
-    return {k: v / (steps * num_envs) for k, v in parts.items()}
+    return {k: v * 1e6 / (steps * num_envs) for k, v in parts.items()}
 
 
 def main() -> None:
@@ -241,9 +243,9 @@ def main() -> None:
     per_world = memory_per_world(config, shield)
     print(f"memory per batched world (tracemalloc, B = 1024 vs 16): {per_world / 1024:.1f} kB")
     if args.profile:
-        print("profile at B = 256, microseconds per world-step:")
-        for part, seconds in profile(config, shield, args.policy).items():
-            print(f"  {part:<38} {seconds * 1e6:8.2f}")
+        print("profile at B = 256, steps 101-140, CPU microseconds per world-step:")
+        for part, micros in profile(config, shield, args.policy).items():
+            print(f"  {part:<38} {micros:8.2f}")
 
 
 if __name__ == "__main__":

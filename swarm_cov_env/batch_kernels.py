@@ -239,7 +239,8 @@ def _commands_from_actions(actions, action_scales, normalized):  # pragma: no co
 
 @njit(cache=_CACHE)
 def shield_first_pass(active, actions, action_scales, normalized, positions, wind_estimates, uncertainty, radii,
-                      max_speeds, max_thrusts, calm, area_n, area_b, poly_n, apothem, tau, dt, radius_margin, safety_buffer, search,
+                      max_speeds, max_thrusts, calm, area_n, area_b, poly_n, apothem, tau, dt, radius_margin,
+                      safety_buffer, search,
                       neighbor_dist, max_neighbors, joint_repair,
                       u_prop, proposal_clipped, v_prop, v_pref, velocities, fallback, saturated, max_violation,
                       n_neighbors, dropped, n_dropped, needs_repair):  # pragma: no cover - jitted
@@ -362,7 +363,8 @@ def world_step(active, commands, shielded, physics, wind, reward, shield_in, sta
         u_cmd = np.empty((n, 2))
         if shielded:
             for i in range(n):
-                changed = (first_velocities[b, i, 0] != v_prop[b, i, 0]) or (first_velocities[b, i, 1] != v_prop[b, i, 1])
+                changed = (first_velocities[b, i, 0] != v_prop[b, i, 0]) or \
+                    (first_velocities[b, i, 1] != v_prop[b, i, 1])
                 if changed:
                     u_cmd[i, 0] = first_velocities[b, i, 0] - wind_estimates[b, i, 0]
                     u_cmd[i, 1] = first_velocities[b, i, 1] - wind_estimates[b, i, 1]

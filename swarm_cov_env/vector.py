@@ -264,7 +264,8 @@ class VectorMultiSwarmEnv:
             area_n, area_b = _area_normals(world.area)
             search, nd, mn = _search_mode(s.neighbor_dist, s.max_neighbors, "auto", world.n_agents)
             self._shield_consts = (
-                bool(world.is_calm), area_n, area_b, _polygon_normals(_ACTUATOR_SIDES), _apothem_factor(_ACTUATOR_SIDES),
+                bool(world.is_calm), area_n, area_b, _polygon_normals(_ACTUATOR_SIDES),
+                _apothem_factor(_ACTUATOR_SIDES),
                 tau, float(world.dt), _radius_margin(_RADIUS_MARGIN),
                 _safety_buffer(s.buffer(world.max_speeds, world.dt)), search, nd, mn, bool(s.repairs_jointly),
             )
@@ -486,7 +487,9 @@ class VectorMultiSwarmEnv:
         try:
             a = np.asarray(actions, dtype=np.float64)
         except (TypeError, ValueError):
-            raise ValueError(f"actions must be a numeric array of shape {expected}, got {type(actions).__name__}") from None
+            raise ValueError(
+                f"actions must be a numeric array of shape {expected}, got {type(actions).__name__}"
+            ) from None
         if a.shape != expected:
             raise ValueError(f"actions must have shape {expected} (worlds, agents, 2), got {a.shape}")
         finite = np.isfinite(a).all(axis=2)
@@ -544,7 +547,8 @@ class VectorMultiSwarmEnv:
         world = self._world
         self._repaired[:] = False
         bk.shield_first_pass(
-            active, commands, self._action_scales, self._normalized, self._positions, self._wind_estimates, self._uncertainty, world.radii,
+            active, commands, self._action_scales, self._normalized, self._positions, self._wind_estimates,
+            self._uncertainty, world.radii,
             world.max_speeds, world.max_thrusts, calm, area_n, area_b, poly_n, apothem, tau, dt, margin, buffer,
             search, nd, mn, joint, self._u_prop, self._proposal_clipped, self._v_prop, self._v_pref, self._first,
             self._fallback, self._saturated, self._max_violation, self._n_neighbors, self._dropped, self._n_dropped,

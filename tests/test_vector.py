@@ -157,6 +157,18 @@ def test_three_swarms_boundary_errors_and_fixed_plus_drawn_starts():
     run_beside(config, None, steps=9, seed=4)
 
 
+def test_neighbour_limits_and_longer_horizon():
+    """RVO2-style limits drop pairs (reported per agent, the guarantee void) and tau = 10 dt."""
+    config = short("thesis_wind", 6)
+    limited = ShieldConfig(neighbor_dist=0.6, max_neighbors=1, time_horizon=0.1)
+    venv = VectorMultiSwarmEnv(config=config, num_envs=3, shield=limited)
+    venv.reset(seed=9)
+    actions = np.random.default_rng(0).uniform(-1, 1, (3, 8, 2)).astype(np.float32)
+    _, _, _, _, infos = venv.step(actions)
+    assert infos["shield"]["dropped_pairs"].sum() > 0 and not infos["shield"]["guarantee_holds"].all()
+    run_beside(config, limited, steps=13, seed=9)
+
+
 @pytest.mark.parametrize("shielded", [False, True], ids=["bare", "shielded"])
 def test_normalized_actions(shielded):
     """Actions u / u_max with unequal u_max (1.2, 1.0, 0.8): the batch scales them as the env does,
@@ -283,7 +295,8 @@ def test_bad_arguments_raise_clear_errors():
         VectorMultiSwarmEnv("thesis", num_envs=0)
     with pytest.raises(ValueError, match="others='proposed'"):
         VectorMultiSwarmEnv("thesis", shield=ShieldConfig(others="model"))
-    callable_wind = dataclasses.replace(scenarios.get("thesis"), wind=WindConfig(field=lambda p, t: 0 * p, max_speed=0.0))
+    still = WindConfig(field=lambda p, t: 0 * p, max_speed=0.0)
+    callable_wind = dataclasses.replace(scenarios.get("thesis"), wind=still)
     with pytest.raises(ValueError, match="callable"):
         VectorMultiSwarmEnv(config=callable_wind)
     with pytest.raises(ValueError, match="needs the shield"):
