@@ -20,6 +20,7 @@ if there is one. Without ``--model`` only LloydPolicy and random actions are run
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import sys
 from pathlib import Path
@@ -124,7 +125,8 @@ def main(argv=None) -> dict:
     args = parse_args(argv)
     from swarm_cov_env import scenarios
 
-    config = scenarios.get(args.scenario)
+    # Models trained through make_vec_env act in normalised units (u / u_max): evaluate in them.
+    config = dataclasses.replace(scenarios.get(args.scenario), normalized_actions=True)
     policy = None
     if args.model is not None:
         import torch

@@ -37,7 +37,7 @@ HYPERPARAMETERS = {
     "batch_size": 512,
     "n_epochs": 10,
     "learning_rate": 3e-4,
-    "gamma": 0.99,
+    "gamma": 0.9,  # the progress reward is dense and Lloyd is its greedy ascent: short horizons learn it (docs/training.md)
     "gae_lambda": 0.95,
     "clip_range": 0.2,
     "ent_coef": 0.0,
