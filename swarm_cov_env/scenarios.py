@@ -11,6 +11,9 @@ name                      what it is
                           [(1,0),(6,0),(2.5,6),(0,4)] and [(0,6),(8,5),(5,8),(2.5,6)], each
                           intersected with Q.
 ``"thesis_montecarlo_wind"`` The section 3.6 Monte Carlo in the wind of Example 4.1.
+``"thesis_wind_gnss"``    Beyond the thesis: ``"thesis_wind"`` with position estimates off by
+                          up to rho = 0.01 (5 % of r; uniform mode), so agents know their
+                          positions as from RTK-grade GNSS (``docs/results.md``).
 ========================  ==============================================================
 
 Choices the thesis leaves open (documented in ``docs/results.md``):
@@ -30,7 +33,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 
-from swarm_cov_env.config import EnvConfig, SwarmConfig, WindConfig
+from swarm_cov_env.config import EnvConfig, PositionErrorConfig, SwarmConfig, WindConfig
 
 __all__ = ["get", "register", "names", "THESIS_AREA", "THESIS_STARTS", "MONTECARLO_REGIONS"]
 
@@ -50,6 +53,10 @@ THESIS_MAX_SPEED = 1.0
 THESIS_DT = 0.01
 THESIS_MAX_CYCLES = 1500
 THESIS_WIND = WindConfig(field="thesis", error="uniform", bias_fraction=0.01, along=0.05 / 2, across=0.02 / 2)
+#: rho of ``thesis_wind_gnss``: 5 % of the radius r = 0.2. Read as metres (agents of 20 cm in an
+#: area about 8 m across), 1 cm: a bound on an RTK-GNSS fix (about 1 cm + 1 ppm horizontal) or a
+#: camera / motion-capture estimate; docs/results.md.
+THESIS_POSITION_ERROR = PositionErrorConfig(radius=0.01, error="uniform")
 
 _REGISTRY: dict[str, Callable[[], EnvConfig]] = {}
 
@@ -118,3 +125,4 @@ register("thesis", _thesis)
 register("thesis_wind", lambda: _thesis(THESIS_WIND, "thesis_wind"))
 register("thesis_montecarlo", _thesis_montecarlo)
 register("thesis_montecarlo_wind", lambda: _thesis_montecarlo(THESIS_WIND, "thesis_montecarlo_wind"))
+register("thesis_wind_gnss", lambda: _thesis(THESIS_WIND, "thesis_wind_gnss").replace(position_error=THESIS_POSITION_ERROR))
