@@ -79,40 +79,53 @@ _KERNEL_SOURCES = ("batch_kernels.py", "collisions.py", "coverage.py", "observat
 
 def _install_cache_locator() -> bool:
     """Cache this module's loops keyed by the sources of every kernel they call; False (no
-    cache) where numba's cache machinery differs from the version this was written for."""
+    cache) where numba's cache machinery differs from the version this was written for.
+
+    Two locators go in front of numba's own, used for this file only: the package's
+    ``__pycache__`` (or ``NUMBA_CACHE_DIR``), and where that is not writable the user's cache
+    directory, so that numba's default locators, keyed by this file alone, never cache it.
+    """
     try:
         from numba.core import caching, config
     except ImportError:  # pragma: no cover - numba without the caching module
         return False
-    base = getattr(caching, "InTreeCacheLocator", None)
+    bases = [getattr(caching, name, None) for name in ("InTreeCacheLocator", "UserWideCacheLocator")]
     impl = getattr(caching, "CacheImpl", None)
-    if base is None or not isinstance(getattr(impl, "_locator_classes", None), list):  # pragma: no cover
+    if None in bases or not isinstance(getattr(impl, "_locator_classes", None), list):  # pragma: no cover
         return False
     package = Path(__file__).resolve().parent
     this_file = str(Path(__file__).resolve())
 
-    class _KernelSourcesLocator(base):
-        def __init__(self, py_func, py_file):
-            super().__init__(py_func, py_file)
-            if config.CACHE_DIR:
-                self._cache_path = os.path.join(config.CACHE_DIR, self.get_suitable_cache_subpath(py_file))
+    def stamp():
+        digest = hashlib.sha256()
+        for name in _KERNEL_SOURCES:
+            path = package / name
+            for source in sorted(path.glob("*.py")) if path.is_dir() else [path]:
+                digest.update(source.name.encode())
+                digest.update(source.read_bytes())
+        return digest.hexdigest()
 
-        def get_source_stamp(self):
-            digest = hashlib.sha256()
-            for name in _KERNEL_SOURCES:
-                path = package / name
-                for source in sorted(path.glob("*.py")) if path.is_dir() else [path]:
-                    digest.update(source.name.encode())
-                    digest.update(source.read_bytes())
-            return digest.hexdigest()
+    def keyed_by_kernel_sources(base):
+        class Locator(base):
+            def __init__(self, py_func, py_file):
+                super().__init__(py_func, py_file)
+                if config.CACHE_DIR:
+                    self._cache_path = os.path.join(config.CACHE_DIR, self.get_suitable_cache_subpath(py_file))
 
-        @classmethod
-        def from_function(cls, py_func, py_file):
-            if str(Path(py_file).resolve()) != this_file:
-                return None
-            return super().from_function(py_func, py_file)
+            def get_source_stamp(self):
+                return stamp()
 
-    impl._locator_classes.insert(0, _KernelSourcesLocator)
+            @classmethod
+            def from_function(cls, py_func, py_file):
+                if str(Path(py_file).resolve()) != this_file:
+                    return None
+                return super().from_function(py_func, py_file)
+
+        Locator.__name__ = Locator.__qualname__ = f"KernelSources{base.__name__}"
+        return Locator
+
+    for base in reversed(bases):
+        impl._locator_classes.insert(0, keyed_by_kernel_sources(base))
     return True
 
 
