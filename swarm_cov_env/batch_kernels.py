@@ -368,7 +368,11 @@ def world_step(active, commands, shielded, physics, wind, reward, shield_in, sta
     n_worlds = commands.shape[0]
     n = commands.shape[1]
     k = area_normals.shape[0]
-    uniforms = np.empty((n, 2))
+    uniforms = np.empty((n, 2))  # scratch, reused world by world
+    start = np.empty((n, 2))
+    end = np.empty((n, 2))
+    outside = np.empty(n, dtype=np.bool_)
+    previous_costs = np.empty(n_swarms)
     for b in range(n_worlds):
         if not active[b]:
             continue
@@ -396,15 +400,15 @@ def world_step(active, commands, shielded, physics, wind, reward, shield_in, sta
         # 1. the actuator disc (assumption 7)
         u, clipped = _clip_to_disc(u_cmd, max_thrusts)
         # 2. forward Euler (4.1)
-        start = positions[b].copy()
-        end = np.empty((n, 2))
         for i in range(n):
+            start[i, 0] = positions[b, i, 0]
+            start[i, 1] = positions[b, i, 1]
             end[i, 0] = start[i, 0] + dt * (u[i, 0] + true_wind[b, i, 0])
             end[i, 1] = start[i, 1] + dt * (u[i, 1] + true_wind[b, i, 1])
         # 3. the wall: centres carried out of Q go back onto its boundary
-        outside = np.zeros(n, dtype=np.bool_)
         n_out = 0
         for i in range(n):
+            outside[i] = False
             for e in range(k):
                 if _halfplane_value(area_normals[e, 0], area_normals[e, 1], end[i, 0], end[i, 1], dot_mode) \
                         > area_offsets[e]:
@@ -428,7 +432,8 @@ def world_step(active, commands, shielded, physics, wind, reward, shield_in, sta
                     q += 1
         # 4. contacts over the step (2.20)
         min_clear, touched, onsets, step_onsets, step_pairs = update_contacts(start, end, radii, in_contact[b])
-        previous_costs = coverage_costs[b].copy()
+        for j in range(n_swarms):
+            previous_costs[j] = coverage_costs[b, j]
         steps = num_steps[b] + 1
         num_steps[b] = steps
         t = steps * dt

@@ -28,6 +28,7 @@ import warnings
 import numpy as np
 from gymnasium import spaces
 from gymnasium.utils import seeding
+from gymnasium.vector import AutoresetMode
 
 from swarm_cov_env import batch_kernels as bk
 from swarm_cov_env import multiswarm_coverage_v0 as msc
@@ -137,7 +138,7 @@ class VectorMultiSwarmEnv:
     episode each world is in (a truncated world's until its reset).
     """
 
-    metadata = {"autoreset_mode": "next_step", "name": "multiswarm_coverage_v0_vector"}
+    metadata = {"autoreset_mode": AutoresetMode.NEXT_STEP, "name": "multiswarm_coverage_v0_vector"}
     render_mode = None  # the batch does not render; a single env does (msc.parallel_env)
 
     def __init__(
