@@ -42,7 +42,7 @@ try:
 except ImportError as error:  # pragma: no cover - exercised only without the extra
     raise ImportError(
         "swarm_cov_env.sb3 needs stable-baselines3: pip install 'swarm_cov_env[rl]' "
-        "(install torch==2.13.0, or another CPU build of torch, first)"
+        "(install torch==2.13.0 first; the README's note on torch gives the CPU-only build)"
     ) from error
 
 from swarm_cov_env.config import EnvConfig, RewardConfig, ShieldConfig
