@@ -281,6 +281,32 @@ def test_train_ppo_main_writes_valid_files(tmp_path):
     assert len(curve["timesteps"]) >= 1 and curve["timesteps"] == sorted(curve["timesteps"])
     policy = SB3Policy.load(out)
     assert policy.obs_normalizer is not None and not policy.obs_normalizer.training
+    # the budget is rounded up to whole rollouts (32 steps x 8 agents = 256): 512 stays 512
+    assert data["trained_timesteps"] == 512 and data["reward"] == "coverage_progress" and data["normalized_actions"]
+
+
+def test_train_ppo_rounds_the_budget_up_and_takes_reward_kinds(tmp_path, capsys):
+    train = load_script("train_ppo")
+    report = train.main([
+        "--scenario", "thesis", "--timesteps", "300", "--seed", "0", "--out", str(tmp_path), "--n-envs", "1",
+        "--n-steps", "32", "--max-cycles", "32", "--eval-episodes", "1", "--eval-horizon", "5", "--no-progress",
+        "--reward", "energy",
+    ])
+    assert report["timesteps"] == 300 and report["trained_timesteps"] == 512 and report["reward"] == "energy"
+    assert "300 rounded up to whole rollouts of 256" in capsys.readouterr().out
+    with pytest.raises(SystemExit):
+        train.parse_args(["--out", str(tmp_path), "--reward", "progress"])
+
+
+def test_ppo_seeds_bootstrap_interval():
+    seeds = load_script("ppo_seeds")
+    values = [0.90, 0.94, 0.92, 0.93, 0.91]
+    low, high = seeds.bootstrap_interval(values)
+    assert min(values) <= low < np.mean(values) < high <= max(values)
+    assert seeds.bootstrap_interval([0.5, 0.5, 0.5]) == (0.5, 0.5)
+    assert seeds.bootstrap_interval(values) == (low, high)  # a fixed generator
+    with pytest.raises(ValueError, match="at least 2"):
+        seeds.bootstrap_interval([0.9])
 
 
 def test_evaluate_main_runs_mixed_play(tmp_path):
