@@ -10,7 +10,8 @@ of 4000 agents' cells and moments (``swarm_cell_moments``) beside scipy's bare
 ``scipy.spatial.Voronoi`` on the same points.
 
 Several checkouts can be measured in the same run, interleaved case by case and round by
-round (medians over the rounds), so that a loaded machine affects them alike::
+round (medians over the rounds, and the fastest single call, the closest to an idle core), so
+that a loaded machine affects them alike::
 
     python benchmarks/bench_scale.py --out /tmp/scale                     # this checkout
     git worktree add /tmp/old <commit>
@@ -110,7 +111,10 @@ def child_case(case: str, budget: float) -> dict:
         "n": n_swarms * per_swarm,
         "construct_s": construct,
         "reset_s": statistics.median(resets),
+        "reset_min_s": min(resets),
         "step_s": statistics.median(steps),
+        "step_min_s": min(steps),
+        "step_max_s": max(steps),
         "steps_timed": len(steps),
         "peak_rss_mb": rss,
     }
@@ -135,7 +139,8 @@ def child_cells(m: int, repeats: int) -> dict:
         t0 = time.perf_counter()
         Voronoi(pts)
         theirs.append(time.perf_counter() - t0)
-    return {"m": m, "cells_moments_s": statistics.median(ours), "scipy_voronoi_s": statistics.median(theirs)}
+    return {"m": m, "cells_moments_s": statistics.median(ours), "scipy_voronoi_s": statistics.median(theirs),
+            "cells_moments_min_s": min(ours), "scipy_voronoi_min_s": min(theirs)}
 
 
 # ----------------------------------------------------------------------------- parent
@@ -239,13 +244,18 @@ def main(argv=None) -> None:
             rs = raw[label][c]
             rows.append({"case": c, "n": rs[0]["n"], **{
                 k: statistics.median(r[k] for r in rs) for k in ("construct_s", "reset_s", "step_s", "peak_rss_mb")
-            }})
+            }, "step_min_s": min(r["step_min_s"] for r in rs), "reset_min_s": min(r["reset_min_s"] for r in rs),
+                "step_max_s": max(r["step_max_s"] for r in rs)})
         big = [r for r in rows if 512 <= r["n"] <= 4096]
         cells = {str(m): {k: statistics.median(r[k] for r in cells_raw[label][m])
-                          for k in ("cells_moments_s", "scipy_voronoi_s")} for m in cell_sizes}
+                          for k in ("cells_moments_s", "scipy_voronoi_s", "cells_moments_min_s", "scipy_voronoi_min_s")}
+                 for m in cell_sizes}
         summary[label] = {
             "cases": rows,
             "growth_exponent_512_4096": _exponent([r["n"] for r in big], [r["step_s"] for r in big]) if len(big) >= 2 else None,
+            "growth_exponent_512_4096_min": (
+                _exponent([r["n"] for r in big], [r["step_min_s"] for r in big]) if len(big) >= 2 else None
+            ),
             "cells": cells,
         }
     sys.path.insert(0, HERE)
@@ -262,15 +272,19 @@ def main(argv=None) -> None:
     print(f"\n{report['machine']}; {report['date']}; load average {report['load_average']}; medians of {a.rounds} rounds")
     for label, s in summary.items():
         print(f"\n{label}:")
-        print(f"{'case':>8} {'n':>5} {'step ms':>9} {'reset ms':>9} {'construct s':>12} {'peak RSS MB':>12}")
+        print(f"{'case':>8} {'n':>5} {'step ms':>9} {'(min)':>8} {'(max)':>9} {'reset ms':>9} {'(min)':>8} "
+              f"{'construct s':>12} {'peak RSS MB':>12}")
         for r in s["cases"]:
-            print(f"{r['case']:>8} {r['n']:>5} {1e3 * r['step_s']:9.2f} {1e3 * r['reset_s']:9.1f} "
+            print(f"{r['case']:>8} {r['n']:>5} {1e3 * r['step_s']:9.2f} {1e3 * r['step_min_s']:8.2f} "
+                  f"{1e3 * r['step_max_s']:9.1f} {1e3 * r['reset_s']:9.1f} {1e3 * r['reset_min_s']:8.1f} "
                   f"{r['construct_s']:12.2f} {r['peak_rss_mb']:12.0f}")
         if s["growth_exponent_512_4096"] is not None:
-            print(f"step growth exponent, n = 512 ... 4096: {s['growth_exponent_512_4096']:.2f}")
+            print(f"step growth exponent, n = 512 ... 4096: {s['growth_exponent_512_4096']:.2f} (medians), "
+                  f"{s['growth_exponent_512_4096_min']:.2f} (fastest steps)")
         for m, c in s["cells"].items():
-            print(f"one swarm of {m}: cells+moments {1e3 * c['cells_moments_s']:.2f} ms, scipy Voronoi "
-                  f"{1e3 * c['scipy_voronoi_s']:.2f} ms, ratio {c['cells_moments_s'] / c['scipy_voronoi_s']:.2f}")
+            print(f"one swarm of {m}: cells+moments {1e3 * c['cells_moments_s']:.2f} ms (min "
+                  f"{1e3 * c['cells_moments_min_s']:.2f}), scipy Voronoi {1e3 * c['scipy_voronoi_s']:.2f} ms (min "
+                  f"{1e3 * c['scipy_voronoi_min_s']:.2f}), ratio of medians {c['cells_moments_s'] / c['scipy_voronoi_s']:.2f}")
 
 
 if __name__ == "__main__":

@@ -4,7 +4,13 @@ Each swarm's partition of the area Q uses only that swarm's agents (2.1), so par
 different swarms overlap. A cell is computed by clipping Q with the
 perpendicular bisectors to the other generators of the swarm, nearest first, and stopping
 once the next generator is more than twice as far as the cell's farthest vertex (the
-remaining bisectors cannot cut the cell, so the early exit is exact).
+remaining bisectors cannot cut the cell, so the early exit is exact). Swarms of up to
+``GRID_CELLS_MIN`` agents scan all members for the nearest; larger swarms take them nearest
+first from a uniform grid (:mod:`swarm_cov_env.geometry.grid`), whose distance bound proves
+that no unvisited generator is nearer, so both clip the same bisectors in the same order and
+agree to rounding (bit for bit unless two generators are at exactly the same distance); the
+cost per cell is then independent of the swarm's size (about 2 us: one swarm of 1000 agents
+in 2 ms).
 
 Conventions the thesis leaves open:
 
