@@ -20,6 +20,7 @@ evaluation, the training's shield counters, the per-iteration curve) and
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import math
 import os
@@ -40,7 +41,7 @@ HYPERPARAMETERS = {
     "minibatch_size": 512,
     "num_epochs": 10,
     "lr": 3e-4,
-    "gamma": 0.99,
+    "gamma": 0.9,  # as train_ppo.py: the progress reward is dense, Lloyd its greedy ascent (docs/training.md)
     "lambda_": 0.95,
     "fcnet_hiddens": (64, 64),
 }
@@ -133,9 +134,11 @@ def main(argv=None) -> dict:
     torch.set_num_threads(1)
     out: Path = args.out
     out.mkdir(parents=True, exist_ok=True)
-    config = scenarios.get(args.scenario)
+    # The env_creator normalises actions (u / u_max) by default: evaluate in the same units.
+    config = dataclasses.replace(scenarios.get(args.scenario), normalized_actions=True)
     hp = dict(HYPERPARAMETERS, max_cycles=args.max_cycles, train_batch_size=args.train_batch_size, num_epochs=args.num_epochs)
-    env_config = {"scenario": args.scenario, "max_cycles": hp["max_cycles"], "coverage_progress": True, "shield": True}
+    # The env's default reward is the coverage progress; the default shield.
+    env_config = {"scenario": args.scenario, "max_cycles": hp["max_cycles"], "shield": True}
 
     if not ray.is_initialized():
         if args.address is None and not os.environ.get("RAY_ADDRESS"):
