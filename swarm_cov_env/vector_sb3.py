@@ -47,6 +47,10 @@ class VectorSwarmVecEnv(VecEnv):
         seed: root seed; world c is reset with ``copy_seeds(seed, B)[c]`` at the first
             :meth:`reset` (as :class:`~swarm_cov_env.sb3.SwarmVecEnv` seeds its copies);
             ``None``: the worlds' own generators. :meth:`seed` replaces it.
+        agent_infos: True (default): every sub-environment's info dict holds the single env's
+            ``infos[a]`` entries. False: only the keys SB3 reads (those of the last step of an
+            episode, below), so that no B * n dicts are built per step: PPO and VecMonitor need
+            nothing else, and the step is several times faster.
 
     Step semantics are SB3's (same-step auto-reset), not the batch's next-step rule: on the
     last step of an episode ``dones[i]`` is True, ``infos[i]["TimeLimit.truncated"]`` is True,
@@ -57,7 +61,7 @@ class VectorSwarmVecEnv(VecEnv):
     on). Other info keys are the single env's ``infos[a]``, with the same Python types.
     """
 
-    def __init__(self, venv: VectorMultiSwarmEnv, seed: int | None = None):
+    def __init__(self, venv: VectorMultiSwarmEnv, seed: int | None = None, agent_infos: bool = True):
         if not isinstance(venv, VectorMultiSwarmEnv):
             raise ValueError(f"VectorSwarmVecEnv wraps a VectorMultiSwarmEnv, got {type(venv).__name__}")
         self.venv = venv
@@ -75,6 +79,7 @@ class VectorSwarmVecEnv(VecEnv):
         action_space = spaces.Box(single.low[0], single.high[0], dtype=np.float32)
         self._world_seeds: list[int] | None = None if seed is None else copy_seeds(seed, self.n_worlds)
         self._actions: np.ndarray | None = None
+        self.agent_infos = bool(agent_infos)
         super().__init__(self.n_worlds * n, venv.single_observation_space, action_space)
 
     # ------------------------------------------------------------------ seeding and reset
@@ -94,25 +99,24 @@ class VectorSwarmVecEnv(VecEnv):
         obs, infos = self.venv.reset(seed=self._world_seeds, options=options)
         self._world_seeds = None  # seeds and options are used once
         self._reset_options()
-        for c in range(self.n_worlds):
-            self.reset_infos[c * n:(c + 1) * n] = self._agent_infos(infos, c, with_shield=False)
+        if self.agent_infos:
+            self.reset_infos = self._agent_infos(infos, with_shield=False)
+        else:
+            self.reset_infos = [{} for _ in range(self.num_envs)]
         return obs.reshape(self.num_envs, -1)
 
-    def _agent_infos(self, infos: dict, c: int, with_shield: bool = True) -> list[dict]:
-        """World c's infos as the single env's ``infos[a]`` dicts, one per agent (the shield's
-        report only after a step: a shielded env's reset infos have none)."""
-        rows = {key: infos[key][c].tolist() for key in AGENT_INFO_KEYS if key not in ("position", "velocity")}
-        positions, velocities = infos["position"][c], infos["velocity"][c]
+    @staticmethod
+    def _agent_infos(infos: dict, with_shield: bool = True) -> list[dict]:
+        """The batch's infos as the single env's ``infos[a]`` dicts, one per sub-environment
+        (the shield's report only after a step: a shielded env's reset infos have none)."""
+        columns = [list(infos["position"].reshape(-1, 2)), list(infos["velocity"].reshape(-1, 2))]
+        columns += [infos[key].reshape(-1).tolist() for key in AGENT_INFO_KEYS[2:]]
+        out = [dict(zip(AGENT_INFO_KEYS, row)) for row in zip(*columns)]
         report = infos.get("shield") if with_shield else None
-        shield_rows = None if report is None else {key: values[c].tolist() for key, values in report.items()}
-        out = []
-        for i in range(self.n_agents):
-            info = {"position": positions[i], "velocity": velocities[i]}
-            for key in AGENT_INFO_KEYS[2:]:
-                info[key] = rows[key][i]
-            if shield_rows is not None:
-                info["shield"] = {key: values[i] for key, values in shield_rows.items()}
-            out.append(info)
+        if report is not None:
+            keys = tuple(report)
+            for info, row in zip(out, zip(*(report[key].reshape(-1).tolist() for key in keys))):
+                info["shield"] = dict(zip(keys, row))
         return out
 
     # ------------------------------------------------------------------ stepping
@@ -132,9 +136,7 @@ class VectorSwarmVecEnv(VecEnv):
         self._actions = None
         finished = terminations[:, 0] | truncations[:, 0]
         obs = obs.reshape(self.num_envs, -1)
-        out_infos: list[dict] = []
-        for c in range(self.n_worlds):
-            out_infos.extend(self._agent_infos(infos, c))
+        out_infos = self._agent_infos(infos) if self.agent_infos else [{} for _ in range(self.num_envs)]
         done_worlds = np.flatnonzero(finished)
         if len(done_worlds):
             metrics, shield_metrics = venv.metrics, venv.shield_metrics
@@ -196,6 +198,7 @@ def make_vector_vec_env(
     time_horizon: float | None = None,
     safety_buffer: float | None = None,
     monitor: bool = True,
+    agent_infos: bool = True,
 ) -> VecEnv:
     """:func:`swarm_cov_env.sb3.make_vec_env` on batched worlds: ``n_envs`` worlds x n agents.
 
@@ -204,6 +207,7 @@ def make_vector_vec_env(
     config the ``"coverage_progress"`` reward kind (what
     :class:`~swarm_cov_env.wrappers.CoverageProgressReward` computes), ``correction_penalty``
     subtracts ``lam ||u - u_prop||^2`` (:class:`~swarm_cov_env.wrappers.CorrectionPenalty`).
+    ``agent_infos=False`` leaves the per-agent info entries out (:class:`VectorSwarmVecEnv`).
 
     Returns:
         ``VecMonitor`` over :class:`VectorSwarmVecEnv` when ``monitor``, else the bare view.
@@ -222,5 +226,5 @@ def make_vector_vec_env(
     if not math.isfinite(penalty) or penalty < 0:
         raise ValueError(f"correction_penalty must be finite and >= 0, got {correction_penalty!r}")
     batch = VectorMultiSwarmEnv(config=config, num_envs=int(n_envs), shield=shield, correction_penalty=penalty)
-    view = VectorSwarmVecEnv(batch, seed=seed)
+    view = VectorSwarmVecEnv(batch, seed=seed, agent_infos=agent_infos)
     return VecMonitor(view) if monitor else view

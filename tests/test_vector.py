@@ -463,3 +463,19 @@ def test_one_agent_and_seventy_agents(shielded):
                       wind=WindConfig(field="thesis", error="boundary"), max_cycles=4)
     counts = run_beside(crowd, shield, num_envs=2, steps=9, policy="jam")
     assert counts["intervened"] > 0 if shielded else counts["clipped"] > 0
+
+
+def test_sb3_view_without_agent_infos_keeps_what_sb3_reads():
+    from swarm_cov_env.vector_sb3 import make_vector_vec_env
+
+    full = make_vector_vec_env("thesis_montecarlo", n_envs=2, seed=1, max_cycles=3)
+    lean = make_vector_vec_env("thesis_montecarlo", n_envs=2, seed=1, max_cycles=3, agent_infos=False)
+    assert np.array_equal(full.reset(), lean.reset()) and lean.reset_infos == [{}] * 16
+    zeros = np.zeros((16, 2), np.float32)
+    for t in range(3):
+        a, b = full.step(zeros), lean.step(zeros)
+        assert all(np.array_equal(x, y) for x, y in zip(a[:3], b[:3]))
+    assert all(info.keys() == {"TimeLimit.truncated", "terminal_observation", "episode_metrics",
+                               "episode_shield_metrics", "episode"} for info in b[3])
+    assert all(np.array_equal(x["terminal_observation"], y["terminal_observation"]) for x, y in zip(a[3], b[3]))
+    assert [(x["episode"]["r"], x["episode"]["l"]) for x in a[3]] == [(y["episode"]["r"], y["episode"]["l"]) for y in b[3]]
