@@ -478,4 +478,5 @@ def test_sb3_view_without_agent_infos_keeps_what_sb3_reads():
     assert all(info.keys() == {"TimeLimit.truncated", "terminal_observation", "episode_metrics",
                                "episode_shield_metrics", "episode"} for info in b[3])
     assert all(np.array_equal(x["terminal_observation"], y["terminal_observation"]) for x, y in zip(a[3], b[3]))
-    assert [(x["episode"]["r"], x["episode"]["l"]) for x in a[3]] == [(y["episode"]["r"], y["episode"]["l"]) for y in b[3]]
+    returns = [(info["episode"]["r"], info["episode"]["l"]) for info in a[3]]
+    assert returns == [(info["episode"]["r"], info["episode"]["l"]) for info in b[3]]
