@@ -100,7 +100,8 @@ class VectorMultiSwarmEnv:
         shield: a :class:`~swarm_cov_env.config.ShieldConfig`; ``True`` (default) for
             ``ShieldConfig()``, ``None`` or ``False`` for bare worlds (as
             :func:`swarm_cov_env.make_env`). ``others="model"`` is not supported (its
-            assumed commands come from each world's observations through Python).
+            assumed commands come from each world's observations through Python), nor is
+            ``EnvConfig.position_error``.
         seed: seeds the worlds' generators (world b with ``seed + b``) for a first
             :meth:`reset` without a seed; ``None``: fresh entropy.
         correction_penalty: lam >= 0 of :class:`~swarm_cov_env.wrappers.CorrectionPenalty`
@@ -166,6 +167,11 @@ class VectorMultiSwarmEnv:
             raise ValueError(
                 "VectorMultiSwarmEnv supports the built-in wind fields ('none', 'uniform', 'thesis'), "
                 "not a wind callable; use msc.parallel_env for a callable field"
+            )
+        if getattr(config, "position_error", None) is not None:
+            raise ValueError(
+                "VectorMultiSwarmEnv does not model EnvConfig.position_error (position estimates); "
+                "use msc.parallel_env, or a config with position_error=None"
             )
         shield = resolve_shield(shield)
         if shield is not None and shield.others != "proposed":

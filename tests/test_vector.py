@@ -299,6 +299,8 @@ def test_bad_arguments_raise_clear_errors():
     callable_wind = dataclasses.replace(scenarios.get("thesis"), wind=still)
     with pytest.raises(ValueError, match="callable"):
         VectorMultiSwarmEnv(config=callable_wind)
+    with pytest.raises(ValueError, match="position_error"):
+        VectorMultiSwarmEnv("thesis_wind_gnss")
     with pytest.raises(ValueError, match="needs the shield"):
         VectorMultiSwarmEnv("thesis", shield=None, correction_penalty=1.0)
     venv = VectorMultiSwarmEnv("thesis", num_envs=2)
