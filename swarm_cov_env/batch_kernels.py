@@ -31,7 +31,7 @@ from swarm_cov_env.coverage import _clip_to_disc, energy_criterion_rates
 from swarm_cov_env.geometry.polygon import _project_unchecked
 from swarm_cov_env.geometry.voronoi import _moments_core
 from swarm_cov_env.observations import observation_rows
-from swarm_cov_env.orca.driver import _core
+from swarm_cov_env.orca.driver import _core, _core_with_errors
 from swarm_cov_env.wind import (
     _adversarial_unchecked,
     _combine,
@@ -254,7 +254,8 @@ def _commands_from_actions(actions, action_scales, normalized):  # pragma: no co
 def shield_first_pass(active, actions, action_scales, normalized, positions, wind_estimates, uncertainty, radii,
                       max_speeds, max_thrusts, calm, area_n, area_b, poly_n, apothem, tau, dt, radius_margin,
                       safety_buffer, search,
-                      neighbor_dist, max_neighbors, joint_repair,
+                      neighbor_dist, max_neighbors, joint_repair, position_bounds, plan_radii,
+                      extra_velocity_errors,
                       u_prop, proposal_clipped, v_prop, v_pref, velocities, fallback, saturated, max_violation,
                       n_neighbors, dropped, n_dropped, needs_repair):  # pragma: no cover - jitted
     """OrcaShield.step up to the ORCA first pass, for every active world b.
@@ -262,7 +263,10 @@ def shield_first_pass(active, actions, action_scales, normalized, positions, win
     Per world: the proposal's command (``a * u_max`` row by row when ``normalized``, else the
     action itself), clipped onto the actuator disc (proposal_clipped), v_prop = u_prop +
     v_hat, v_pref = v_prop scaled onto the speed disc, then the per-agent LP
-    (:func:`swarm_cov_env.orca.driver._core`, ``"proposed"`` mode). Writes u_prop, v_prop,
+    (:func:`swarm_cov_env.orca.driver._core`, ``"proposed"`` mode; with position errors
+    ``_core_with_errors`` on the estimates ``positions``, with ``plan_radii = r + rho``, the
+    bounds rho and the extra velocity errors delta, as ``safe_velocities`` calls it; all
+    three empty without). Writes u_prop, v_prop,
     v_pref (B, n, 2), the LP's velocities, fallback, saturated, max_violation, n_neighbors,
     dropped (per agent: pairs it ignored) and n_dropped (B,); ``needs_repair[b]`` is set where
     joint repair is on and an agent's LP was infeasible or saturated.
@@ -281,10 +285,17 @@ def shield_first_pass(active, actions, action_scales, normalized, positions, win
             vp[i, 1] = up[i, 1] + wind_estimates[b, i, 1]
         pref, _ = _clip_to_disc(vp, max_speeds)
         S = no_ellipses if calm else uncertainty[b]
-        _, _, v, fb, sat, viol, nn, pairs = _core(
-            positions[b], radii, pref, pref, max_speeds, S, area_n, area_b, wind_estimates[b], max_thrusts,
-            poly_n, apothem, tau, dt, radius_margin, safety_buffer, search, neighbor_dist, max_neighbors, False,
-        )
+        if position_bounds.shape[0] == 0:
+            _, _, v, fb, sat, viol, nn, pairs = _core(
+                positions[b], radii, pref, pref, max_speeds, S, area_n, area_b, wind_estimates[b], max_thrusts,
+                poly_n, apothem, tau, dt, radius_margin, safety_buffer, search, neighbor_dist, max_neighbors, False,
+            )
+        else:
+            _, _, v, fb, sat, viol, nn, pairs = _core_with_errors(
+                positions[b], plan_radii, pref, pref, max_speeds, S, area_n, area_b, wind_estimates[b],
+                max_thrusts, poly_n, apothem, tau, dt, radius_margin, safety_buffer, search, neighbor_dist,
+                max_neighbors, False, position_bounds, extra_velocity_errors,
+            )
         infeasible = False
         for i in range(n):
             u_prop[b, i, 0] = up[i, 0]
@@ -311,6 +322,63 @@ def shield_first_pass(active, actions, action_scales, normalized, positions, win
 # ------------------------------------------------------------------------------ world
 
 
+@njit(cache=True)
+def _wind_at(points, field, velocity):  # pragma: no cover - jitted
+    """v_d at (n, 2) points for a built-in field (the world's ``wind_at``)."""
+    if field == WIND_THESIS:
+        return _thesis_wind_unchecked(points)
+    out = np.zeros((points.shape[0], 2))
+    if field == WIND_UNIFORM:
+        for i in range(points.shape[0]):
+            out[i, 0] = velocity[0]
+            out[i, 1] = velocity[1]
+    return out
+
+
+@njit(cache=True)
+def _onto_area(points, area, normals, offsets, dot_mode):  # pragma: no cover - jitted
+    """Rows of (n, 2) ``points`` beyond a half-plane of the area put onto its boundary, in
+    place (``SwarmWorld.step``'s wall, and ``position.estimate_positions``). Returns the (n,)
+    bool mask of the rows moved."""
+    n = points.shape[0]
+    outside = np.zeros(n, dtype=np.bool_)
+    n_out = 0
+    for i in range(n):
+        for e in range(normals.shape[0]):
+            if _halfplane_value(normals[e, 0], normals[e, 1], points[i, 0], points[i, 1], dot_mode) > offsets[e]:
+                outside[i] = True
+        n_out += outside[i]
+    if n_out > 0:
+        away = np.empty((n_out, 2))
+        q = 0
+        for i in range(n):
+            if outside[i]:
+                away[q, 0] = points[i, 0]
+                away[q, 1] = points[i, 1]
+                q += 1
+        back = _project_unchecked(away, area)
+        q = 0
+        for i in range(n):
+            if outside[i]:
+                points[i, 0] = back[q, 0]
+                points[i, 1] = back[q, 1]
+                q += 1
+    return outside
+
+
+@njit(cache=True)
+def _known_apart(positions, radii):  # pragma: no cover - jitted
+    """``wrappers.shield.known_apart``: every pair strictly farther apart than radii_A + radii_B."""
+    n = positions.shape[0]
+    for a in range(n):
+        for c in range(a + 1, n):
+            dx = positions[c, 0] - positions[a, 0]
+            dy = positions[c, 1] - positions[a, 1]
+            if not np.sqrt(dx * dx + dy * dy) > radii[a] + radii[c]:
+                return False
+    return True
+
+
 @njit(cache=_CACHE)
 def observe(mask, positions, velocities, swarm_ids, wind_estimates, centroids, masses, n_neighbors, offsets, low,
             high, out):  # pragma: no cover - jitted
@@ -324,7 +392,7 @@ def observe(mask, positions, velocities, swarm_ids, wind_estimates, centroids, m
 
 @njit(cache=_CACHE)
 def world_step(active, commands, shielded, physics, wind, reward, shield_in, state, metrics, shield_metrics,
-               rng_state, out):  # pragma: no cover - jitted
+               rng_state, out, position, estimates):  # pragma: no cover - jitted
     """One step of every active world: (the shield's last part), ``SwarmWorld.step``, rewards.
 
     Args:
@@ -338,8 +406,9 @@ def world_step(active, commands, shielded, physics, wind, reward, shield_in, sta
         wind: (field, velocity (2,), along, across, floor, error mode, bias_mix).
         reward: (kind, scale, collision_penalty, correction_penalty, max_cycles).
         shield_in: (u_prop, proposal_clipped, v_prop, velocities, fallback, saturated, repaired,
-            n_dropped, guarantee_possible) from :func:`shield_first_pass` and the joint repair
-            (guarantee_possible: tau >= dt).
+            n_dropped, guarantee_possible, first_positions) from :func:`shield_first_pass` and
+            the joint repair (guarantee_possible: tau >= dt; first_positions: the (B, n, 2)
+            positions it planned from, the estimates with position errors).
         state: (positions, velocities, applied commands, in_contact (B, n, n), bias_directions,
             true_wind, uncertainty, measurement_errors, wind_estimates, cell_masses,
             cell_centroids, coverage_costs (B, N), num_steps (B,), time (B,)), updated in place.
@@ -351,6 +420,12 @@ def world_step(active, commands, shielded, physics, wind, reward, shield_in, sta
         out: (rewards, truncated (B,), collision, collision_onsets, min_separation,
             action_clipped, boundary_contact, intervened, correction, guarantee_holds), (B, n)
             each except truncated.
+        position: (enabled, disc shape matrices rho^2 I (n, 2, 2), error mode, bias_mix,
+            known_apart_radii r + rho (n,)): ``EnvConfig.position_error``; disabled, nothing of
+            it is drawn or used.
+        estimates: (position_estimates (B, n, 2), position_bias_directions (B, n, 2),
+            estimate_cell_masses (B, n), estimate_cell_centroids (B, n, 2)), updated in place
+            when enabled (the agents' view: observations, wind reading, shield).
     """
     radii, max_thrusts, swarm_ids, coverage_weights, energy_weights, dt, area, area_normals, area_offsets, \
         dot_mode, density, n_swarms, action_scales, normalized = physics
@@ -358,13 +433,15 @@ def world_step(active, commands, shielded, physics, wind, reward, shield_in, sta
     field, wind_velocity, along, across, floor, error_mode, mix = wind
     r_kind, r_scale, r_penalty, r_correction, max_cycles = reward
     u_prop, proposal_clipped, v_prop, first_velocities, fallback, saturated, repaired, n_dropped, \
-        guarantee_possible = shield_in
+        guarantee_possible, first_positions = shield_in
     positions, velocities, applied, in_contact, bias_directions, true_wind, uncertainty, errors, wind_estimates, \
         cell_masses, cell_centroids, coverage_costs, num_steps, times = state
     m_steps, m_collisions, m_contact_steps, m_min_separation, m_boundary, m_clipped = metrics
     s_steps, s_interventions, s_clipped, s_fallback, s_saturated, s_repaired, s_dropped, s_violated = shield_metrics
     rewards, truncated, o_collision, o_onsets, o_min_sep, o_clipped, o_boundary, o_intervened, o_correction, \
         o_holds = out
+    pe_on, pe_discs, pe_mode, pe_mix, apart_radii = position
+    x_hat, pe_bias, est_masses, est_centroids = estimates
     n_worlds = commands.shape[0]
     n = commands.shape[1]
     k = area_normals.shape[0]
@@ -373,6 +450,7 @@ def world_step(active, commands, shielded, physics, wind, reward, shield_in, sta
     end = np.empty((n, 2))
     outside = np.empty(n, dtype=np.bool_)
     previous_costs = np.empty(n_swarms)
+    est = np.empty((n, 2))
     for b in range(n_worlds):
         if not active[b]:
             continue
@@ -455,16 +533,32 @@ def world_step(active, commands, shielded, physics, wind, reward, shield_in, sta
             cell_centroids[b, i, 0] = centroids[i, 0]
             cell_centroids[b, i, 1] = centroids[i, 1]
             coverage_costs[b, swarm_ids[i]] += costs[i]  # np.bincount's order
-        # 6. the wind, its ellipses (4.71)-(4.72) and this step's estimate (4.4)-(4.10)
-        if field == WIND_THESIS:
-            v_d = _thesis_wind_unchecked(end)
-        else:
-            v_d = np.zeros((n, 2))
-            if field == WIND_UNIFORM:
+        # position estimates x_hat = P_Q(x + zeta), ||zeta|| <= rho, and the cells seen from them
+        if pe_on:
+            if pe_mode == ERROR_ADVERSARIAL:
+                zeta = _adversarial_unchecked(pe_discs, _nearest_other_unchecked(end))
+            else:
                 for i in range(n):
-                    v_d[i, 0] = wind_velocity[0]
-                    v_d[i, 1] = wind_velocity[1]
-        S = _uncertainty_ellipses_unchecked(v_d, along, across, floor)
+                    uniforms[i, 0] = pcg64_next_double(rng_state, b)
+                    uniforms[i, 1] = pcg64_next_double(rng_state, b)
+                zeta = _combine(pe_discs, pe_bias[b], uniforms, pe_mix, pe_mode == ERROR_BOUNDARY)
+            for i in range(n):
+                est[i, 0] = end[i, 0] + zeta[i, 0]
+                est[i, 1] = end[i, 1] + zeta[i, 1]
+            _onto_area(est, area, area_normals, area_offsets, dot_mode)
+            e_masses, e_centroids, _ = _moments_core(est, swarm_ids, area, d_kind, d_means, d_prec, d_scales,
+                                                     d_base, d_bary, d_w)
+            for i in range(n):
+                x_hat[b, i, 0] = est[i, 0]
+                x_hat[b, i, 1] = est[i, 1]
+                est_masses[b, i] = e_masses[i]
+                est_centroids[b, i, 0] = e_centroids[i, 0]
+                est_centroids[b, i, 1] = e_centroids[i, 1]
+        # 6. the wind, its ellipses (4.71)-(4.72) and this step's estimate (4.4)-(4.10), read
+        # at the estimates (the physics keeps v_d at the true positions)
+        v_d = _wind_at(end, field, wind_velocity)
+        read = _wind_at(est, field, wind_velocity) if pe_on else v_d
+        S = _uncertainty_ellipses_unchecked(read, along, across, floor)
         if error_mode == ERROR_ADVERSARIAL:
             xi = _adversarial_unchecked(S, _nearest_other_unchecked(end))
         else:
@@ -480,8 +574,8 @@ def world_step(active, commands, shielded, physics, wind, reward, shield_in, sta
                     uncertainty[b, i, r, c] = S[i, r, c]
             errors[b, i, 0] = xi[i, 0]
             errors[b, i, 1] = xi[i, 1]
-            wind_estimates[b, i, 0] = v_d[i, 0] + xi[i, 0]  # (4.10)
-            wind_estimates[b, i, 1] = v_d[i, 1] + xi[i, 1]
+            wind_estimates[b, i, 0] = read[i, 0] + xi[i, 0]  # (4.10)
+            wind_estimates[b, i, 1] = read[i, 1] + xi[i, 1]
         # episode counters, as SwarmWorld.metrics
         m_steps[b] = steps
         m_collisions[b] += step_onsets
@@ -521,6 +615,8 @@ def world_step(active, commands, shielded, physics, wind, reward, shield_in, sta
             o_boundary[b, i] = outside[i]
         if shielded:
             holds = guarantee_possible and n_dropped[b] == 0
+            if pe_on and holds:  # docs/safety.md, section 8: the pairs are known to be apart
+                holds = _known_apart(first_positions[b], apart_radii)
             n_int = 0
             n_prop = 0
             n_fb = 0

@@ -42,6 +42,7 @@ from swarm_cov_env.orca import _search_mode
 from swarm_cov_env.orca.lines import _apothem_factor, _polygon_normals
 from swarm_cov_env.orca.repair import repair_jointly
 from swarm_cov_env.orca.validate import _area_normals, _positive, _radius_margin, _safety_buffer
+from swarm_cov_env.position import disc_shape_matrices
 from swarm_cov_env.wrappers.shield import SHIELD_REPORT_AT_RESET
 
 __all__ = ["VectorMultiSwarmEnv", "AGENT_INFO_KEYS", "SHIELD_INFO_KEYS"]
@@ -100,8 +101,9 @@ class VectorMultiSwarmEnv:
         shield: a :class:`~swarm_cov_env.config.ShieldConfig`; ``True`` (default) for
             ``ShieldConfig()``, ``None`` or ``False`` for bare worlds (as
             :func:`swarm_cov_env.make_env`). ``others="model"`` is not supported (its
-            assumed commands come from each world's observations through Python), nor is
-            ``EnvConfig.position_error``.
+            assumed commands come from each world's observations through Python). With
+            ``EnvConfig.position_error`` the shield plans from the estimates, as
+            ``OrcaShield(env, shield)`` does by default (``account_position_error=True``).
         seed: seeds the worlds' generators (world b with ``seed + b``) for a first
             :meth:`reset` without a seed; ``None``: fresh entropy.
         correction_penalty: lam >= 0 of :class:`~swarm_cov_env.wrappers.CorrectionPenalty`
@@ -118,7 +120,8 @@ class VectorMultiSwarmEnv:
 
     - per agent, (B, n) unless noted, the single env's ``infos[a]`` entries:
       ``position`` (B, n, 2), ``velocity`` (B, n, 2), ``collision``, ``collision_onsets``,
-      ``min_separation``, ``coverage_cost``, ``action_clipped``, ``boundary_contact``;
+      ``min_separation``, ``coverage_cost``, ``action_clipped``, ``boundary_contact`` and, with
+      ``EnvConfig.position_error``, ``position_estimate`` (B, n, 2);
     - shielded, ``infos["shield"]``: a dict of (B, n) arrays with the shield report's keys
       (``proposal_clipped``, ``intervened``, ``correction``, ``fallback``, ``saturated``,
       ``repaired``, ``n_neighbors``, ``max_violation``, ``dropped_pairs``,
@@ -167,11 +170,6 @@ class VectorMultiSwarmEnv:
             raise ValueError(
                 "VectorMultiSwarmEnv supports the built-in wind fields ('none', 'uniform', 'thesis'), "
                 "not a wind callable; use msc.parallel_env for a callable field"
-            )
-        if getattr(config, "position_error", None) is not None:
-            raise ValueError(
-                "VectorMultiSwarmEnv does not model EnvConfig.position_error (position estimates); "
-                "use msc.parallel_env, or a config with position_error=None"
             )
         shield = resolve_shield(shield)
         if shield is not None and shield.others != "proposed":
@@ -262,6 +260,14 @@ class VectorMultiSwarmEnv:
         penalty = getattr(env, "reward_collision_penalty", reward.collision_penalty)
         self._reward = (kinds[reward.kind], float(scale), float(penalty), self.correction_penalty, int(cfg.max_cycles))
         self._obs_args = (world.swarm_ids, env._n_neighbors, env._obs_offsets, env._obs_low, env._obs_high)
+        pe = getattr(world, "position_error", None)
+        self._position_error = pe is not None
+        rho = np.ascontiguousarray(getattr(world, "position_radii", np.zeros(world.n_agents)), dtype=np.float64)
+        modes = {"uniform": bk.ERROR_UNIFORM, "boundary": bk.ERROR_BOUNDARY, "adversarial": bk.ERROR_ADVERSARIAL}
+        self._position = (
+            self._position_error, disc_shape_matrices(rho), modes[pe.error] if pe is not None else bk.ERROR_UNIFORM,
+            float(pe.bias_mix) if pe is not None else 0.0, world.radii + rho,
+        )
         if self.shield is not None:
             s = self.shield
             tau = _positive("time_horizon", s.horizon(world.dt))
@@ -270,11 +276,18 @@ class VectorMultiSwarmEnv:
                               stacklevel=3)
             area_n, area_b = _area_normals(world.area)
             search, nd, mn = _search_mode(s.neighbor_dist, s.max_neighbors, "auto", world.n_agents)
+            if self._position_error:  # as OrcaShield (account_position_error=True) and safe_velocities
+                lipschitz = world.wind_lipschitz  # finite for the built-in fields
+                bounds = (rho, world.radii + rho, np.ascontiguousarray(lipschitz * rho))
+                buffer = s.buffer(world.max_speeds, world.dt, world.position_radii)
+            else:
+                bounds = (np.zeros(0), world.radii, np.zeros(0))
+                buffer = s.buffer(world.max_speeds, world.dt)
             self._shield_consts = (
                 bool(world.is_calm), area_n, area_b, _polygon_normals(_ACTUATOR_SIDES),
                 _apothem_factor(_ACTUATOR_SIDES),
                 tau, float(world.dt), _radius_margin(_RADIUS_MARGIN),
-                _safety_buffer(s.buffer(world.max_speeds, world.dt)), search, nd, mn, bool(s.repairs_jointly),
+                _safety_buffer(buffer), search, nd, mn, bool(s.repairs_jointly), *bounds,
             )
             self._guarantee_possible = tau >= world.dt
 
@@ -300,6 +313,10 @@ class VectorMultiSwarmEnv:
         self._shield_metric_keys = ("steps", "interventions", "clipped_proposals", "fallback_steps", "saturated_steps",
                                     "repaired_steps", "dropped_pairs", "guarantee_violated_steps")
         self._shield_metrics = tuple(np.zeros(B, dtype=np.int64) for _ in self._shield_metric_keys)
+        # The agents' view with position errors: estimates, their bias directions, estimate cells.
+        self._x_hat, self._position_bias = z2(), z2()
+        self._estimate_masses, self._estimate_centroids = np.zeros((B, n)), z2()
+        self._estimates = (self._x_hat, self._position_bias, self._estimate_masses, self._estimate_centroids)
         self._rng_state = np.zeros((B, 4), dtype=np.uint64)
         self._start_clearance = np.zeros((B, n))
         # The first pass's results, between the shield's two compiled parts.
@@ -480,6 +497,11 @@ class VectorMultiSwarmEnv:
         self._cell_masses[b] = world.cell_masses
         self._cell_centroids[b] = world.cell_centroids
         self._coverage_costs[b] = world.coverage_costs
+        if self._position_error:
+            self._x_hat[b] = world.position_estimates
+            self._position_bias[b] = world.position_bias_directions
+            self._estimate_masses[b] = world.estimate_cell_masses
+            self._estimate_centroids[b] = world.estimate_cell_centroids
         self._num_steps[b] = 0
         self._time[b] = 0.0
         for key, values in zip(self._metric_keys, self._metrics):
@@ -522,10 +544,13 @@ class VectorMultiSwarmEnv:
         out = (rewards, truncated, np.zeros((B, n), dtype=bool), np.zeros((B, n), dtype=np.int64), np.zeros((B, n)),
                np.zeros((B, n), dtype=bool), np.zeros((B, n), dtype=bool), np.zeros((B, n), dtype=bool),
                np.zeros((B, n)), np.zeros((B, n), dtype=bool))
+        planned_from = self._x_hat.copy() if self._position_error else self._positions
         shield_in = (self._u_prop, self._proposal_clipped, self._v_prop, self._first, self._fallback, self._saturated,
-                     self._repaired, self._n_dropped, self.shield is not None and self._guarantee_possible)
+                     self._repaired, self._n_dropped, self.shield is not None and self._guarantee_possible,
+                     planned_from)
         bk.world_step(active, commands, self.shield is not None, self._physics, self._wind, self._reward, shield_in,
-                      self._state, self._metrics, self._shield_metrics, self._rng_state, out)
+                      self._state, self._metrics, self._shield_metrics, self._rng_state, out, self._position,
+                      self._estimates)
         obs = np.empty((B, n, self.single_observation_space.shape[0]), dtype=np.float32)
         self._observe(np.ones(B, dtype=bool), obs)
         infos = self._new_infos()
@@ -550,25 +575,28 @@ class VectorMultiSwarmEnv:
         return obs, rewards, terminations, truncations, infos
 
     def _shield_first_pass(self, active: np.ndarray, commands: np.ndarray) -> None:
-        calm, area_n, area_b, poly_n, apothem, tau, dt, margin, buffer, search, nd, mn, joint = self._shield_consts
+        calm, area_n, area_b, poly_n, apothem, tau, dt, margin, buffer, search, nd, mn, joint, rho, plan_radii, delta = \
+            self._shield_consts
         world = self._world
+        positions = self._x_hat if self._position_error else self._positions  # what the agents know
         self._repaired[:] = False
         bk.shield_first_pass(
-            active, commands, self._action_scales, self._normalized, self._positions, self._wind_estimates,
+            active, commands, self._action_scales, self._normalized, positions, self._wind_estimates,
             self._uncertainty, world.radii,
             world.max_speeds, world.max_thrusts, calm, area_n, area_b, poly_n, apothem, tau, dt, margin, buffer,
-            search, nd, mn, joint, self._u_prop, self._proposal_clipped, self._v_prop, self._v_pref, self._first,
+            search, nd, mn, joint, rho, plan_radii, delta, self._u_prop, self._proposal_clipped, self._v_prop, self._v_pref, self._first,
             self._fallback, self._saturated, self._max_violation, self._n_neighbors, self._dropped, self._n_dropped,
             self._needs_repair,
         )
         for b in np.flatnonzero(self._needs_repair & active):  # the joint repair, per affected world
             fallback, saturated = self._fallback[b], self._saturated[b]
+            errors = {} if rho.shape[0] == 0 else {"position_bounds": rho, "extra_velocity_errors": delta}
             repair = repair_jointly(
-                self._positions[b], world.radii, self._v_pref[b], world.max_speeds, self._first[b],
+                positions[b], world.radii, self._v_pref[b], world.max_speeds, self._first[b],
                 fallback | saturated, time_horizon=tau, time_step=dt,
                 uncertainty=None if calm else self._uncertainty[b], area=world.area,
                 actuator_centers=self._wind_estimates[b], max_thrusts=world.max_thrusts, safety_buffer=buffer,
-                radius_margin=margin, fixed=saturated.copy(),
+                radius_margin=margin, fixed=saturated.copy(), **errors,
             )
             self._first[b] = repair.velocities
             self._fallback[b] = fallback & ~repair.repaired
@@ -576,8 +604,12 @@ class VectorMultiSwarmEnv:
 
     def _observe(self, mask: np.ndarray, out: np.ndarray) -> None:
         swarm_ids, k, offsets, low, high = self._obs_args
-        bk.observe(mask, self._positions, self._velocities, swarm_ids, self._wind_estimates, self._cell_centroids,
-                   self._cell_masses, k, offsets, low, high, out)
+        if self._position_error:  # the agents see their estimates and the cells of the estimates
+            positions, centroids, masses = self._x_hat, self._estimate_centroids, self._estimate_masses
+        else:
+            positions, centroids, masses = self._positions, self._cell_centroids, self._cell_masses
+        bk.observe(mask, positions, self._velocities, swarm_ids, self._wind_estimates, centroids, masses, k, offsets,
+                   low, high, out)
 
     def _new_infos(self) -> dict:
         infos = {
@@ -585,6 +617,8 @@ class VectorMultiSwarmEnv:
             "velocity": self._velocities.copy(),
             "coverage_cost": self._coverage_costs[:, self._world.swarm_ids],
         }
+        if self._position_error:
+            infos["position_estimate"] = self._x_hat.copy()
         if self.shield is not None:
             infos["shield"] = {}
         return infos

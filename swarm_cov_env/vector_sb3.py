@@ -111,7 +111,11 @@ class VectorSwarmVecEnv(VecEnv):
         (the shield's report only after a step: a shielded env's reset infos have none)."""
         columns = [list(infos["position"].reshape(-1, 2)), list(infos["velocity"].reshape(-1, 2))]
         columns += [infos[key].reshape(-1).tolist() for key in AGENT_INFO_KEYS[2:]]
-        out = [dict(zip(AGENT_INFO_KEYS, row)) for row in zip(*columns)]
+        keys = AGENT_INFO_KEYS
+        if "position_estimate" in infos:  # with EnvConfig.position_error, as the env adds it
+            columns.append(list(infos["position_estimate"].reshape(-1, 2)))
+            keys = (*keys, "position_estimate")
+        out = [dict(zip(keys, row)) for row in zip(*columns)]
         report = infos.get("shield") if with_shield else None
         if report is not None:
             keys = tuple(report)

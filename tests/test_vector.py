@@ -180,6 +180,19 @@ def test_normalized_actions(shielded):
     assert counts["clipped"] > 0 and counts["autoresets"] == 2 * 3
 
 
+@pytest.mark.parametrize("shielded", [False, True], ids=["bare", "shielded"])
+@pytest.mark.parametrize("mode", ["uniform", "boundary", "adversarial"])
+def test_position_estimates(mode, shielded):
+    """EnvConfig.position_error: estimates drawn after the cells and before the wind, observations
+    and the wind reading at the estimates, the shield planning from them with R + rho."""
+    from swarm_cov_env.config import PositionErrorConfig
+
+    base = dataclasses.replace(scenarios.get("thesis_wind_gnss"), max_cycles=6)
+    config = base if mode == "uniform" else base.replace(position_error=PositionErrorConfig(radius=0.05, error=mode))
+    counts = run_beside(config, ShieldConfig() if shielded else None, steps=14, policy="jam", seed=12)
+    assert counts["autoresets"] == 2 * 3
+
+
 @pytest.mark.parametrize("error", ["adversarial", "uniform"])
 def test_gaussian_density_and_error_modes(error):
     density = GaussianMixtureDensity(means=((3.0, 3.0),), covariances=(((1.0, 0.0), (0.0, 1.0)),), weights=(1.0,))
@@ -299,8 +312,6 @@ def test_bad_arguments_raise_clear_errors():
     callable_wind = dataclasses.replace(scenarios.get("thesis"), wind=still)
     with pytest.raises(ValueError, match="callable"):
         VectorMultiSwarmEnv(config=callable_wind)
-    with pytest.raises(ValueError, match="position_error"):
-        VectorMultiSwarmEnv("thesis_wind_gnss")
     with pytest.raises(ValueError, match="needs the shield"):
         VectorMultiSwarmEnv("thesis", shield=None, correction_penalty=1.0)
     venv = VectorMultiSwarmEnv("thesis", num_envs=2)
