@@ -352,7 +352,7 @@ def test_reset_positions_option():
 sb3 = pytest.importorskip("stable_baselines3")
 
 
-@pytest.mark.parametrize("world", ["thesis_montecarlo_wind", "three_swarms_normalized"])
+@pytest.mark.parametrize("world", ["thesis_montecarlo_wind", "three_swarms_normalized", "thesis_wind_gnss"])
 def test_sb3_view_is_make_vec_env_bit_for_bit_across_truncations(world):
     from swarm_cov_env.sb3 import make_vec_env
     from swarm_cov_env.vector_sb3 import make_vector_vec_env
