@@ -7,11 +7,16 @@ prints a per-policy table.
 
     python examples/jamming_suite.py [--profile short|long] [--workers W]
         [--shield default|thesis] [--buffer B] [--no-repair] [--timing]
+        [--position-error uniform|boundary|adversarial|all] [--position-radius RHO]
+        [--ignore-position-error]
 
 ``--shield default`` is ``OrcaShield(env)`` as it comes (``ShieldConfig()``: joint repair on,
 buffer 2 v_max dt); ``--shield thesis`` is ``ShieldConfig.thesis()`` (per-agent LP and RVO2's
 fallback, no buffer). ``--buffer`` and ``--no-repair`` change one setting of either.
-``--timing`` instead times :func:`swarm_cov_env.orca.repair.repair_jointly` on synthetic
+``--position-error`` gives the agents position estimates off by up to rho per swarm
+(``--position-radius`` times 0.5, 1, 1.5 in turn; default 0.02), in one mode or in all three
+in turn; ``--ignore-position-error`` runs the shield that takes the estimates as exact
+(``OrcaShield(..., account_position_error=False)``, for comparison). ``--timing`` instead times :func:`swarm_cov_env.orca.repair.repair_jointly` on synthetic
 jammed clusters of 2 to 200 agents.
 """
 
@@ -35,9 +40,10 @@ from swarm_cov_env.orca.repair import repair_jointly  # noqa: E402
 from swarm_cov_env.wrappers import OrcaShield  # noqa: E402
 
 
-def shield_factory(env, time_horizon, config=None):
+def shield_factory(env, time_horizon, config=None, account_position_error=True):
     """``OrcaShield(env, config)`` with the suite's horizon."""
-    return OrcaShield(env, config or ShieldConfig(), time_horizon=time_horizon)
+    return OrcaShield(env, config or ShieldConfig(), time_horizon=time_horizon,
+                      account_position_error=account_position_error)
 
 
 def synthetic_cluster(rng, n, dt=0.01):
@@ -92,6 +98,11 @@ def main():
     parser.add_argument("--soft", choices=("hard_first", "penalty"), default="hard_first", help="--timing only")
     parser.add_argument("--horizons", type=float, nargs="+", default=None, help="tau / dt factors")
     parser.add_argument("--timing", action="store_true", help="time the kernel on synthetic clusters")
+    parser.add_argument("--position-error", choices=("uniform", "boundary", "adversarial", "all"), default=None,
+                        help="position estimates off by up to rho (default: exact positions)")
+    parser.add_argument("--position-radius", type=float, default=0.02, help="rho scale (default 0.02)")
+    parser.add_argument("--ignore-position-error", action="store_true",
+                        help="the shield takes the estimates as exact (comparison)")
     args = parser.parse_args()
     if args.timing:
         timing(args.buffer or 0.0, args.soft)
@@ -100,17 +111,21 @@ def main():
     p = SuiteProfile(
         worlds=args.worlds or p.worlds, steps=args.steps or p.steps,
         horizon_factors=tuple(args.horizons) if args.horizons else p.horizon_factors, seed=p.seed,
+        position_error=args.position_error, position_radius=args.position_radius,
     )
     config = ShieldConfig.thesis() if args.shield == "thesis" else ShieldConfig()
     if args.buffer is not None:
         config = config.replace(safety_buffer=args.buffer)
     if args.no_repair:
         config = config.replace(joint_repair=False)
-    make = functools.partial(shield_factory, config=config)
+    make = functools.partial(shield_factory, config=config, account_position_error=not args.ignore_position_error)
     t0 = time.perf_counter()
     totals = run_suite(make, p, workers=args.workers)
+    position = "" if p.position_error is None else (
+        f" position_error={p.position_error} rho={p.position_radius}"
+        f"{' (ignored by the shield)' if args.ignore_position_error else ''}")
     print(f"{config} profile={args.profile} "
-          f"worlds={p.worlds} steps={p.steps} ({time.perf_counter() - t0:.0f} s)")
+          f"worlds={p.worlds} steps={p.steps}{position} ({time.perf_counter() - t0:.0f} s)")
     print(format_table(totals))
 
 

@@ -11,8 +11,12 @@ One home for the held-out jamming worlds, used by ``tests/test_jamming.py`` and
 * policies (:data:`POLICIES`): every agent aims at one common point, at its nearest rival, at
   its nearest corner, bang-bang flips toward and away from the middle, uniform random actions;
 * the count (:func:`run_episode`, :func:`run_suite`): contact onsets (the env's
-  ``metrics["collisions"]``), agent-steps, fallback, saturated, repaired and guarantee-void
-  agent-steps (fallback or saturated after the shield), per policy.
+  ``metrics["collisions"]``, of the TRUE positions), agent-steps, fallback, saturated,
+  repaired and guarantee-void agent-steps (fallback or saturated after the shield), and the
+  steps whose ``guarantee_holds`` was False (``shield_metrics``), per policy;
+* position errors (``SuiteProfile.position_error``): each world's agents know only estimates
+  off by up to rho_j per swarm (``position_radius`` times 0.5, 1 or 1.5 in turn), in the mode
+  given, or with ``"all"`` in the three modes in turn, crossed with the wind's error modes.
 
 The shield comes in as a factory ``make_shield(env, time_horizon) -> wrapped env``, so the same
 suite runs ``OrcaShield(env, time_horizon)``, ``OrcaShield(env, time_horizon,
@@ -30,11 +34,12 @@ import numpy as np
 from scipy.spatial import ConvexHull
 
 from swarm_cov_env import multiswarm_coverage_v0 as msc
-from swarm_cov_env.config import EnvConfig, SwarmConfig, WindConfig
+from swarm_cov_env.config import EnvConfig, PositionErrorConfig, SwarmConfig, WindConfig
 
 WINDS = tuple((f, e) for f in ("thesis", "uniform") for e in ("uniform", "boundary", "adversarial"))
 POLICY_NAMES = ("common_point", "nearest_rival", "nearest_corner", "bang_bang", "uniform_random")
-COUNT_KEYS = ("onsets", "agent_steps", "fallback", "saturated", "void", "repaired", "episodes")
+COUNT_KEYS = ("onsets", "agent_steps", "fallback", "saturated", "void", "repaired", "episodes", "violated_steps")
+POSITION_MODES = ("uniform", "boundary", "adversarial")
 
 
 def random_convex_area(rng: np.random.Generator, thin: bool = False) -> tuple:
@@ -182,6 +187,7 @@ def run_episode(config: EnvConfig, policy: str, make_shield, time_horizon: float
         c["repaired"] += int(sum(bool(s.get("repaired", False)) for s in sh))
         c["agent_steps"] += base.n_agents
     c["onsets"] = int(base.metrics["collisions"])
+    c["violated_steps"] = int(getattr(env, "shield_metrics", {}).get("guarantee_violated_steps", 0))
     c["min_separation"] = float(base.metrics["min_separation"])
     return c
 
@@ -196,6 +202,8 @@ class SuiteProfile:
     horizon_factors: tuple[float, ...] = (1.0, 3.0)
     policies: tuple[str, ...] = POLICY_NAMES
     seed: int = 20240
+    position_error: str | None = None  # None, one of POSITION_MODES, or "all" (in turn)
+    position_radius: float = 0.02
 
 
 PROFILES = {
@@ -205,10 +213,26 @@ PROFILES = {
 }
 
 
+def position_mode(profile: SuiteProfile, index: int) -> str | None:
+    """World ``index``'s position-error mode: the profile's, or with ``"all"`` the three in
+    turn, offset against the wind's error modes (uniform/uniform, boundary/boundary,
+    adversarial/adversarial, then uniform/boundary, boundary/adversarial, adversarial/uniform)."""
+    if profile.position_error in (None, "all"):
+        return None if profile.position_error is None else POSITION_MODES[(index + index // 3) % 3]
+    if profile.position_error not in POSITION_MODES:
+        raise ValueError(f"position_error must be None, 'all' or one of {POSITION_MODES}, got {profile.position_error!r}")
+    return profile.position_error
+
+
 def world_config(profile: SuiteProfile, index: int) -> EnvConfig:
     field, error = WINDS[index % len(WINDS)]
     rng = np.random.default_rng(profile.seed + index)
-    return jamming_world(rng, field, error, thin=index % 3 == 2, max_cycles=profile.steps)
+    cfg = jamming_world(rng, field, error, thin=index % 3 == 2, max_cycles=profile.steps)
+    mode = position_mode(profile, index)
+    if mode is None:
+        return cfg
+    rho = tuple(profile.position_radius * (0.5 + 0.5 * (j % 3)) for j in range(len(cfg.swarms)))
+    return cfg.replace(position_error=PositionErrorConfig(radius=rho, error=mode))
 
 
 def _job(make_shield, profile, job):
@@ -241,13 +265,14 @@ def run_suite(make_shield, profile: SuiteProfile, workers: int = 1) -> dict:
 
 def format_table(totals: dict) -> str:
     """A per-policy table: onsets, agent-steps, fallback / void rates, repaired, min clearance."""
-    head = f"{'policy':<15} {'tau/dt':>6} {'onsets':>7} {'agent-steps':>12} {'fallback':>9} {'void':>9} {'repaired':>9} {'min clear':>10}"
+    head = (f"{'policy':<15} {'tau/dt':>6} {'onsets':>7} {'agent-steps':>12} {'fallback':>9} {'void':>9} {'repaired':>9} "
+            f"{'min clear':>10} {'no-guar. steps':>14}")
     lines = [head]
     for (policy, factor), t in sorted(totals.items(), key=lambda kv: (POLICY_NAMES.index(kv[0][0]), kv[0][1])):
         n = max(t["agent_steps"], 1)
         lines.append(
             f"{policy:<15} {factor:>6g} {t['onsets']:>7d} {t['agent_steps']:>12d} {t['fallback'] / n:>9.3%} "
-            f"{t['void'] / n:>9.3%} {t['repaired'] / n:>9.3%} {t['min_separation']:>10.2e}"
+            f"{t['void'] / n:>9.3%} {t['repaired'] / n:>9.3%} {t['min_separation']:>10.2e} {t['violated_steps']:>14d}"
         )
     all_n = sum(t["agent_steps"] for t in totals.values())
     lines.append(
@@ -255,6 +280,7 @@ def format_table(totals: dict) -> str:
         f"{sum(t['fallback'] for t in totals.values()) / max(all_n, 1):>9.3%} "
         f"{sum(t['void'] for t in totals.values()) / max(all_n, 1):>9.3%} "
         f"{sum(t['repaired'] for t in totals.values()) / max(all_n, 1):>9.3%} "
-        f"{min(t['min_separation'] for t in totals.values()):>10.2e}"
+        f"{min(t['min_separation'] for t in totals.values()):>10.2e} "
+        f"{sum(t['violated_steps'] for t in totals.values()):>14d}"
     )
     return "\n".join(lines)

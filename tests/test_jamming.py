@@ -6,7 +6,9 @@ import functools
 import numpy as np
 import pytest
 
-from jamming import PROFILES, POLICIES, WINDS, run_suite, strongest_wind, world_config
+import dataclasses
+
+from jamming import PROFILES, POLICIES, POSITION_MODES, WINDS, position_mode, run_suite, strongest_wind, world_config
 from swarm_cov_env import multiswarm_coverage_v0 as msc
 from swarm_cov_env.config import ShieldConfig
 from swarm_cov_env.wrappers import OrcaShield
@@ -21,8 +23,8 @@ def totals_of(totals):
     return onsets, steps, void
 
 
-def default_shield(env, time_horizon, config=None):
-    return OrcaShield(env, config, time_horizon=time_horizon)
+def default_shield(env, time_horizon, config=None, account_position_error=True):
+    return OrcaShield(env, config, time_horizon=time_horizon, account_position_error=account_position_error)
 
 
 def test_worlds_are_what_the_suite_says():
@@ -62,3 +64,29 @@ def test_repair_without_buffer_survives_jamming():
     onsets, steps, void = totals_of(run_suite(make, PROFILE))
     assert onsets == 0
     assert void <= 1e-3 * steps
+
+
+POSITION_PROFILE = dataclasses.replace(PROFILE, position_error="all")  # rho_j = 0.01, 0.02, 0.03 per swarm
+
+
+def test_position_error_worlds_cover_every_mode():
+    modes = {(world_config(POSITION_PROFILE, i).wind.error, position_mode(POSITION_PROFILE, i)) for i in range(6)}
+    assert {p for _, p in modes} == set(POSITION_MODES) and len(modes) == 6
+    cfg = world_config(POSITION_PROFILE, 0)
+    assert cfg.position_error.radius[:3] == (0.01, 0.02, 0.03)
+
+
+def test_default_shield_keeps_true_positions_apart_with_position_errors():
+    """Position errors in all three modes, default shield settings: no contact onset of the
+    TRUE positions (docs/safety.md, section 8)."""
+    onsets, steps, void = totals_of(run_suite(default_shield, POSITION_PROFILE))
+    assert steps > 80_000
+    assert onsets == 0
+    assert void <= 1e-3 * steps
+
+
+def test_shield_that_ignores_position_errors_collides():
+    """The test above can fail: the same suite under a shield that takes the estimates as exact."""
+    make = functools.partial(default_shield, account_position_error=False)
+    onsets, steps, _ = totals_of(run_suite(make, POSITION_PROFILE))
+    assert onsets > 0
