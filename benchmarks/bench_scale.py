@@ -74,14 +74,18 @@ def _build(config):
         return OrcaShield(msc.parallel_env(config=config))
 
 
-def _timed(fn, budget: float, least: int, most: int) -> list[float]:
+def _timed(fn, budget: float, least: int, most: int) -> tuple[list[float], list[float]]:
+    """Wall-clock and CPU seconds (this process's, so time spent descheduled on a loaded
+    machine is left out) of repeated calls."""
     times: list[float] = []
+    cpu: list[float] = []
     t_end = time.perf_counter() + budget
     while len(times) < least or (len(times) < most and time.perf_counter() < t_end):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         fn()
+        cpu.append(time.process_time() - c0)
         times.append(time.perf_counter() - t0)
-    return times
+    return times, cpu
 
 
 def child_case(case: str, budget: float) -> dict:
@@ -93,7 +97,7 @@ def child_case(case: str, budget: float) -> dict:
     env = _build(_config(n_swarms, per_swarm))
     construct = time.perf_counter() - t0
     seeds = iter(range(1, 10**6))
-    resets = _timed(lambda: env.reset(seed=next(seeds)), budget / 3, 3, 50)
+    resets, resets_cpu = _timed(lambda: env.reset(seed=next(seeds)), budget / 3, 3, 50)
     env.reset(seed=0)
     rng = np.random.default_rng(0)
     agents = env.possible_agents
@@ -103,7 +107,7 @@ def child_case(case: str, budget: float) -> dict:
     count = iter(range(10**9))
     for _ in range(3):
         env.step(actions[next(count) % 16])
-    steps = _timed(lambda: env.step(actions[next(count) % 16]), budget, 5, 2000)
+    steps, steps_cpu = _timed(lambda: env.step(actions[next(count) % 16]), budget, 5, 2000)
     import resource
 
     rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0  # KiB -> MiB (Linux)
@@ -112,9 +116,11 @@ def child_case(case: str, budget: float) -> dict:
         "construct_s": construct,
         "reset_s": statistics.median(resets),
         "reset_min_s": min(resets),
+        "reset_cpu_s": statistics.median(resets_cpu),
         "step_s": statistics.median(steps),
         "step_min_s": min(steps),
         "step_max_s": max(steps),
+        "step_cpu_s": statistics.median(steps_cpu),
         "steps_timed": len(steps),
         "peak_rss_mb": rss,
     }
@@ -131,16 +137,19 @@ def child_cells(m: int, repeats: int) -> dict:
     pts = np.random.default_rng(m).uniform(0.0, side, (m, 2))
     ids = np.zeros(m, dtype=np.int64)
     swarm_cell_moments(pts, ids, area)  # compile / load
-    ours, theirs = [], []
+    ours, theirs, ours_cpu, theirs_cpu = [], [], [], []
     for _ in range(repeats):  # interleaved, so that load affects both alike
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         swarm_cell_moments(pts, ids, area)
+        ours_cpu.append(time.process_time() - c0)
         ours.append(time.perf_counter() - t0)
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         Voronoi(pts)
+        theirs_cpu.append(time.process_time() - c0)
         theirs.append(time.perf_counter() - t0)
     return {"m": m, "cells_moments_s": statistics.median(ours), "scipy_voronoi_s": statistics.median(theirs),
-            "cells_moments_min_s": min(ours), "scipy_voronoi_min_s": min(theirs)}
+            "cells_moments_min_s": min(ours), "scipy_voronoi_min_s": min(theirs),
+            "cells_moments_cpu_s": statistics.median(ours_cpu), "scipy_voronoi_cpu_s": statistics.median(theirs_cpu)}
 
 
 # ----------------------------------------------------------------------------- parent
@@ -172,20 +181,23 @@ def _plot(results: dict, path: str) -> None:
     import matplotlib.pyplot as plt
 
     fig, ax = plt.subplots(figsize=(6.4, 4.6))
-    for label, rows in results.items():
+    for k, (label, rows) in enumerate(results.items()):
         ns = [r["n"] for r in rows]
-        ax.loglog(ns, [1e3 * r["step_s"] for r in rows], "o-", label=f"shielded step, {label}")
+        color = f"C{k}"
+        ax.loglog(ns, [1e3 * r["step_cpu_s"] for r in rows], "o-", color=color, label=f"{label}: CPU time")
+        ax.loglog(ns, [1e3 * r["step_s"] for r in rows], "s:", color=color, alpha=0.5, ms=4,
+                  label=f"{label}: wall clock (loaded machine)")
     ref = next(iter(results.values()))
-    n0, t0 = ref[-1]["n"], 1e3 * ref[-1]["step_s"]
+    n0, t0 = ref[-1]["n"], 1e3 * ref[-1]["step_cpu_s"]
     ns = [8 * 2**k for k in range(10)]
     guide = [t0 * (n * math.log(n)) / (n0 * math.log(n0)) for n in ns]
-    ax.loglog(ns, guide, "k--", lw=1, label="n log n (through the last point)")
+    ax.loglog(ns, guide, "k--", lw=1, label="n log n (through the first checkout's last point)")
     quad = [t0 * (n / n0) ** 2 for n in ns]
-    ax.loglog(ns, quad, "k:", lw=1, label="n$^2$ (through the last point)")
+    ax.loglog(ns, quad, "k-.", lw=1, label="n$^2$ (through the same point)")
     ax.set_xlabel("agents n")
-    ax.set_ylabel("median step time [ms]")
-    ax.set_ylim(min(1e3 * r["step_s"] for rows in results.values() for r in rows) / 3, None)
-    ax.set_title("Shielded step, random actions, uniform wind (one core)")
+    ax.set_ylabel("median time per shielded step [ms]")
+    ax.set_ylim(min(1e3 * r["step_cpu_s"] for rows in results.values() for r in rows) / 3, None)
+    ax.set_title("Shielded step, random actions, uniform wind, one core")
     ax.grid(True, which="both", alpha=0.3)
     ax.legend(fontsize=8)
     fig.tight_layout()
@@ -210,7 +222,7 @@ def main(argv=None) -> None:
     if a.child:
         sys.path.insert(0, os.getcwd())
         _pin(a.core)
-        res = child_case(a.case, a.budget) if a.case else child_cells(a.cells_m, 7)
+        res = child_case(a.case, a.budget) if a.case else child_cells(a.cells_m, 15)
         print(json.dumps(res))
         return
 
@@ -243,18 +255,23 @@ def main(argv=None) -> None:
         for c in cases:
             rs = raw[label][c]
             rows.append({"case": c, "n": rs[0]["n"], **{
-                k: statistics.median(r[k] for r in rs) for k in ("construct_s", "reset_s", "step_s", "peak_rss_mb")
+                k: statistics.median(r[k] for r in rs)
+                for k in ("construct_s", "reset_s", "step_s", "peak_rss_mb", "step_cpu_s", "reset_cpu_s")
             }, "step_min_s": min(r["step_min_s"] for r in rs), "reset_min_s": min(r["reset_min_s"] for r in rs),
                 "step_max_s": max(r["step_max_s"] for r in rs)})
         big = [r for r in rows if 512 <= r["n"] <= 4096]
         cells = {str(m): {k: statistics.median(r[k] for r in cells_raw[label][m])
-                          for k in ("cells_moments_s", "scipy_voronoi_s", "cells_moments_min_s", "scipy_voronoi_min_s")}
+                          for k in ("cells_moments_s", "scipy_voronoi_s", "cells_moments_min_s", "scipy_voronoi_min_s",
+                                    "cells_moments_cpu_s", "scipy_voronoi_cpu_s")}
                  for m in cell_sizes}
         summary[label] = {
             "cases": rows,
             "growth_exponent_512_4096": _exponent([r["n"] for r in big], [r["step_s"] for r in big]) if len(big) >= 2 else None,
             "growth_exponent_512_4096_min": (
                 _exponent([r["n"] for r in big], [r["step_min_s"] for r in big]) if len(big) >= 2 else None
+            ),
+            "growth_exponent_512_4096_cpu": (
+                _exponent([r["n"] for r in big], [r["step_cpu_s"] for r in big]) if len(big) >= 2 else None
             ),
             "cells": cells,
         }
@@ -272,19 +289,23 @@ def main(argv=None) -> None:
     print(f"\n{report['machine']}; {report['date']}; load average {report['load_average']}; medians of {a.rounds} rounds")
     for label, s in summary.items():
         print(f"\n{label}:")
-        print(f"{'case':>8} {'n':>5} {'step ms':>9} {'(min)':>8} {'(max)':>9} {'reset ms':>9} {'(min)':>8} "
-              f"{'construct s':>12} {'peak RSS MB':>12}")
+        print(f"{'case':>8} {'n':>5} {'step ms':>9} {'(cpu)':>8} {'(min)':>8} {'(max)':>9} {'reset ms':>9} "
+              f"{'(cpu)':>8} {'(min)':>8} {'construct s':>12} {'peak RSS MB':>12}")
         for r in s["cases"]:
-            print(f"{r['case']:>8} {r['n']:>5} {1e3 * r['step_s']:9.2f} {1e3 * r['step_min_s']:8.2f} "
-                  f"{1e3 * r['step_max_s']:9.1f} {1e3 * r['reset_s']:9.1f} {1e3 * r['reset_min_s']:8.1f} "
+            print(f"{r['case']:>8} {r['n']:>5} {1e3 * r['step_s']:9.2f} {1e3 * r['step_cpu_s']:8.2f} "
+                  f"{1e3 * r['step_min_s']:8.2f} {1e3 * r['step_max_s']:9.1f} {1e3 * r['reset_s']:9.1f} "
+                  f"{1e3 * r['reset_cpu_s']:8.1f} {1e3 * r['reset_min_s']:8.1f} "
                   f"{r['construct_s']:12.2f} {r['peak_rss_mb']:12.0f}")
         if s["growth_exponent_512_4096"] is not None:
-            print(f"step growth exponent, n = 512 ... 4096: {s['growth_exponent_512_4096']:.2f} (medians), "
+            print(f"step growth exponent, n = 512 ... 4096: {s['growth_exponent_512_4096']:.2f} (wall medians), "
+                  f"{s['growth_exponent_512_4096_cpu']:.2f} (CPU medians), "
                   f"{s['growth_exponent_512_4096_min']:.2f} (fastest steps)")
         for m, c in s["cells"].items():
             print(f"one swarm of {m}: cells+moments {1e3 * c['cells_moments_s']:.2f} ms (min "
                   f"{1e3 * c['cells_moments_min_s']:.2f}), scipy Voronoi {1e3 * c['scipy_voronoi_s']:.2f} ms (min "
-                  f"{1e3 * c['scipy_voronoi_min_s']:.2f}), ratio of medians {c['cells_moments_s'] / c['scipy_voronoi_s']:.2f}")
+                  f"{1e3 * c['scipy_voronoi_min_s']:.2f}), ratio of medians {c['cells_moments_s'] / c['scipy_voronoi_s']:.2f}, "
+                  f"CPU {1e3 * c['cells_moments_cpu_s']:.2f} vs {1e3 * c['scipy_voronoi_cpu_s']:.2f} ms, ratio "
+                  f"{c['cells_moments_cpu_s'] / c['scipy_voronoi_cpu_s']:.2f}")
 
 
 if __name__ == "__main__":
