@@ -321,7 +321,10 @@ def monte_carlo(
     report = {
         "scenario": config.name,
         "shielded": shield is not None,
-        "safety_buffer": None if shield is None else shield.buffer(config.per_agent("max_speed"), config.dt),
+        "safety_buffer": None if shield is None else shield.buffer(
+            config.per_agent("max_speed"), config.dt,
+            None if config.position_error is None else np.repeat(
+                config.position_error.radii(config.n_swarms), [s.n_agents for s in config.swarms])),
         "reps": len(rows),
         "root_seed": int(root_seed),
         "collisions": int(sum(r["collisions"] for r in rows)),
