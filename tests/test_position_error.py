@@ -64,11 +64,27 @@ def worst_pair_gap(xa, xb, va, vb, R, rho_a, rho_b, S_a, S_b, d_a, d_b, dt):
     return float(min_gap(c[ci], w[wi], R, dt).min())
 
 
+def true_positions(x, rho, normals, offsets):
+    """Candidate true positions: points of the disc D(x, rho) inside Q (the truth is in Q),
+    with the extreme points of D ∩ Q: the disc's boundary points inside Q and the ends of the
+    chords the edges cut from it."""
+    pts = [x - disc_points(rho)]
+    for m, b in zip(normals, offsets):
+        s = b - m @ x  # distance of the edge line inside
+        if abs(s) <= rho:
+            foot = x + s * m
+            half = np.sqrt(max(rho * rho - s * s, 0.0))
+            t = np.array([-m[1], m[0]])
+            pts.append(np.array([foot + half * t, foot - half * t]))
+    pts = np.concatenate(pts)
+    return pts[np.all(pts @ normals.T <= offsets + 1e-12, axis=1)]
+
+
 def worst_area_excess(x, v, rho, S, delta, dt, normals, offsets):
     """max over errors of max_e (m_e . x_true_next - b_e): <= 0 means the true position stays in Q."""
-    z = disc_points(rho)
+    truth = true_positions(x, rho, normals, offsets)
     e = error_points(S, delta)
-    nxt = (x - z)[:, None, :] + dt * (v - e)[None, :, :]
+    nxt = truth[:, None, :] + dt * (v - e)[None, :, :]
     return float((nxt.reshape(-1, 2) @ normals.T - offsets).max())
 
 
@@ -235,6 +251,23 @@ def test_area_lines_keep_the_true_position_inside():
                             position_bounds=rho, extra_velocity_errors=delta)
     assert not aware.saturated.any()
     assert worst_area_excess(pts[0], aware.velocities[0], rho[0], S[0], delta[0], 0.1, normals, offsets) <= 1e-12
+
+
+def test_an_estimate_on_the_boundary_does_not_saturate():
+    """Estimates projected onto the boundary: the truth is inside Q, so the area line asks only
+    m . v <= -h - delta (not an inward speed of rho / dt), and the true position stays in Q."""
+    from swarm_cov_env.geometry import convex_polygon_halfplanes
+
+    normals, offsets = convex_polygon_halfplanes(BOX)
+    pts = np.array([[3.0, 1.5], [3.0, 3.0]])  # on an edge, at a vertex
+    prefs = np.array([[1.0, 0.0], [1.0, 1.0]])
+    S = np.tile(np.diag([0.01, 0.0025]), (2, 1, 1))
+    rho, delta = np.full(2, 0.05), np.full(2, 0.02)
+    res = safe_velocities(pts, [0.05, 0.05], prefs, [1.0, 1.0], time_horizon=0.01, time_step=0.01, uncertainty=S,
+                          area=BOX, position_bounds=rho, extra_velocity_errors=delta)
+    assert not res.saturated.any() and not res.fallback.any()
+    for i in range(2):
+        assert worst_area_excess(pts[i], res.velocities[i], rho[i], S[i], delta[i], 0.01, normals, offsets) <= 1e-12
 
 
 def test_zero_bounds_are_the_exact_shield_bit_for_bit():

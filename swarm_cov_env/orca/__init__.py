@@ -228,7 +228,8 @@ def safe_velocities(
             its row (beyond the thesis; docs/safety.md, section 8). Every pair plans with the
             combined radius r_A + r_B + rho_A + rho_B (the disc bound along the pair's
             direction), and the area lines keep the TRUE position in Q:
-            ``m . v <= (b - m . x_hat - rho_A) / dt - h_A(m) - delta_A``.
+            ``m . v <= max(b - m . x_hat - rho_A, 0) / dt - h_A(m) - delta_A`` (the true position
+            is inside Q and within rho_A of x_hat).
         extra_velocity_errors: None, or (n,) delta_A >= 0: a disc of radius delta_A added to
             each agent's velocity-error set (with position error: the wind read at x_hat is
             off from the wind at x by at most L rho_A for an L-Lipschitz field). The support

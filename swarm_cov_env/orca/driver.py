@@ -67,7 +67,12 @@ def _speeds_and_axes(prefs, others, S):
 @numba.njit(cache=True, inline="always")
 def _fill_hard_lines(lines, area_n, area_b, act_c, act_l, poly_n, apothem_factor, positions, S, i, inv_dt, pos_err,
                      vel_err):
-    """Agent i's area lines, then its actuator lines; returns their count."""
+    """Agent i's area lines, then its actuator lines; returns their count.
+
+    (numba's cache keys on this file's text only: a change to a kernel of :mod:`.lines` that
+    this loop calls needs a change here too, or stale machine code is loaded. Area lines with
+    position bounds: ``max(b - m . x_hat - rho, 0) / dt - h(m) - delta``.)
+    """
     n_area = area_n.shape[0]
     if n_area > 0:
         _fill_area_lines(lines, area_n, area_b, positions[i, 0], positions[i, 1], S, i, inv_dt, pos_err, vel_err)

@@ -244,15 +244,16 @@ def _sort_lines_by_other(lines, start, stop, line_j):
 def _fill_area_lines(lines, area_n, area_b, x, y, S, i, inv_dt, pos_err, vel_err):
     """Area lines of agent i: m . v <= (b - m . x_A) / dt - h_A(m) for each edge.
 
-    With position bounds (``pos_err``, (n,), else empty): m . v <= (b - m . x_hat - rho_A) / dt
-    - h_A(m) - delta_A, delta_A = ``vel_err[i]`` (docs/safety.md, section 8).
+    With position bounds (``pos_err``, (n,), else empty): m . v <= max(b - m . x_hat - rho_A, 0)
+    / dt - h_A(m) - delta_A, delta_A = ``vel_err[i]``: the true position is within rho_A of
+    x_hat and inside Q, so ``m . x <= min(b, m . x_hat + rho_A)`` (docs/safety.md, section 8).
     """
     for e in range(area_n.shape[0]):
         mx = area_n[e, 0]
         my = area_n[e, 1]
         h = ellipse_support_at(S, i, mx, my) if S.shape[0] > 0 else 0.0
         if pos_err.shape[0] > 0:
-            off = (area_b[e] - (mx * x + my * y) - pos_err[i]) * inv_dt - h - vel_err[i]
+            off = max(area_b[e] - (mx * x + my * y) - pos_err[i], 0.0) * inv_dt - h - vel_err[i]
         else:
             off = (area_b[e] - (mx * x + my * y)) * inv_dt - h
         # The permitted normal is -m.
@@ -509,7 +510,7 @@ def area_lines(area, position, time_step, shape_matrix=None, position_bound=0.0,
     """Hard area lines of one agent: m . v <= (b - m . x_A) / dt - h_A(m) per edge.
 
     With a position bound rho and an extra velocity error delta (docs/safety.md, section 8):
-    m . v <= (b - m . x_hat - rho) / dt - h_A(m) - delta.
+    m . v <= max(b - m . x_hat - rho, 0) / dt - h_A(m) - delta.
 
     Returns:
         (point, direction): (k, 2) each, permitted side to the left of direction.
@@ -523,7 +524,7 @@ def area_lines(area, position, time_step, shape_matrix=None, position_bound=0.0,
         h = ellipse_support(S, normals)
     off = (offsets - normals @ x) / dt - h
     if position_bound or extra_velocity_error:
-        off = (offsets - normals @ x - float(position_bound)) / dt - h - float(extra_velocity_error)
+        off = np.maximum(offsets - normals @ x - float(position_bound), 0.0) / dt - h - float(extra_velocity_error)
     return normals * off[:, None], np.column_stack((-normals[:, 1], normals[:, 0]))
 
 

@@ -435,7 +435,7 @@ def repair_jointly(
         position_bounds, extra_velocity_errors: None or (n,) rho and delta, as in
             ``safe_velocities``: the pair rows plan with r_A + r_B + rho_A + rho_B and the
             support sum grows by delta_A + delta_B; the area rows are
-            ``m . v <= (b - m . x - rho) / dt - h(m) - delta`` (docs/safety.md, section 8).
+            ``m . v <= max(b - m . x - rho, 0) / dt - h(m) - delta`` (docs/safety.md, section 8).
     Returns:
         :class:`JointRepair`.
     """
@@ -539,7 +539,7 @@ def repair_jointly(
                 h = ellipse_support(np.repeat(S[glob], len(area_m), axis=0), np.tile(area_m, (len(glob), 1)))
                 h = h.reshape(len(glob), len(area_m))
             if errors:  # the TRUE position stays in Q (docs/safety.md, section 8)
-                off = (area_b[None, :] - x[glob] @ area_m.T - rho[glob, None]) / dt - h - delta[glob, None]
+                off = np.maximum(area_b[None, :] - x[glob] @ area_m.T - rho[glob, None], 0.0) / dt - h - delta[glob, None]
             else:
                 off = (area_b[None, :] - x[glob] @ area_m.T) / dt - h  # docs/safety.md 3.2
         scale = float(vm.max())  # v_max > 0: the solver's unit of velocity
