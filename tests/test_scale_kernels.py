@@ -7,6 +7,7 @@ spreads.
 """
 
 import math
+import zlib
 
 import numpy as np
 import pytest
@@ -55,7 +56,7 @@ def _dense_reset(positions, radii):
 
 @pytest.mark.parametrize("kind", KINDS)
 def test_contacts_on_the_grid_equal_all_pairs_over_an_episode(kind):
-    rng = np.random.default_rng(hash(kind) % 2**32)
+    rng = np.random.default_rng(zlib.crc32(kind.encode()))
     for trial in range(6):
         n = int(rng.integers(GRID_MIN_AGENTS + 1, 260))
         side = math.sqrt(n) * (0.4, 1.0, 3.0)[trial % 3]
@@ -169,7 +170,7 @@ def _moments(p, ids, area, grid_min, density=None):
 
 @pytest.mark.parametrize("kind", KINDS + ("outside",))
 def test_large_swarm_cells_from_the_grid_agree_with_the_full_scan(kind):
-    rng = np.random.default_rng(abs(hash(kind)) % 2**32)
+    rng = np.random.default_rng(zlib.crc32(kind.encode()))
     ext = 8.0  # the area's extent
     for trial in range(5):
         m = int(rng.integers(GRID_CELLS_MIN + 1, 400))
@@ -189,10 +190,17 @@ def test_large_swarm_cells_from_the_grid_agree_with_the_full_scan(kind):
         np.testing.assert_allclose(grid[1], scan[1], rtol=0, atol=1e-12 * ext)  # centroids
         np.testing.assert_allclose(grid[2], scan[2], rtol=0, atol=1e-12 * scan[2].sum())  # costs
         assert abs(scan[0].sum() - grid[0].sum()) <= 1e-12 * total
+        # Vertices: the same polygons. With distance ties the two may clip in another order,
+        # which can leave a duplicate (zero-length edge) vertex or start the list elsewhere,
+        # so each vertex must lie on (within 1e-12 of) a vertex of the other's cell.
         verts_s, counts_s = _cells_core(p, ids, THESIS_AREA, 10**9)
         verts_g, counts_g = _cells_core(p, ids, THESIS_AREA, 0)
-        np.testing.assert_array_equal(counts_g, counts_s)
-        np.testing.assert_allclose(verts_g, verts_s, rtol=0, atol=1e-12 * ext)
+        np.testing.assert_array_equal(counts_g > 0, counts_s > 0)
+        for a in range(m):
+            vs, vg = verts_s[a, : counts_s[a]], verts_g[a, : counts_g[a]]
+            if len(vs):
+                gap = np.linalg.norm(vs[:, None] - vg[None], axis=-1)
+                assert gap.min(axis=1).max() <= 1e-12 * ext and gap.min(axis=0).max() <= 1e-12 * ext
 
 
 def test_coincident_generators_of_a_large_swarm_keep_the_documented_tie_break():
