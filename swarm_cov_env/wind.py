@@ -582,11 +582,22 @@ def _adversarial_unchecked(s, g):  # pragma: no cover - jitted
     n = s.shape[0]
     out = np.zeros((n, 2))
     for i in range(n):
-        sgx = s[i, 0, 0] * g[i, 0] + s[i, 0, 1] * g[i, 1]
-        sgy = s[i, 1, 0] * g[i, 0] + s[i, 1, 1] * g[i, 1]
+        # Work on S / 4^k, near unit size, and multiply the result by 2^k: exact (the same bits)
+        # for normal numbers, and tiny (subnormal) or huge ellipses keep their precision.
+        scale = max(abs(s[i, 0, 0]), abs(s[i, 1, 1]))
+        if scale == 0.0:
+            continue  # S = 0: xi = 0
+        half = math.frexp(scale)[1] // 2
+        root = math.ldexp(1.0, half)
+        s00 = math.ldexp(s[i, 0, 0], -2 * half)  # ldexp: 4^-k itself may not be representable
+        s01 = math.ldexp(s[i, 0, 1], -2 * half)
+        s10 = math.ldexp(s[i, 1, 0], -2 * half)
+        s11 = math.ldexp(s[i, 1, 1], -2 * half)
+        sgx = s00 * g[i, 0] + s01 * g[i, 1]
+        sgy = s10 * g[i, 0] + s11 * g[i, 1]
         h_sq = g[i, 0] * sgx + g[i, 1] * sgy
-        diag = s[i, 0, 0] * s[i, 1, 1]
-        if diag - s[i, 0, 1] * s[i, 0, 1] < _NEEDLE_RATIO * diag:  # a needle
+        diag = s00 * s11
+        if diag - s01 * s01 < _NEEDLE_RATIO * diag:  # a needle
             e = _ellipse_map_unchecked(s[i : i + 1])[0]
             zx = e[0, 0] * g[i, 0] + e[0, 1] * g[i, 1]
             zy = e[1, 0] * g[i, 0] + e[1, 1] * g[i, 1]
@@ -596,8 +607,8 @@ def _adversarial_unchecked(s, g):  # pragma: no cover - jitted
                 out[i, 1] = -(e[1, 0] * zx + e[1, 1] * zy) / z
         elif h_sq > 0.0:
             inv_h = 1.0 / math.sqrt(h_sq)
-            out[i, 0] = -sgx * inv_h
-            out[i, 1] = -sgy * inv_h
+            out[i, 0] = -sgx * inv_h * root
+            out[i, 1] = -sgy * inv_h * root
     return out
 
 

@@ -25,7 +25,7 @@ from swarm_cov_env import multiswarm_coverage_v0 as msc
 from swarm_cov_env.config import EnvConfig, SwarmConfig, WindConfig
 from swarm_cov_env.geometry import swarm_cell_moments, voronoi_cells
 from swarm_cov_env.orca import ellipse_support, safe_velocities
-from swarm_cov_env.wind import sample_measurement_errors, draw_bias_directions
+from swarm_cov_env.wind import draw_bias_directions, sample_measurement_errors, uncertainty_ellipses
 from swarm_cov_env.wrappers import OrcaShield
 
 SQUARE = np.array([[0.0, 0.0], [4.0, 0.0], [4.0, 3.0], [0.0, 3.0]])  # 4 x 3 rectangle
@@ -563,3 +563,26 @@ def test_adversarial_error_toward_a_direction_across_a_needle_stays_on_it(tilt):
     xi = sample_measurement_errors(None, S, "adversarial", toward=g)
     assert np.all(np.abs((xi * d).sum(1)) <= semi * (1 + 1e-12))
     np.testing.assert_allclose((g * xi).sum(1), -semi * np.abs((g * d).sum(1)), rtol=0, atol=2e-8 * semi.max())
+
+
+@pytest.mark.parametrize("speed", [1e-159, 1e-155, 1.0, 1e150])
+def test_adversarial_error_of_a_tiny_or_huge_ellipse_stays_on_it(speed):
+    """Ellipses of subnormal or huge entries (winds of 1e-159 give S ~ 1e-320): the error is
+    computed on S / 4^k and scaled back, so it stays on the stored ellipse (checked in
+    rationals; before, S g lost its digits in the subnormal range and xi left the ellipse by
+    1 %). For normal entries the scaling is exact: the same bits as without it."""
+    from fractions import Fraction
+
+    rng = np.random.default_rng(8)
+    v = rng.normal(size=(200, 2)) * speed
+    S = uncertainty_ellipses(v, along=0.4, across=0.1)
+    g = rng.normal(size=v.shape)
+    g /= np.linalg.norm(g, axis=1)[:, None]
+    xi = sample_measurement_errors(None, S, "adversarial", toward=g)
+    for s, z in zip(S, xi):
+        a, b, c = (Fraction(x) for x in (s[0, 0], s[0, 1], s[1, 1]))
+        x, y = Fraction(z[0]), Fraction(z[1])
+        assert float((c * x * x - 2 * b * x * y + a * y * y) / (a * c - b * b)) <= 1 + 1e-12
+    scaled = sample_measurement_errors(None, S * 2.0**-40 if speed > 1 else S * 2.0**40, "adversarial", toward=g)
+    if 1e-150 < speed < 1e150:
+        np.testing.assert_array_equal(scaled, xi * (2.0**-20 if speed > 1 else 2.0**20))
