@@ -31,7 +31,7 @@ def inside_ellipse(S, z, tol=1e-9):
     big = lam > 1e-14 * lam_max
     if np.any(np.abs(coords[~big]) > tol * math.sqrt(lam_max)):
         return False
-    return float(np.sum(coords[big] ** 2 / lam[big])) <= 1.0 + tol
+    return float(np.sum((coords[big] / np.sqrt(lam[big])) ** 2)) <= 1.0 + tol  # no subnormal squares
 
 
 winds = st.lists(
