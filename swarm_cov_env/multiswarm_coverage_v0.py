@@ -16,6 +16,7 @@ physics; ``env.world`` is that world, and the env's array attributes (``position
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 import math
 
@@ -265,17 +266,20 @@ class MultiSwarmCoverageEnv(ParallelEnv, EzPickle):
         )
         self._obs_offsets = observation_offsets(n_sw)
         self.observation_layout = observation_layout(n_sw, k)
-        self.observation_spaces = {
-            a: spaces.Box(self._obs_low, self._obs_high, dtype=np.float32) for a in self.possible_agents
-        }
+        # One Box built, then shallow copies (one per agent, each with its own sampling
+        # generator): gymnasium's Box construction checks and formats its bounds, which costs
+        # seconds at thousands of agents.
+        observation_box = spaces.Box(self._obs_low, self._obs_high, dtype=np.float32)
+        self.observation_spaces = {a: copy.copy(observation_box) for a in self.possible_agents}
         # Normalised actions: u = a * u_max (one multiply per row, exact to the last bit for
         # u_max = 1); physical actions: no conversion at all.
         self.action_scales = world.max_thrusts.copy() if self.config.normalized_actions else None
         limits = np.ones(world.n_agents) if self.config.normalized_actions else world.max_thrusts
-        self.action_spaces = {
-            a: spaces.Box(-np.float32(u), np.float32(u), shape=(2,), dtype=np.float32)
-            for a, u in zip(self.possible_agents, limits)
-        }
+        boxes: dict[float, spaces.Box] = {}
+        for u in map(float, limits):
+            if u not in boxes:
+                boxes[u] = spaces.Box(-np.float32(u), np.float32(u), shape=(2,), dtype=np.float32)
+        self.action_spaces = {a: copy.copy(boxes[float(u)]) for a, u in zip(self.possible_agents, limits)}
         n = world.n_agents
         state_low = np.concatenate([np.tile(lo, n), np.full(2 * n, -rel_vel / 2), np.full(2 * n, -wind_bound), np.tile(lo, n), np.zeros(n)])
         state_high = np.concatenate([np.tile(hi, n), np.full(2 * n, rel_vel / 2), np.full(2 * n, wind_bound), np.tile(hi, n), np.full(n, total_mass * (1 + 1e-9))])

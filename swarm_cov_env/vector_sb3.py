@@ -100,7 +100,7 @@ class VectorSwarmVecEnv(VecEnv):
         self._world_seeds = None  # seeds and options are used once
         self._reset_options()
         if self.agent_infos:
-            self.reset_infos = self._agent_infos(infos, with_shield=False)
+            self.reset_infos = self._agent_infos(infos)
         else:
             self.reset_infos = [{} for _ in range(self.num_envs)]
         return obs.reshape(self.num_envs, -1)
@@ -108,7 +108,7 @@ class VectorSwarmVecEnv(VecEnv):
     @staticmethod
     def _agent_infos(infos: dict, with_shield: bool = True) -> list[dict]:
         """The batch's infos as the single env's ``infos[a]`` dicts, one per sub-environment
-        (the shield's report only after a step: a shielded env's reset infos have none)."""
+        (shielded: with the shield's report, at reset too, as ``OrcaShield.reset`` gives it)."""
         columns = [list(infos["position"].reshape(-1, 2)), list(infos["velocity"].reshape(-1, 2))]
         columns += [infos[key].reshape(-1).tolist() for key in AGENT_INFO_KEYS[2:]]
         keys = AGENT_INFO_KEYS

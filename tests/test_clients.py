@@ -197,8 +197,8 @@ def test_torchrl_needs_flat_infos():
     need("torchrl")
     from torchrl.envs import PettingZooWrapper
 
-    env = PettingZooWrapper(make_env("thesis", max_cycles=10), categorical_actions=False, seed=0)
     with pytest.raises(RuntimeError, match="Could not infer dtype of dict"):
+        env = PettingZooWrapper(make_env("thesis", max_cycles=10), categorical_actions=False, seed=0)
         env.rollout(3)
 
 

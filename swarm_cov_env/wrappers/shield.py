@@ -28,7 +28,8 @@ __all__ = ["OrcaShield", "SHIELD_REPORT_AT_RESET", "known_apart"]
 _UNSET = object()
 
 #: The keys of ``infos[a]["shield"]``, in order, with the values they would have in a step in
-#: which nothing happened (what :class:`~swarm_cov_env.wrappers.FlatInfos` reports at reset).
+#: which nothing happened: what ``OrcaShield.reset`` reports, so the info keys at reset are
+#: those of every step.
 SHIELD_REPORT_AT_RESET = {
     "proposal_clipped": False, "intervened": False, "correction": 0.0, "fallback": False,
     "saturated": False, "repaired": False, "n_neighbors": 0, "max_violation": 0.0, "dropped_pairs": 0,
@@ -213,6 +214,8 @@ class OrcaShield(BaseParallelWrapper):
         self._last_observations = observations
         self.shield_metrics = self._zero_metrics()
         self.last_result = None
+        for info in infos.values():  # the same info keys at reset as at every step
+            info["shield"] = dict(SHIELD_REPORT_AT_RESET)
         return observations, infos
 
     def render(self, *args, **kwargs):
