@@ -65,7 +65,12 @@ def _clip_to_disc(vectors, limits):
     for i in range(n):
         norm_sq = vectors[i, 0] * vectors[i, 0] + vectors[i, 1] * vectors[i, 1]
         if norm_sq > limits[i] * limits[i]:
-            scale = limits[i] / np.sqrt(norm_sq)
+            if np.isinf(norm_sq):  # a finite row above ~1.3e154: the square overflows, so
+                big = max(abs(vectors[i, 0]), abs(vectors[i, 1]))  # scale it down first
+                a, b = vectors[i, 0] / big, vectors[i, 1] / big
+                scale = (limits[i] / big) / np.sqrt(a * a + b * b)
+            else:
+                scale = limits[i] / np.sqrt(norm_sq)
             clipped[i, 0] = vectors[i, 0] * scale
             clipped[i, 1] = vectors[i, 1] * scale
             outside[i] = True

@@ -201,8 +201,13 @@ class SwarmWorld:
     def check_positions(self, positions, name: str = "positions") -> np.ndarray:
         """``positions`` as a finite (n, 2) float64 array inside Q, or a ValueError naming the agent."""
         positions = np.array(positions, dtype=np.float64)
-        if positions.shape != (self.n_agents, 2) or not np.all(np.isfinite(positions)):
+        if positions.shape != (self.n_agents, 2):
             raise ValueError(f"{name} must be a finite ({self.n_agents}, 2) array, got shape {positions.shape}")
+        if not np.all(np.isfinite(positions)):
+            k = int(np.flatnonzero(~np.isfinite(positions).all(axis=1))[0])
+            raise ValueError(
+                f"{name} must be finite; {self.config.agent_names()[k]} has {positions[k].tolist()}"
+            )
         outside = self.area_normals @ positions.T > self.area_offsets[:, None] + 1e-12
         if outside.any():
             k = int(np.flatnonzero(outside.any(axis=0))[0])
@@ -401,9 +406,10 @@ class StartSampler:
                 if grid.is_free(px, py, r):
                     break
             else:
-                raise RuntimeError(
+                raise ValueError(
                     f"could not place {len(radii)} agents of {self.swarm.name or 'swarm'} in its start region "
-                    f"more than r_A + r_B apart after {self.MAX_TRIES} tries; the region is too crowded"
+                    f"more than r_A + r_B apart after {self.MAX_TRIES} tries; the region is too crowded "
+                    "(enlarge start_region, or give fewer or smaller agents)"
                 )
             grid.add(px, py, r)
             out.append((px, py))

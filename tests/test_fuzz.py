@@ -389,13 +389,11 @@ def test_shield_of_something_that_is_no_parallel_env_is_a_value_error(thing):
 # ---------------------------------------------------------------------------- huge actions
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "coverage._clip_to_disc squares the row: ||u||^2 overflows to inf above ~1.3e154, the scale "
-    "u_max / inf is 0, and a huge action in direction d becomes the zero command instead of u_max d"
-))
 @given(magnitude=log_uniform(155.0, 307.0), angle=st.floats(0.0, 2 * np.pi))
 @budget(5)
 def test_huge_action_is_clipped_onto_the_disc_in_its_direction(magnitude, angle):
+    """Above ~1.3e154 ||u||^2 overflows; the clip scales the row down first (it once returned
+    the zero command for a huge action in direction d instead of u_max d)."""
     d = np.array([math.cos(angle), math.sin(angle)])
     clipped, was = clip_to_disc((magnitude * d)[None], np.array([2.0]))
     assert was[0]
@@ -405,7 +403,7 @@ def test_huge_action_is_clipped_onto_the_disc_in_its_direction(magnitude, angle)
 @given(magnitude=log_uniform(0.5, 150.0), angle=st.floats(0.0, 2 * np.pi))
 @budget(10)
 def test_large_action_is_clipped_onto_the_disc_in_its_direction(magnitude, angle):
-    """Below the overflow, the clip keeps the direction exactly (the passing half of the xfail)."""
+    """Below the overflow, the clip keeps the direction exactly."""
     d = np.array([math.cos(angle), math.sin(angle)])
     clipped, was = clip_to_disc((magnitude * 2.0 * d)[None], np.array([2.0]))
     assert was[0]

@@ -64,3 +64,18 @@ def test_check_positions_names_the_agent_outside():
 def test_world_rejects_what_is_not_a_config():
     with pytest.raises(ValueError, match="EnvConfig"):
         SwarmWorld("thesis")
+
+
+def test_non_finite_reset_positions_name_the_agent_and_a_crowded_region_is_a_value_error():
+    import dataclasses
+
+    from swarm_cov_env import multiswarm_coverage_v0 as msc
+    from swarm_cov_env.config import EnvConfig, SwarmConfig
+
+    square = ((0, 0), (4, 0), (4, 3), (0, 3))
+    env = msc.parallel_env(config=EnvConfig(area=square, swarms=(SwarmConfig(2, radius=0.2, max_speed=1.0),)))
+    with pytest.raises(ValueError, match=r"must be finite; swarm0_1 has \[1.0, inf\]"):
+        env.reset(options={"positions": np.array([[1.0, 1.0], [1.0, np.inf]])})
+    crowded = EnvConfig(area=square, swarms=(SwarmConfig(40, radius=0.2, max_speed=1.0, start_region=((0, 0), (1, 0), (1, 1), (0, 1))),))
+    with pytest.raises(ValueError, match="too crowded .enlarge start_region"):
+        msc.parallel_env(config=dataclasses.replace(crowded))
