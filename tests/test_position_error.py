@@ -135,7 +135,7 @@ def scene(draw):
     R = radii[:, None] + radii[None] + rho[:, None] + rho[None]
     dist = np.linalg.norm(pts[:, None] - pts[None], axis=-1)
     np.fill_diagonal(dist, np.inf)
-    assume(np.all(dist > R * (1 + 1e-6)))  # known apart (condition 7)
+    assume(np.all(dist > R * (1 + 1e-6)))  # known apart (condition 9)
     return pts, radii, np.array(prefs), vmax, S, rho, delta, dt, tau, buffer
 
 

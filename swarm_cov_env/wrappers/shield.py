@@ -271,7 +271,7 @@ class OrcaShield(BaseParallelWrapper):
             and not len(pairs)
             and all(consistent)
         )
-        if world.position_error is not None:  # docs/safety.md, section 8: conditions 7 and 8
+        if world.position_error is not None:  # docs/safety.md, section 8: conditions 8 and 9
             holds = holds and self._position_aware and self._wind_shift_known and self._known_apart
         self._count(report, len(pairs), holds)
         keys = tuple(report)
@@ -296,7 +296,7 @@ class OrcaShield(BaseParallelWrapper):
         world, cfg = self._world, self.config
         if world.position_error is not None:
             # The shield knows only the estimates; a pair is known to be apart when its
-            # estimated distance exceeds r_A + r_B + rho_A + rho_B (condition 7).
+            # estimated distance exceeds r_A + r_B + rho_A + rho_B (condition 9).
             self._known_apart = self._position_ignored or known_apart(
                 world.position_estimates, world.radii + world.position_radii
             )
