@@ -15,6 +15,29 @@ import sys
 from importlib import import_module
 
 __version__ = "0.1.0"
+# The package folders that hold @njit(cache=True) kernels; numba keeps one cache subfolder each.
+_KERNEL_FOLDERS = ("", "geometry", "orca")
+
+
+def _kernel_source_hash(package: str | None = None) -> str:
+    """12 hex digits of a SHA-1 over the package's kernel sources (the ``.py`` files of the
+    folders in ``_KERNEL_FOLDERS``, in name order, under ``package``, by default this one's
+    folder): under a millisecond at import."""
+    import hashlib
+
+    digest = hashlib.sha1()
+    package = package or os.path.dirname(os.path.abspath(__file__))
+    for folder in _KERNEL_FOLDERS:
+        source = os.path.join(package, folder) if folder else package
+        try:
+            names = sorted(n for n in os.listdir(source) if n.endswith(".py"))
+        except OSError:
+            continue
+        for name in names:
+            digest.update(f"{folder}/{name}\0".encode())
+            with open(os.path.join(source, name), "rb") as f:
+                digest.update(f.read())
+    return digest.hexdigest()[:12]
 
 
 def _numba_cache_dir():
@@ -23,9 +46,15 @@ def _numba_cache_dir():
     numba's default writes ``.nbi``/``.nbc`` files into ``__pycache__`` beside the source, that
     is into ``site-packages/swarm_cov_env``. ``pip uninstall`` leaves them there, and the folder
     then imports as an empty namespace package that shadows a later (editable) install. So the
-    cache lives in the user cache dir, one folder per package version:
-    ``$XDG_CACHE_HOME/swarm_cov_env/numba/<version>`` (``~/.cache`` on Linux), ``~/Library/Caches``
-    on macOS, ``%LOCALAPPDATA%`` on Windows. A user's own ``NUMBA_CACHE_DIR`` wins.
+    cache lives in the user cache dir, one folder per package version and kernel source:
+    ``$XDG_CACHE_HOME/swarm_cov_env/numba/<version>-<hash>`` (``~/.cache`` on Linux),
+    ``~/Library/Caches`` on macOS, ``%LOCALAPPDATA%`` on Windows. A user's own
+    ``NUMBA_CACHE_DIR`` wins.
+
+    ``<hash>`` covers the source of every kernel file (:func:`_kernel_source_hash`): numba
+    checks a cached function only against its own file, so a kernel that calls (and inlines) a
+    kernel of another file would otherwise load stale machine code after that other file
+    changed, for example between two installs of the same version from a repository.
     """
     if sys.platform == "win32":
         base = os.environ.get("LOCALAPPDATA") or os.path.expanduser(r"~\AppData\Local")
@@ -33,14 +62,15 @@ def _numba_cache_dir():
         base = os.path.expanduser("~/Library/Caches")
     else:
         base = os.environ.get("XDG_CACHE_HOME") or os.path.expanduser("~/.cache")
-    path = os.path.join(base, "swarm_cov_env", "numba", __version__)
+    folder = f"{__version__}-{_kernel_source_hash()}"
+    path = os.path.join(base, "swarm_cov_env", "numba", folder)
     try:
         os.makedirs(path, exist_ok=True)
     except OSError:  # no writable home: a per-user temp folder, still outside the package
         import tempfile
 
         user = os.environ.get("USER") or os.environ.get("USERNAME") or str(os.getpid())
-        path = os.path.join(tempfile.gettempdir(), f"swarm_cov_env-{user}", "numba", __version__)
+        path = os.path.join(tempfile.gettempdir(), f"swarm_cov_env-{user}", "numba", folder)
     return path
 
 
@@ -62,8 +92,6 @@ def _configure_numba_cache():
 _configure_numba_cache()
 
 COMPILE_MESSAGE = "swarm_cov_env: compiling kernels (first run only, about 40 s)\u2026"
-# The package folders that hold @njit(cache=True) kernels; numba keeps one cache subfolder each.
-_KERNEL_FOLDERS = ("", "geometry", "orca")
 
 
 def _cache_is_cold():

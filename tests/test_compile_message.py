@@ -27,7 +27,8 @@ def test_compile_line_once_on_a_cold_cache_and_never_on_a_warm_one(tmp_path):
     cold = run(env)
     assert cold.stderr.count(COMPILE_MESSAGE) == 1, cold.stderr
     assert cold.stdout == ""
-    cache = tmp_path / "xdg" / "swarm_cov_env" / "numba" / swarm_cov_env.__version__
+    folder = f"{swarm_cov_env.__version__}-{swarm_cov_env._kernel_source_hash()}"
+    cache = tmp_path / "xdg" / "swarm_cov_env" / "numba" / folder
     assert list(cache.rglob("*.nbi")), "the kernel was not cached under XDG_CACHE_HOME"
     warm = run(env)
     assert COMPILE_MESSAGE not in warm.stderr, warm.stderr
@@ -47,3 +48,19 @@ def test_importing_without_compiling_prints_nothing(tmp_path):
         env=env, capture_output=True, text=True, timeout=300,
     )
     assert out.returncode == 0 and out.stderr == "", out.stderr
+
+
+def test_the_cache_folder_changes_with_any_kernel_source(tmp_path):
+    """numba checks a cached kernel only against its own file, but inlines kernels of other
+    files: the folder is keyed by every kernel file's source, so an edit to one (here a
+    comment in orca/lines.py) starts a fresh cache instead of loading stale machine code."""
+    import shutil
+    from pathlib import Path
+
+    package = Path(swarm_cov_env.__file__).parent
+    copy = tmp_path / "swarm_cov_env"
+    shutil.copytree(package, copy, ignore=shutil.ignore_patterns("__pycache__"))
+    assert swarm_cov_env._kernel_source_hash(str(copy)) == swarm_cov_env._kernel_source_hash()
+    lines = copy / "orca" / "lines.py"
+    lines.write_text(lines.read_text() + "\n# an edit\n")
+    assert swarm_cov_env._kernel_source_hash(str(copy)) != swarm_cov_env._kernel_source_hash()
