@@ -152,10 +152,13 @@ if _cache_is_cold():
 _SUBMODULES = (
     "config", "scenarios", "geometry", "wind", "orca", "coverage", "collisions", "observations",
     "world", "multiswarm_coverage_v0", "wrappers", "policies", "factory", "experiments",
-    "render", "figures", "cli", "sb3",
+    "render", "figures", "cli", "sb3", "position", "vector", "vector_sb3",
 )
 # Names re-exported lazily from their modules (so that importing the package stays cheap).
-_NAMES = {"make_env": "factory", "ShieldConfig": "config", "EnvConfig": "config"}
+_NAMES = {
+    "make_env": "factory", "ShieldConfig": "config", "EnvConfig": "config",
+    "PositionErrorConfig": "config", "RewardConfig": "config", "VectorMultiSwarmEnv": "vector",
+}
 
 __all__ = ["__version__", *_SUBMODULES, *_NAMES]
 
