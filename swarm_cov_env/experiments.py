@@ -16,6 +16,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from swarm_cov_env.config import EnvConfig, ShieldConfig
+from swarm_cov_env.coverage import observation_commands
 from swarm_cov_env.factory import make_env, shield_with
 from swarm_cov_env.policies import LloydPolicy
 
@@ -188,6 +189,99 @@ def _one_repetition(args) -> dict:
     return row
 
 
+#: Repetitions stepped together by :func:`batched_repetitions` (one VectorMultiSwarmEnv).
+BATCH_WORLDS = 64
+
+
+def batch_supported(config: EnvConfig, shield: ShieldConfig | None) -> bool:
+    """Whether :class:`~swarm_cov_env.vector.VectorMultiSwarmEnv` models this world and shield
+    (not: a user wind callable, or the shield's ``others="model"`` mode)."""
+    return not callable(config.wind.field) and (shield is None or shield.others == "proposed")
+
+
+def batched_repetitions(config: EnvConfig, shield: ShieldConfig | None, seeds, steps: int | None) -> list[dict]:
+    """The rows of :func:`_one_repetition` for every seed, the LloydPolicy episodes run as
+    batches of :data:`BATCH_WORLDS` worlds (world b of a batch is the single env's episode with
+    that seed, bit for bit, so the rows are the same; the batch is faster)."""
+    from swarm_cov_env.vector import VectorMultiSwarmEnv
+
+    if steps is not None:
+        config = dataclasses.replace(config, max_cycles=int(steps))
+    horizon = config.max_cycles
+    rows = []
+    for first in range(0, len(seeds), BATCH_WORLDS):
+        part = [int(s) for s in seeds[first:first + BATCH_WORLDS]]
+        venv = VectorMultiSwarmEnv(config=config, num_envs=len(part), shield=shield)
+        policy = _batched_lloyd(venv)
+        observations, _ = venv.reset(seed=part)
+        B, n = len(part), venv.n_agents
+        starts = venv.positions.copy()
+        energy = np.zeros((B, n))
+        converged_at, settled_at = [None] * B, [None] * B
+        for t in range(1, horizon + 1):  # as run_episode: the step number after each step
+            observations, *_ = venv.step(policy(observations))
+            commands = venv.commands
+            energy += np.einsum("bij,bij->bi", commands, commands) * config.dt
+            speeds = np.linalg.norm(venv.velocities, axis=2).max(axis=1)
+            offsets = np.linalg.norm(venv.cell_centroids - venv.positions, axis=2).max(axis=1)
+            for b in range(B):
+                if speeds[b] <= SETTLE_SPEED:
+                    settled_at[b] = t if settled_at[b] is None else settled_at[b]
+                else:
+                    settled_at[b] = None
+                if offsets[b] <= CONVERGENCE_TOLERANCE:
+                    converged_at[b] = t if converged_at[b] is None else converged_at[b]
+                else:
+                    converged_at[b] = None
+        metrics, shield_metrics, costs = venv.metrics, venv.shield_metrics, venv.coverage_costs
+        venv.close()
+        for b, seed in enumerate(part):
+            rows.append({
+                "scenario": config.name,
+                "shielded": shield is not None,
+                "seed": seed,
+                "steps": int(metrics["steps"][b]),
+                "collisions": int(metrics["collisions"][b]),
+                "contact_steps": int(metrics["contact_steps"][b]),
+                "min_separation": float(metrics["min_separation"][b]),
+                "boundary_contacts": int(metrics["boundary_contacts"][b]),
+                "final_coverage_cost": [float(c) for c in costs[b]],
+                "steps_to_converge": converged_at[b],
+                "steps_to_settle": settled_at[b],
+                "energy": float(energy[b].sum()),
+                "fallback_steps": int(shield_metrics.get("fallback_steps", np.zeros(B))[b]),
+                "saturated_steps": int(shield_metrics.get("saturated_steps", np.zeros(B))[b]),
+                "interventions": int(shield_metrics.get("interventions", np.zeros(B))[b]),
+                "guarantee_violated_steps": (
+                    int(shield_metrics["guarantee_violated_steps"][b]) if shield is not None else None
+                ),
+                "start_positions": starts[b].tolist(),
+            })
+    return rows
+
+
+def _batched_lloyd(venv):
+    """LloydPolicy over a batch: the same :func:`observation_commands` on all B x n rows at once
+    (row by row the same arithmetic as LloydPolicy on one env, so the same float32 actions)."""
+    base = venv._template
+    layout = dict(venv.observation_layout)
+    B, n = venv.num_envs, venv.n_agents
+    params = {k: np.tile(getattr(base, k), B) for k in ("lloyd_gains", "coverage_weights", "energy_weights", "max_thrusts")}
+    scales = getattr(base, "action_scales", None)
+    divisor = None if scales is None else np.tile(scales.astype(np.float32), B)[:, None]
+
+    def policy(observations):
+        u = observation_commands(
+            observations.reshape(B * n, -1), centroid_slice=layout["centroid_offset"], mass_slice=layout["cell_mass"],
+            wind_slice=layout["wind_estimate"], **params,
+        )
+        if divisor is not None:
+            u = u / divisor
+        return u.reshape(B, n, 2)
+
+    return policy
+
+
 def _repetition_batch(config, shield, seeds, steps) -> tuple[str, list[dict]]:
     """A Ray task's work: the repetitions of ``seeds``, in order, and the node that ran them."""
     import ray
@@ -307,6 +401,16 @@ def monte_carlo(
     if backend == "ray":
         rows, ray_info = _ray_rows(jobs, address=address, batch_size=batch_size, runtime_env=runtime_env,
                                    workers=workers, progress=progress)
+    elif workers == 1 and batch_supported(config, shield):
+        # One process: the repetitions as batched worlds (the same rows, several times faster).
+        rows = []
+        bar = _progress_bar(len(jobs), progress)
+        for first in range(0, len(seeds), BATCH_WORLDS):
+            rows += batched_repetitions(config, shield, seeds[first:first + BATCH_WORLDS], steps)
+            if bar is not None:
+                bar.update(len(seeds[first:first + BATCH_WORLDS]))
+        if bar is not None:
+            bar.close()
     elif workers == 1:
         iterator = map(_one_repetition, jobs)
         rows = list(_progress(iterator, len(jobs), progress))
