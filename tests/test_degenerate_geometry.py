@@ -18,7 +18,7 @@ import math
 import numpy as np
 import pytest
 import shapely
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 from swarm_cov_env import multiswarm_coverage_v0 as msc
@@ -316,6 +316,8 @@ def test_shield_separates_coincident_agents_anywhere(where):
     shift=st.tuples(st.floats(-100, 100), st.floats(-100, 100)),
 )
 @settings(max_examples=60, deadline=None)
+@example(xs=[0.0, 1e-06], y0=0.0, theta=0.0, shift=(0.0, 0.0))  # a strip 5e-7 wide, unrotated
+@example(xs=[0.0, 1.4207938984226771e-05], y0=0.0, theta=1.0, shift=(0.0, 1.0))  # rotated, close pair
 def test_collinear_generators_give_strips(xs, y0, theta, shift):
     """Generators on one line parallel to the long side of a 4 x 3 rectangle: the cells are
     strips between the midpoints. Mass 3 (b - a), centroid ((a + b) / 2, 1.5), cost
@@ -344,9 +346,13 @@ def test_collinear_generators_give_strips(xs, y0, theta, shift):
     # Zero for theta = 0, shift = 0.
     turn = 0.0 if theta == 0.0 and shift == (0.0, 0.0) else 10 * np.finfo(float).eps * (4 + np.abs(shift).max()) / gap
     width = (b - a).min()
+    # The polygon centroid's shoelace sums products of coordinates of size 3 and divides by the
+    # strip's area 3 w: its rounding grows like eps 3^2 / w across a strip w wide (a strip
+    # 5e-7 wide put the centroid 1.9e-10 off; this bound says 4e-9).
+    shoelace = np.finfo(float).eps * 9.0 / width
     np.testing.assert_allclose(m.masses, mass, rtol=1e-9, atol=9 * turn + 1e-12)
     np.testing.assert_allclose(m.centroids, move(centroid), rtol=0,
-                               atol=9 * turn / (12 * width) + 3 * turn + 1e-10 * (1 + np.abs(shift).max()))
+                               atol=9 * turn / (12 * width) + 3 * turn + shoelace + 1e-10 * (1 + np.abs(shift).max()))
     np.testing.assert_allclose(m.costs, cost, rtol=1e-8, atol=25 * 9 * turn + 1e-11)
 
 
