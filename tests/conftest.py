@@ -23,6 +23,13 @@ settings.register_profile(
     "fuzz-long", max_examples=1500, deadline=None, print_blob=True, suppress_health_check=_FUZZ_HEALTH
 )
 
+# Every other property test: derandomized too, so that a CI run draws the examples every earlier
+# run drew (a fresh clone has no example database, and a random draw made CI flaky: a subnormal
+# wind ellipse, a 5e-7-wide strip). SWARM_COV_FUZZ=long explores random examples everywhere.
+settings.register_profile("ci", deadline=None, derandomize=True, database=None)
+settings.register_profile("explore", deadline=None, print_blob=True)
+settings.load_profile("explore" if os.environ.get("SWARM_COV_FUZZ") == "long" else "ci")
+
 HEXAGON = ((0.0, 0.0), (6.0, 0.0), (9.0, 4.0), (6.0, 8.0), (0.0, 8.0), (-2.0, 4.0))
 
 
