@@ -312,7 +312,24 @@ def test_reset_positions_option():
     with pytest.raises(ValueError, match="outside"):
         env.reset(options={"positions": pos + 10})
     with pytest.warns(UserWarning, match="ignores unknown options"):
-        env.reset(options={"speed": 3})
+        env.reset(options={"speed_for_this_test": 3})
+
+
+def test_unknown_reset_options_warn_once_per_process(monkeypatch):
+    """PettingZoo's own API test resets with options={"options": 1}: one warning, not one per
+    reset (it was 16 of the suite's 28 warnings)."""
+    import warnings
+
+    monkeypatch.setattr(msc, "_WARNED_OPTIONS", set())
+    env = msc.parallel_env("thesis")
+    with pytest.warns(UserWarning, match=r"ignores unknown options \['options'\]"):
+        env.reset(options={"options": 1})
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # a second warning would raise
+        env.reset(options={"options": 1})
+        msc.parallel_env("thesis").reset(options={"options": 2})
+    with pytest.warns(UserWarning, match="unknown options"):  # another key set: said once too
+        env.reset(options={"colour": "red"})
 
 
 def test_truncation_after_max_cycles_empties_agents():
