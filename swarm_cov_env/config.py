@@ -351,7 +351,7 @@ class RewardConfig:
     ``J_Q`` is the coverage cost of one agent at the area's centre of mass (the polar second
     moment of Q under the density), so the reward is dimensionless,
     ``10 (H_j(t) - H_j(t + dt)) / J_Q - [contact]``, for any area size; an episode of the
-    thesis scenario returns about 14 (docs/training.md). For ``energy`` and ``swarm_cost`` both
+    thesis scenario (1500 steps) returns 15 to 17 under Lloyd (docs/training.md). For ``energy`` and ``swarm_cost`` both
     resolve to 1.
     """
 

@@ -123,7 +123,7 @@ class MultiSwarmCoverageEnv(ParallelEnv, EzPickle):
       the final coverage cost does. Default ``scale = 10 / J_Q`` and ``collision_penalty =
       J_Q / 10`` (J_Q: the cost of one agent at Q's centre of mass,
       ``world.area_spread()``): dimensionless, ``-1`` per step in contact, and a thesis episode
-      returns about 14 under Lloyd (about 0.1 to 0.2 per step at the start, 0 once settled);
+      returns 15 to 17 under Lloyd (about 0.1 to 0.2 per step at the start, 0 once settled);
     - ``"energy"``: the integrand of the energy-efficient criterion (2.10) over the step, at the
       state reached: ``-dt (s ||M_V (x - CM_V)||^2 + r_e ||u||^2)``, about -30 per agent-step
       in the thesis scenario. It teaches a learner the wrong thing: an agent's own term is
