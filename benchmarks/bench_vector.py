@@ -47,31 +47,12 @@ from swarm_cov_env import multiswarm_coverage_v0 as msc  # noqa: E402
 from swarm_cov_env import scenarios  # noqa: E402
 from swarm_cov_env import vector as vector_module  # noqa: E402
 from swarm_cov_env.config import ShieldConfig  # noqa: E402
-from swarm_cov_env.coverage import observation_commands  # noqa: E402
+from swarm_cov_env.experiments import batched_lloyd  # noqa: E402  (LloydPolicy over a batch)
 from swarm_cov_env.policies import LloydPolicy  # noqa: E402
 from swarm_cov_env.vector import VectorMultiSwarmEnv  # noqa: E402
 from swarm_cov_env.wrappers import OrcaShield  # noqa: E402
 
 SHIELDS = {"default": ShieldConfig(), "thesis": ShieldConfig.thesis(), "none": None}
-
-
-def batched_lloyd(venv: VectorMultiSwarmEnv):
-    """LloydPolicy over a batch: the same observation_commands on all B * n rows at once."""
-    base = venv._template
-    layout = dict(venv.observation_layout)
-    B = venv.num_envs
-    params = {k: np.tile(getattr(base, k), B) for k in ("lloyd_gains", "coverage_weights", "energy_weights",
-                                                        "max_thrusts")}
-    scales = getattr(base, "action_scales", None)
-
-    def policy(obs):
-        u = observation_commands(obs.reshape(B * venv.n_agents, -1), centroid_slice=layout["centroid_offset"],
-                                 mass_slice=layout["cell_mass"], wind_slice=layout["wind_estimate"], **params)
-        if scales is not None:
-            u = u / np.tile(scales, B)[:, None].astype(np.float32)
-        return u.reshape(B, venv.n_agents, 2)
-
-    return policy
 
 
 class SingleRunner:

@@ -212,7 +212,7 @@ def batched_repetitions(config: EnvConfig, shield: ShieldConfig | None, seeds, s
     for first in range(0, len(seeds), BATCH_WORLDS):
         part = [int(s) for s in seeds[first:first + BATCH_WORLDS]]
         venv = VectorMultiSwarmEnv(config=config, num_envs=len(part), shield=shield)
-        policy = _batched_lloyd(venv)
+        policy = batched_lloyd(venv)
         observations, _ = venv.reset(seed=part)
         B, n = len(part), venv.n_agents
         starts = venv.positions.copy()
@@ -260,7 +260,7 @@ def batched_repetitions(config: EnvConfig, shield: ShieldConfig | None, seeds, s
     return rows
 
 
-def _batched_lloyd(venv):
+def batched_lloyd(venv):
     """LloydPolicy over a batch: the same :func:`observation_commands` on all B x n rows at once
     (row by row the same arithmetic as LloydPolicy on one env, so the same float32 actions)."""
     base = venv._template
