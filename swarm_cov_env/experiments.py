@@ -217,22 +217,16 @@ def batched_repetitions(config: EnvConfig, shield: ShieldConfig | None, seeds, s
         B, n = len(part), venv.n_agents
         starts = venv.positions.copy()
         energy = np.zeros((B, n))
-        converged_at, settled_at = [None] * B, [None] * B
+        # The step from which on each world has stayed converged / settled; 0: not (yet).
+        converged_at, settled_at = np.zeros(B, int), np.zeros(B, int)
         for t in range(1, horizon + 1):  # as run_episode: the step number after each step
             observations, *_ = venv.step(policy(observations))
             commands = venv.commands
             energy += np.einsum("bij,bij->bi", commands, commands) * config.dt
-            speeds = np.linalg.norm(venv.velocities, axis=2).max(axis=1)
-            offsets = np.linalg.norm(venv.cell_centroids - venv.positions, axis=2).max(axis=1)
-            for b in range(B):
-                if speeds[b] <= SETTLE_SPEED:
-                    settled_at[b] = t if settled_at[b] is None else settled_at[b]
-                else:
-                    settled_at[b] = None
-                if offsets[b] <= CONVERGENCE_TOLERANCE:
-                    converged_at[b] = t if converged_at[b] is None else converged_at[b]
-                else:
-                    converged_at[b] = None
+            settled = np.linalg.norm(venv.velocities, axis=2).max(axis=1) <= SETTLE_SPEED
+            converged = np.linalg.norm(venv.cell_centroids - venv.positions, axis=2).max(axis=1) <= CONVERGENCE_TOLERANCE
+            settled_at = np.where(settled, np.where(settled_at, settled_at, t), 0)
+            converged_at = np.where(converged, np.where(converged_at, converged_at, t), 0)
         metrics, shield_metrics, costs = venv.metrics, venv.shield_metrics, venv.coverage_costs
         venv.close()
         for b, seed in enumerate(part):
@@ -246,8 +240,8 @@ def batched_repetitions(config: EnvConfig, shield: ShieldConfig | None, seeds, s
                 "min_separation": float(metrics["min_separation"][b]),
                 "boundary_contacts": int(metrics["boundary_contacts"][b]),
                 "final_coverage_cost": [float(c) for c in costs[b]],
-                "steps_to_converge": converged_at[b],
-                "steps_to_settle": settled_at[b],
+                "steps_to_converge": int(converged_at[b]) or None,
+                "steps_to_settle": int(settled_at[b]) or None,
                 "energy": float(energy[b].sum()),
                 "fallback_steps": int(shield_metrics.get("fallback_steps", np.zeros(B))[b]),
                 "saturated_steps": int(shield_metrics.get("saturated_steps", np.zeros(B))[b]),

@@ -51,8 +51,13 @@ class LloydPolicy:
     def commands(self, agents, observations: np.ndarray) -> np.ndarray:
         """(m, 2) float32 control inputs u for ``agents`` from their stacked (m, d) observations
         (physical units; :meth:`__call__` returns actions, ``u / u_max`` with normalised actions)."""
-        idx = np.fromiter((self._index[a] for a in agents), dtype=int, count=len(agents))
-        params = {k: v[idx] for k, v in self._params.items()}
+        return self._commands(self._rows(agents), observations)
+
+    def _rows(self, agents) -> np.ndarray:
+        return np.fromiter((self._index[a] for a in agents), dtype=int, count=len(agents))
+
+    def _commands(self, rows: np.ndarray, observations: np.ndarray) -> np.ndarray:
+        params = {k: v[rows] for k, v in self._params.items()}
         return observation_commands(observations, energy_efficient=self.energy_efficient, **self._slices, **params)
 
     def __call__(self, observations: dict) -> dict:
@@ -65,10 +70,10 @@ class LloydPolicy:
         obs = np.stack([np.asarray(observations[a]) for a in agents])
         if obs.ndim != 2 or obs.shape[1] != self._obs_dim:
             raise ValueError(f"LloydPolicy: observations must be ({self._obs_dim},) vectors, got shape {obs.shape[1:]}")
-        commands = self.commands(agents, obs)
+        rows = self._rows(agents)
+        commands = self._commands(rows, obs)
         if self._action_scales is not None:
-            idx = np.fromiter((self._index[a] for a in agents), dtype=int, count=len(agents))
-            commands = commands / self._action_scales[idx, None]
+            commands = commands / self._action_scales[rows, None]
         return dict(zip(agents, commands))
 
 
