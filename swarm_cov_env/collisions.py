@@ -17,7 +17,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from swarm_cov_env.geometry.grid import build_grid, grid_ordered, region_bound, ring_cells
+from swarm_cov_env.geometry.grid import build_grid, grid_ordered, region_bound, ring_cells, unit_cell_side
 
 __all__ = ["segment_clearances", "update_contacts", "contact_state"]
 
@@ -174,18 +174,6 @@ def _contacts_all_pairs(start, end, radii, in_contact):
 
 
 @njit(cache=True)
-def _grid_cell_side(points):  # pragma: no cover - jitted
-    """About one agent per cell at the agents' mean spacing."""
-    n = points.shape[0]
-    wx = points[:, 0].max() - points[:, 0].min()
-    wy = points[:, 1].max() - points[:, 1].min()
-    box = wx * wy
-    if not box > 0.0:
-        box = max(wx, wy) ** 2
-    return np.sqrt(box / n)
-
-
-@njit(cache=True)
 def _contacts_grid(start, end, radii, in_contact, at_rest):  # pragma: no cover - jitted
     """:func:`update_contacts` (``at_rest``: :func:`contact_state`'s rule) on a grid of the
     start positions.
@@ -211,7 +199,7 @@ def _contacts_grid(start, end, radii, in_contact, at_rest):  # pragma: no cover 
         disp[a] = np.sqrt(ex * ex + ey * ey)
     disp_max = disp.max()
     r_max = radii.max()
-    xmin, ymin, cell, nx, ny, starts, order = build_grid(start, _grid_cell_side(start))
+    xmin, ymin, cell, nx, ny, starts, order = build_grid(start, unit_cell_side(start))
     ring = np.empty(8 * max(nx, ny) + 1, dtype=np.int64)
     # Copies in grid order: an agent's neighbours are read from neighbouring memory.
     gs = grid_ordered(start, order)

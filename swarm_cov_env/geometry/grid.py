@@ -26,6 +26,21 @@ BOUND_SLACK = 1e-9
 
 
 @njit(cache=True)
+def unit_cell_side(points):  # pragma: no cover - jitted
+    """A grid cell side for about one point per cell at the points' mean spacing: the square
+    root of their bounding box's area per point (of its longer side squared when the points are
+    collinear). Measured fastest for the contacts and the Voronoi neighbour search (cells:
+    1.6 us per cell, against 1.85 with two points per cell and 2.2 with five)."""
+    n = points.shape[0]
+    wx = points[:, 0].max() - points[:, 0].min()
+    wy = points[:, 1].max() - points[:, 1].min()
+    box = wx * wy
+    if not box > 0.0:
+        box = max(wx, wy) ** 2
+    return math.sqrt(box / n)
+
+
+@njit(cache=True)
 def build_grid(points, cell):  # pragma: no cover - jitted
     """Counting-sort ``points`` (n, 2), n >= 1, into square cells of side about ``cell``.
 

@@ -39,7 +39,7 @@ from numba import njit
 
 from .density import GaussianMixtureDensity, UniformDensity
 from .polygon import as_convex_polygon
-from .grid import build_grid, grid_ordered, region_bound, ring_cells
+from .grid import build_grid, grid_ordered, region_bound, ring_cells, unit_cell_side
 from .quadrature import composite_rule
 
 __all__ = [
@@ -424,19 +424,6 @@ GRID_CELLS_MIN = 48
 
 
 @njit(cache=True)
-def _grid_cell_side(points):  # pragma: no cover - jitted
-    """Grid cell side for Voronoi neighbour search: about one generator per cell (measured
-    fastest: 1.6 us per cell, against 1.85 with two and 2.2 with five)."""
-    m = points.shape[0]
-    wx = points[:, 0].max() - points[:, 0].min()
-    wy = points[:, 1].max() - points[:, 1].min()
-    box = wx * wy
-    if not box > 0.0:
-        box = max(wx, wy) ** 2
-    return math.sqrt(1.0 * box / m)
-
-
-@njit(cache=True)
 def _cell_pass(positions, swarm_ids, area, kind, means, precisions, scales, base, bary, qw, keep_vertices, grid_min):  # pragma: no cover
     """Every agent's own-swarm cell, once: its moments (unless ``kind == _NO_MOMENTS``) and,
     with ``keep_vertices``, its vertices; swarms of more than ``grid_min`` agents search a grid.
@@ -459,7 +446,7 @@ def _cell_pass(positions, swarm_ids, area, kind, means, precisions, scales, base
             for s in range(m):
                 mpos[s, 0] = positions[members[s], 0]
                 mpos[s, 1] = positions[members[s], 1]
-            grid = build_grid(mpos, _grid_cell_side(mpos))
+            grid = build_grid(mpos, unit_cell_side(mpos))
             gpos = grid_ordered(mpos, grid[6])
             ring = np.empty(8 * max(grid[3], grid[4]) + 1, dtype=np.int64)
             cand_d = np.empty(m)
