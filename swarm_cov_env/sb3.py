@@ -270,6 +270,30 @@ class SwarmVecEnv(VecEnv):
         return [wrapped(self.envs[c]) for c in self._copies(indices)]
 
 
+def training_config(
+    scenario_or_config: str | EnvConfig,
+    n_envs: int,
+    *,
+    max_cycles: int | None = None,
+    reward: RewardConfig | None = None,
+    normalized_actions: bool = True,
+) -> EnvConfig:
+    """The config the SB3 adapters train on (:func:`make_vec_env` and
+    :func:`swarm_cov_env.vector_sb3.make_vector_vec_env` alike): ``n_envs`` checked, the
+    scenario resolved, ``max_cycles`` and ``reward`` replaced when given, actions normalised
+    unless ``normalized_actions=False``."""
+    if isinstance(n_envs, bool) or not isinstance(n_envs, (int, np.integer)) or n_envs < 1:
+        raise ValueError(f"n_envs must be an int >= 1, got {n_envs!r}")
+    config = resolve_config(scenario_or_config, max_cycles=max_cycles)
+    if normalized_actions:
+        config = dataclasses.replace(config, normalized_actions=True)
+    if reward is not None:
+        if not isinstance(reward, RewardConfig):
+            raise ValueError(f"reward must be a RewardConfig, got {type(reward).__name__}")
+        config = dataclasses.replace(config, reward=reward)
+    return config
+
+
 def make_vec_env(
     scenario_or_config: str | EnvConfig,
     n_envs: int = 1,
@@ -321,15 +345,9 @@ def make_vec_env(
     Returns:
         A ``VecEnv`` (``VecMonitor`` over :class:`SwarmVecEnv` when ``monitor``).
     """
-    if isinstance(n_envs, bool) or not isinstance(n_envs, (int, np.integer)) or n_envs < 1:
-        raise ValueError(f"n_envs must be an int >= 1, got {n_envs!r}")
-    config = resolve_config(scenario_or_config, max_cycles=max_cycles)
-    if normalized_actions:
-        config = dataclasses.replace(config, normalized_actions=True)
-    if reward is not None:
-        if not isinstance(reward, RewardConfig):
-            raise ValueError(f"reward must be a RewardConfig, got {type(reward).__name__}")
-        config = dataclasses.replace(config, reward=reward)
+    config = training_config(
+        scenario_or_config, n_envs, max_cycles=max_cycles, reward=reward, normalized_actions=normalized_actions
+    )
     shield = shield_with(shield, time_horizon=time_horizon, others=others, safety_buffer=safety_buffer)
     penalty = float(correction_penalty)
     if not math.isfinite(penalty) or penalty < 0:

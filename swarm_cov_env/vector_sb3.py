@@ -16,7 +16,6 @@ for bit (observations, rewards, dones, infos), in a fraction of the time per ste
 from __future__ import annotations
 
 import dataclasses
-import math
 from typing import Any
 
 import numpy as np
@@ -31,7 +30,8 @@ except ImportError as error:  # pragma: no cover - exercised only without the ex
 
 from swarm_cov_env.config import EnvConfig, RewardConfig, ShieldConfig
 from swarm_cov_env.experiments import repetition_seeds as copy_seeds
-from swarm_cov_env.factory import resolve_config, shield_with
+from swarm_cov_env.factory import shield_with
+from swarm_cov_env.sb3 import training_config
 from swarm_cov_env.vector import AGENT_INFO_KEYS, VectorMultiSwarmEnv
 
 __all__ = ["VectorSwarmVecEnv", "make_vector_vec_env"]
@@ -199,6 +199,7 @@ def make_vector_vec_env(
     max_cycles: int | None = None,
     reward: RewardConfig | None = None,
     coverage_progress: bool = False,
+    normalized_actions: bool = True,
     time_horizon: float | None = None,
     safety_buffer: float | None = None,
     monitor: bool = True,
@@ -216,19 +217,13 @@ def make_vector_vec_env(
     Returns:
         ``VecMonitor`` over :class:`VectorSwarmVecEnv` when ``monitor``, else the bare view.
     """
-    if isinstance(n_envs, bool) or not isinstance(n_envs, (int, np.integer)) or n_envs < 1:
-        raise ValueError(f"n_envs must be an int >= 1, got {n_envs!r}")
-    config = resolve_config(scenario_or_config, max_cycles=max_cycles)
-    if reward is not None:
-        if not isinstance(reward, RewardConfig):
-            raise ValueError(f"reward must be a RewardConfig, got {type(reward).__name__}")
-        config = dataclasses.replace(config, reward=reward)
+    config = training_config(
+        scenario_or_config, n_envs, max_cycles=max_cycles, reward=reward, normalized_actions=normalized_actions
+    )
     if coverage_progress:
         config = dataclasses.replace(config, reward=dataclasses.replace(config.reward, kind="coverage_progress"))
     shield = shield_with(shield, time_horizon=time_horizon, safety_buffer=safety_buffer)
-    penalty = float(correction_penalty)
-    if not math.isfinite(penalty) or penalty < 0:
-        raise ValueError(f"correction_penalty must be finite and >= 0, got {correction_penalty!r}")
-    batch = VectorMultiSwarmEnv(config=config, num_envs=int(n_envs), shield=shield, correction_penalty=penalty)
+    # VectorMultiSwarmEnv checks the penalty (finite, >= 0, and only with a shield).
+    batch = VectorMultiSwarmEnv(config=config, num_envs=int(n_envs), shield=shield, correction_penalty=correction_penalty)
     view = VectorSwarmVecEnv(batch, seed=seed, agent_infos=agent_infos)
     return VecMonitor(view) if monitor else view

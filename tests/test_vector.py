@@ -352,13 +352,15 @@ def test_reset_positions_option():
 sb3 = pytest.importorskip("stable_baselines3")
 
 
-@pytest.mark.parametrize("world", ["thesis_montecarlo_wind", "three_swarms_normalized", "thesis_wind_gnss"])
+@pytest.mark.parametrize("world", ["thesis_montecarlo_wind", "three_swarms_normalized", "three_swarms", "thesis_wind_gnss"])
 def test_sb3_view_is_make_vec_env_bit_for_bit_across_truncations(world):
     from swarm_cov_env.sb3 import make_vec_env
     from swarm_cov_env.vector_sb3 import make_vector_vec_env
 
     if world == "three_swarms_normalized":  # unequal u_max share one Box(-1, 1) when normalised
         world = three_swarm_config(normalized_actions=True)
+    elif world == "three_swarms":  # both adapters normalise the actions by default
+        world = three_swarm_config()
     kwargs = dict(n_envs=3, shield=True, seed=11, max_cycles=5, monitor=False, correction_penalty=0.5)
     reference = make_vec_env(world, **kwargs)
     batched = make_vector_vec_env(world, **kwargs)
