@@ -444,11 +444,9 @@ def world_step(active, commands, shielded, physics, wind, reward, shield_in, sta
     x_hat, pe_bias, est_masses, est_centroids = estimates
     n_worlds = commands.shape[0]
     n = commands.shape[1]
-    k = area_normals.shape[0]
     uniforms = np.empty((n, 2))  # scratch, reused world by world
     start = np.empty((n, 2))
     end = np.empty((n, 2))
-    outside = np.empty(n, dtype=np.bool_)
     previous_costs = np.empty(n_swarms)
     est = np.empty((n, 2))
     for b in range(n_worlds):
@@ -484,30 +482,7 @@ def world_step(active, commands, shielded, physics, wind, reward, shield_in, sta
             end[i, 0] = start[i, 0] + dt * (u[i, 0] + true_wind[b, i, 0])
             end[i, 1] = start[i, 1] + dt * (u[i, 1] + true_wind[b, i, 1])
         # 3. the wall: centres carried out of Q go back onto its boundary
-        n_out = 0
-        for i in range(n):
-            outside[i] = False
-            for e in range(k):
-                if _halfplane_value(area_normals[e, 0], area_normals[e, 1], end[i, 0], end[i, 1], dot_mode) \
-                        > area_offsets[e]:
-                    outside[i] = True
-            if outside[i]:
-                n_out += 1
-        if n_out > 0:
-            away = np.empty((n_out, 2))
-            q = 0
-            for i in range(n):
-                if outside[i]:
-                    away[q, 0] = end[i, 0]
-                    away[q, 1] = end[i, 1]
-                    q += 1
-            back = _project_unchecked(away, area)
-            q = 0
-            for i in range(n):
-                if outside[i]:
-                    end[i, 0] = back[q, 0]
-                    end[i, 1] = back[q, 1]
-                    q += 1
+        outside = _onto_area(end, area, area_normals, area_offsets, dot_mode)
         # 4. contacts over the step (2.20)
         min_clear, touched, onsets, step_onsets, step_pairs = update_contacts(start, end, radii, in_contact[b])
         for j in range(n_swarms):
@@ -587,7 +562,8 @@ def world_step(active, commands, shielded, physics, wind, reward, shield_in, sta
                     smallest = min_clear[i]
             if smallest < m_min_separation[b]:
                 m_min_separation[b] = smallest
-        m_boundary[b] += n_out
+        for i in range(n):
+            m_boundary[b] += outside[i]
         n_clipped = 0
         for i in range(n):
             n_clipped += clipped[i]
