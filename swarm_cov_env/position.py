@@ -16,7 +16,7 @@ import math
 
 import numpy as np
 
-from swarm_cov_env.geometry import convex_polygon_halfplanes, project_onto_convex_polygon
+from swarm_cov_env.geometry import convex_polygon_halfplanes, onto_convex_polygon
 from swarm_cov_env.wind import nearest_other_directions, sample_measurement_errors
 
 __all__ = ["wind_lipschitz", "disc_shape_matrices", "sample_position_errors", "estimate_positions"]
@@ -71,7 +71,5 @@ def estimate_positions(positions, errors, area, halfplanes=None) -> np.ndarray:
     already inside are unchanged."""
     est = positions + errors
     normals, offsets = convex_polygon_halfplanes(area) if halfplanes is None else halfplanes
-    outside = np.any(normals @ est.T > offsets[:, None], axis=0)
-    if outside.any():
-        est[outside] = project_onto_convex_polygon(np.ascontiguousarray(est[outside]), area, validate=False)
+    onto_convex_polygon(est, area, normals, offsets)
     return est

@@ -39,7 +39,7 @@ from swarm_cov_env.coverage import clip_to_disc
 from swarm_cov_env.geometry import (
     as_convex_polygon,
     convex_polygon_halfplanes,
-    project_onto_convex_polygon,
+    onto_convex_polygon,
     swarm_cell_moments,
 )
 from swarm_cov_env.position import estimate_positions, sample_position_errors, wind_lipschitz
@@ -257,9 +257,7 @@ class SwarmWorld:
         u, clipped = self.clip_commands(commands)                             # assumption 7
         start = self.positions
         end = start + self.dt * (u + self.true_wind)                          # (4.1), forward Euler
-        outside = np.any(self.area_normals @ end.T > self.area_offsets[:, None], axis=0)
-        if outside.any():                                                     # the area is a wall
-            end[outside] = project_onto_convex_polygon(np.ascontiguousarray(end[outside]), self.area, validate=False)
+        outside = onto_convex_polygon(end, self.area, self.area_normals, self.area_offsets)  # the area is a wall
         min_clear, touched, onsets, n_onsets, n_pairs = update_contacts(start, end, self.radii, self.in_contact)  # (2.20)
 
         self.positions = end

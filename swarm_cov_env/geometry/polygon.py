@@ -21,6 +21,7 @@ __all__ = [
     "polygon_centroid",
     "convex_polygon_halfplanes",
     "points_in_convex_polygon",
+    "onto_convex_polygon",
     "project_onto_convex_polygon",
 ]
 
@@ -279,6 +280,17 @@ def _points_in_unchecked(points, area, tol):  # pragma: no cover - jitted
             if nx * points[i, 0] + ny * points[i, 1] - off > tol:
                 out[i] = False
     return out
+
+
+def onto_convex_polygon(points: np.ndarray, vertices: np.ndarray, normals: np.ndarray, offsets: np.ndarray) -> np.ndarray:
+    """Put the rows of (n, 2) float64 ``points`` outside the convex polygon (counter-clockwise
+    ``vertices``, half-planes ``normals @ p <= offsets``) onto its boundary, in place: the
+    world's wall and the projection of position estimates. Returns the (n,) bool mask of the
+    rows moved; rows inside are unchanged, bit for bit. No checks (the caller's arrays)."""
+    outside = np.any(normals @ points.T > offsets[:, None], axis=0)
+    if outside.any():
+        points[outside] = project_onto_convex_polygon(np.ascontiguousarray(points[outside]), vertices, validate=False)
+    return outside
 
 
 def project_onto_convex_polygon(points, vertices, *, validate: bool = True) -> np.ndarray:

@@ -254,3 +254,17 @@ def test_math_sanity_of_turning_constant():
     from swarm_cov_env.geometry.polygon import TURNING_TOL
 
     assert TURNING_TOL < 1e-3 * 2 * math.pi
+
+
+def test_onto_convex_polygon_moves_only_the_rows_outside_and_reports_them():
+    from swarm_cov_env.geometry import convex_polygon_halfplanes, onto_convex_polygon
+
+    square = np.array([(0.0, 0.0), (2.0, 0.0), (2.0, 1.0), (0.0, 1.0)])
+    normals, offsets = convex_polygon_halfplanes(square)
+    points = np.array([(0.5, 0.5), (3.0, 0.5), (-1.0, 2.0), (2.0, 1.0)])
+    before = points.copy()
+    moved = onto_convex_polygon(points, square, normals, offsets)
+    assert moved.tolist() == [False, True, True, False]
+    assert np.array_equal(points[~moved], before[~moved])  # inside (and on the edge): untouched
+    np.testing.assert_allclose(points[1], (2.0, 0.5), atol=1e-15)
+    np.testing.assert_allclose(points[2], (0.0, 1.0), atol=1e-15)
