@@ -436,22 +436,19 @@ class MultiSwarmCoverageEnv(ParallelEnv, EzPickle):
 
     def _infos(self, touched, onsets, min_clear, clipped, boundary) -> dict:
         w = self.world
-        costs = w.coverage_costs[w.swarm_ids].tolist()
-        touched, onsets, min_clear = touched.tolist(), onsets.tolist(), min_clear.tolist()
-        clipped, boundary = clipped.tolist(), boundary.tolist()
-        positions, velocities = w.positions.copy(), w.velocities.copy()
+        # One dict display per agent over columns made Python lists (or row views) in one
+        # call each; the positions and velocities are copies, so an info outlives the step.
+        columns = zip(
+            self.possible_agents, list(w.positions.copy()), list(w.velocities.copy()), touched.tolist(),
+            onsets.tolist(), min_clear.tolist(), w.coverage_costs[w.swarm_ids].tolist(), clipped.tolist(),
+            boundary.tolist(),
+        )
         infos = {
             a: {
-                "position": positions[i],
-                "velocity": velocities[i],
-                "collision": touched[i],
-                "collision_onsets": onsets[i],
-                "min_separation": min_clear[i],
-                "coverage_cost": costs[i],
-                "action_clipped": clipped[i],
-                "boundary_contact": boundary[i],
+                "position": x, "velocity": v, "collision": hit, "collision_onsets": k, "min_separation": gap,
+                "coverage_cost": cost, "action_clipped": clip, "boundary_contact": wall,
             }
-            for i, a in enumerate(self.possible_agents)
+            for a, x, v, hit, k, gap, cost, clip, wall in columns
         }
         if w.position_error is not None:  # only then: without it the infos are unchanged
             estimates = w.position_estimates.copy()

@@ -383,3 +383,44 @@ def test_model_mode_never_repairs_jointly():
     with pytest.raises(ValueError, match="proposed"):
         safe_velocities(x, [0.2, 0.2], np.zeros((2, 2)), [1.0, 1.0], time_horizon=0.01, time_step=0.01,
                         others_pref_velocities=np.zeros((2, 2)), joint_repair=True)
+
+
+def test_shield_hands_the_env_the_same_commands_with_or_without_a_wrapper_between():
+    """Directly around the env the shield passes stacked rows to step_commands; with a wrapper
+    in between it passes the action dict. Both give the same episode, bit for bit, and the
+    wrapper in between sees the shielded actions."""
+    from pettingzoo.utils.wrappers import BaseParallelWrapper
+
+    class Recorder(BaseParallelWrapper):
+        def __init__(self, env):
+            super().__init__(env)
+            self.seen = []
+
+        def step(self, actions):
+            self.seen.append(dict(actions))
+            return self.env.step(actions)
+
+    direct = OrcaShield(msc.parallel_env(scenario="thesis_wind"))
+    recorder = Recorder(msc.parallel_env(scenario="thesis_wind"))
+    between = OrcaShield(recorder)
+    assert direct._hands_rows and not between._hands_rows
+    rng = np.random.default_rng(3)
+    out_direct, out_between = direct.reset(seed=5), between.reset(seed=5)
+    agents = direct.possible_agents
+    for _ in range(60):
+        actions = dict(zip(agents, rng.uniform(-1.5, 1.5, (len(agents), 2)).astype(np.float32)))
+        out_direct, out_between = direct.step(actions), between.step(actions)
+        for part_direct, part_between in zip(out_direct, out_between):
+            for a in agents:
+                d, b = part_direct[a], part_between[a]
+                if isinstance(d, dict):
+                    assert d.keys() == b.keys()
+                    for key in d:
+                        np.testing.assert_array_equal(d[key], b[key])
+                else:
+                    np.testing.assert_array_equal(d, b)
+        np.testing.assert_array_equal(direct.unwrapped.positions, between.unwrapped.positions)
+        np.testing.assert_array_equal(direct.unwrapped.world.commands, between.unwrapped.world.commands)
+        assert list(recorder.seen[-1]) == agents
+    assert direct.shield_metrics == between.shield_metrics
+    assert direct.shield_metrics["interventions"] > 0  # the shield did change actions

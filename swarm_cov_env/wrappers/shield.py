@@ -20,6 +20,7 @@ from pettingzoo.utils.wrappers import BaseParallelWrapper
 
 from swarm_cov_env.config import ShieldConfig
 from swarm_cov_env.coverage import clip_to_disc
+from swarm_cov_env.multiswarm_coverage_v0 import MultiSwarmCoverageEnv
 from swarm_cov_env.orca import safe_velocities
 from swarm_cov_env.wrappers.rewards import apply_correction_penalty
 
@@ -193,6 +194,10 @@ class OrcaShield(BaseParallelWrapper):
         self.metadata = env.metadata
         self._base = base
         self._world = world
+        # Directly around the env, whose step() is validation + step_commands(), the shield
+        # hands it the stacked actions (the same float64 rows the dict would be stacked into);
+        # with any wrapper in between, that wrapper sees the action dict.
+        self._hands_rows = env is base and type(base).step is MultiSwarmCoverageEnv.step
         self._last_observations = None
         self._model = None
         if config.others == "model":
@@ -240,45 +245,51 @@ class OrcaShield(BaseParallelWrapper):
         correction = np.sqrt(np.einsum("ij,ij->i", diff, diff))
         agents = base.possible_agents
         applied = base.actions_from_commands(u_new)
-        if len(actions) == len(agents):
-            shielded = dict(zip(agents, applied))
+        if len(actions) != len(agents):
+            step = self.env.step({a: applied[i] for i, a in enumerate(agents) if a in actions})
+        elif self._hands_rows:
+            step = base.step_commands(applied)
         else:
-            shielded = {a: applied[i] for i, a in enumerate(agents) if a in actions}
-        observations, rewards, terminations, truncations, infos = self.env.step(shielded)
+            step = self.env.step(dict(zip(agents, applied)))
+        observations, rewards, terminations, truncations, infos = step
         self._last_observations = observations
 
         n = world.n_agents
         pairs = result.dropped_pairs
-        if len(pairs):
-            dropped = np.bincount(pairs[:, 0], minlength=n).tolist()  # row (i, j): agent i ignored j
-        else:
-            dropped = [0] * n
-        if others_pref is None:
-            consistent = [True] * n
-        else:
-            consistent = np.all(others_pref == v_pref, axis=1).tolist()
-        report = {
-            "proposal_clipped": clipped.tolist(), "intervened": changed.tolist(), "correction": correction.tolist(),
-            "fallback": result.fallback.tolist(), "saturated": result.saturated.tolist(),
-            "repaired": result.repaired.tolist(), "n_neighbors": result.n_neighbors.tolist(),
-            "max_violation": result.max_violation.tolist(), "dropped_pairs": dropped,
-            "model_consistent": consistent,
-        }
+        dropped = np.bincount(pairs[:, 0], minlength=n) if len(pairs) else np.zeros(n, dtype=np.int64)  # row (i, j): i ignored j
+        consistent = np.ones(n, dtype=bool) if others_pref is None else np.all(others_pref == v_pref, axis=1)
         holds = (
             self.time_horizon >= world.dt
-            and not any(report["fallback"])
-            and not any(report["saturated"])
+            and not result.fallback.any()
+            and not result.saturated.any()
             and not len(pairs)
-            and all(consistent)
+            and bool(consistent.all())
         )
         if world.position_error is not None:  # docs/safety.md, section 8: conditions 8 and 9
             holds = holds and self._position_aware and self._wind_shift_known and self._known_apart
-        self._count(report, len(pairs), holds)
-        keys = tuple(report)
-        for i, row in enumerate(zip(*report.values())):
-            a = agents[i]
-            if a in infos:
-                infos[a]["shield"] = dict(zip(keys, row), guarantee_holds=holds)
+        self._count(clipped, changed, result, len(pairs), holds)
+        # One dict display per agent over columns made Python lists in one call each: the
+        # per-agent reports are most of the wrapper's own time at a thousand agents.
+        reports = [
+            {
+                "proposal_clipped": pc, "intervened": iv, "correction": co, "fallback": fb, "saturated": sa,
+                "repaired": rp, "n_neighbors": nn, "max_violation": mv, "dropped_pairs": dp,
+                "model_consistent": mc, "guarantee_holds": holds,
+            }  # the keys of SHIELD_REPORT_AT_RESET
+            for pc, iv, co, fb, sa, rp, nn, mv, dp, mc in zip(
+                clipped.tolist(), changed.tolist(), correction.tolist(), result.fallback.tolist(),
+                result.saturated.tolist(), result.repaired.tolist(), result.n_neighbors.tolist(),
+                result.max_violation.tolist(), dropped.tolist(), consistent.tolist(),
+            )
+        ]
+        if self._hands_rows:  # the env's own infos: every agent, in possible_agents order
+            for info, report in zip(infos.values(), reports):
+                info["shield"] = report
+        else:
+            for a, report in zip(agents, reports):
+                info = infos.get(a)
+                if info is not None:
+                    info["shield"] = report
         apply_correction_penalty(rewards, infos, self._correction_penalty)
         return observations, rewards, terminations, truncations, infos
 
@@ -322,13 +333,13 @@ class OrcaShield(BaseParallelWrapper):
             extra_velocity_errors=self._extra_velocity_errors,
         )
 
-    def _count(self, report: dict, n_dropped_pairs: int, holds: bool) -> None:
+    def _count(self, clipped, changed, result, n_dropped_pairs: int, holds: bool) -> None:
         m = self.shield_metrics
         m["steps"] += 1
-        m["interventions"] += sum(report["intervened"])
-        m["clipped_proposals"] += sum(report["proposal_clipped"])
-        m["fallback_steps"] += sum(report["fallback"])
-        m["saturated_steps"] += sum(report["saturated"])
-        m["repaired_steps"] += sum(report["repaired"])
+        m["interventions"] += int(np.count_nonzero(changed))
+        m["clipped_proposals"] += int(np.count_nonzero(clipped))
+        m["fallback_steps"] += int(np.count_nonzero(result.fallback))
+        m["saturated_steps"] += int(np.count_nonzero(result.saturated))
+        m["repaired_steps"] += int(np.count_nonzero(result.repaired))
         m["dropped_pairs"] += n_dropped_pairs
         m["guarantee_violated_steps"] += int(not holds)
