@@ -273,3 +273,23 @@ def test_short_horizon_tier_is_not_used_when_tau_is_dt():
     first = first_pass(x, np.full(2, r), prefs, np.ones(2), **kw)
     rep = repair_jointly(x, np.full(2, r), prefs, np.ones(2), first.velocities, first.fallback, **kw)
     assert rep.fallback.any() and not rep.horizon_shortened.any()
+
+
+def test_repair_csc_assembly_equals_scipys_triplet_constructor():
+    """The solver's matrices are built without scipy's duplicate summing: the same canonical
+    CSC (indptr, sorted indices, data) for any set of distinct triplets."""
+    import scipy.sparse as sp
+
+    from swarm_cov_env.orca.repair import _csc
+
+    rng = np.random.default_rng(0)
+    for _ in range(200):
+        m, n = (int(v) for v in rng.integers(1, 40, 2))
+        flat = rng.choice(m * n, int(rng.integers(0, m * n + 1)), replace=False)
+        rows, cols = flat // n, flat % n
+        vals = rng.normal(size=len(flat))
+        want = sp.csc_matrix((vals, (rows, cols)), shape=(m, n))
+        got = _csc(rows, cols, vals, (m, n))
+        np.testing.assert_array_equal(got.indptr, want.indptr)
+        np.testing.assert_array_equal(got.indices, want.indices)
+        np.testing.assert_array_equal(got.data, want.data)

@@ -266,10 +266,35 @@ def test_start_placement_makes_the_same_draws_as_the_all_pairs_check():
 # ------------------------------------------------------------------------------ joint repair
 
 
+def _all_pairs_candidates(positions, radii, prefs, max_speeds, S, tau, R_extra, seeds, movable, extra=None):
+    """The repair's candidate mask by brute force: every pair's test on n x n arrays (a1 from
+    numpy's eigvalsh), the chains by breadth-first search on the dense graph."""
+    n = len(positions)
+    c = positions[None, :, :] - positions[:, None, :]
+    dist = np.sqrt(np.einsum("ijk,ijk->ij", c, c))
+    R = radii[:, None] + radii[None, :]
+    pref_speed = np.linalg.norm(prefs, axis=1)
+    v_ab = np.linalg.norm(prefs[:, None, :] - prefs[None, :, :], axis=-1)
+    a1 = np.zeros(n) if S is None else np.sqrt(np.maximum(np.linalg.eigvalsh(S)[:, 1], 0.0))
+    if extra is not None:
+        a1 = a1 + extra
+    vm = np.maximum(max_speeds[:, None], max_speeds[None, :])
+    pm = np.maximum(pref_speed[:, None], pref_speed[None, :])
+    safety = repair._CULL_SAFETY
+    reach = tau * (2.0 * vm + 2.0 * pm + v_ab + a1[:, None] + a1[None, :]) * (1.0 + safety)
+    near = dist - R * (1.0 + 1e-7) - R_extra <= reach + safety * (R + R_extra + 1e-12)
+    np.fill_diagonal(near, False)
+    near &= movable[:, None] | movable[None, :]
+    through = near & movable[:, None] & movable[None, :]
+    reached = repair._components(through, seeds & movable) >= 0
+    return reached | near[reached].any(axis=0)
+
+
 @pytest.mark.parametrize("with_ellipses", [False, True])
-def test_repair_candidates_from_the_tree_equal_the_dense_mask(monkeypatch, with_ellipses):
+def test_repair_candidates_from_the_grid_equal_all_pairs(with_ellipses):
     rng = np.random.default_rng(int(with_ellipses))
-    for trial in range(8):
+    grown = 0
+    for trial in range(12):
         n = int(rng.integers(2, 300))
         x = _points(rng, n, ("uniform", "lattice")[trial % 2], math.sqrt(n) * 0.8)
         radii = rng.uniform(0.1, 0.3, n)
@@ -279,10 +304,11 @@ def test_repair_candidates_from_the_tree_equal_the_dense_mask(monkeypatch, with_
         if with_ellipses:
             a = rng.normal(0, 0.05, (n, 2, 2))
             S = np.einsum("nij,nkj->nik", a, a)
+        extra = rng.uniform(0.0, 0.05, n) if trial % 4 == 3 else None
         tau, buffer = (0.01, 0.1, 0.5)[trial % 3], (0.0, 0.02)[trial % 2]
         seeds, movable = rng.random(n) < 0.05, rng.random(n) < 0.9
-        monkeypatch.setattr(repair, "_DENSE_CANDIDATES_MAX", 10**9)
-        dense = repair._candidates(x, radii, prefs, vmax, S, tau, buffer, seeds, movable)
-        monkeypatch.setattr(repair, "_DENSE_CANDIDATES_MAX", 0)
-        sparse = repair._candidates(x, radii, prefs, vmax, S, tau, buffer, seeds, movable)
-        np.testing.assert_array_equal(sparse, dense)
+        expected = _all_pairs_candidates(x, radii, prefs, vmax, S, tau, buffer, seeds, movable, extra)
+        got = repair._candidates(x, radii, prefs, vmax, S, tau, buffer, seeds, movable, extra)
+        np.testing.assert_array_equal(got, expected)
+        grown += int((expected & ~seeds).sum())
+    assert grown > 0  # the chains reach past the seeds

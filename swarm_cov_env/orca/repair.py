@@ -79,16 +79,21 @@ already in contact (the "collision" branch) are outside the theorem; their lines
 
 from __future__ import annotations
 
+import math
 import time
 from typing import NamedTuple
 
+import numba
 import numpy as np
 import scipy.sparse as sp
 
-from swarm_cov_env.geometry import as_convex_polygon, convex_polygon_halfplanes
 from swarm_cov_env.wind import ellipse_support
 
+from swarm_cov_env.geometry.grid import build_grid
+
+from .driver import _speeds_and_axes
 from .lines import error_bounds, orca_lines
+from .validate import _area_normals
 
 __all__ = ["JointRepair", "repair_jointly", "joint_pair_rows", "SOFT_MODES"]
 
@@ -208,78 +213,78 @@ def _candidates(positions, radii, prefs, max_speeds, S, tau, R_extra, seeds, mov
 
     Per-pair exact culling bound (proof in ``swarm_cov_env.orca.exact_cull_radius``): A's line
     contains D(0, v_max,A) once ``gap >= tau (2 v_max,A + 2 ||v_A^pref|| + ||v_AB|| + H)``,
-    with H = h_A + h_B <= the sum of the two largest semi-axes; both sides, with the larger
-    speeds. ``gap = ||c|| - R (1 + margin) - b``. Returns a boolean mask.
+    with H = h_A + h_B <= a1_A + a1_B (a1 the largest semi-axis, plus ``extra`` = delta with
+    position error); both sides, with the larger speeds. ``gap = ||c|| - R (1 + margin) - b``.
+    The chains grow through movable agents only (a fixed agent is a boundary, never a bridge);
+    the result also holds the agents next to the chains. Returns a boolean mask (n,).
     """
-    n = len(positions)
-    if n > _DENSE_CANDIDATES_MAX:
-        return _candidates_sparse(positions, radii, prefs, max_speeds, S, tau, R_extra, seeds, movable, extra)
-    c = positions[None, :, :] - positions[:, None, :]
-    dist = np.sqrt(np.einsum("ijk,ijk->ij", c, c))
-    R = radii[:, None] + radii[None, :]
-    pref_speed = np.linalg.norm(prefs, axis=1)
-    v_ab = np.linalg.norm(prefs[:, None, :] - prefs[None, :, :], axis=-1)
-    a1 = np.zeros(n) if S is None else np.sqrt(np.maximum(np.linalg.eigvalsh(S)[:, 1], 0.0))
-    if extra is not None:
+    S = _NO_ELLIPSES if S is None else np.ascontiguousarray(S, dtype=np.float64)
+    extra = _NO_EXTRA if extra is None else np.ascontiguousarray(extra, dtype=np.float64)
+    return _candidate_mask(positions, radii, prefs, max_speeds, S, extra, float(tau), float(R_extra),
+                           np.ascontiguousarray(seeds, dtype=np.bool_), np.ascontiguousarray(movable, dtype=np.bool_))
+
+
+_NO_ELLIPSES = np.zeros((0, 2, 2))
+_NO_EXTRA = np.zeros(0)
+
+
+@numba.njit(cache=True)
+def _candidate_mask(positions, radii, prefs, max_speeds, S, extra, tau, R_extra, seeds, movable):  # pragma: no cover
+    """:func:`_candidates`, compiled: breadth-first search from the movable seeds over a
+    bucket grid whose cells are at least as wide as the largest distance at which the pair
+    test can hold, so only the 3 x 3 cells around an agent are visited; the pair test is the
+    expression of the all-pairs reference (the tests compare the two)."""
+    n = positions.shape[0]
+    speeds, _, a1 = _speeds_and_axes(prefs, prefs, S)
+    if extra.shape[0] > 0:
         a1 = a1 + extra  # the largest ground-velocity error: a1 + delta
-    vm = np.maximum(max_speeds[:, None], max_speeds[None, :])
-    pm = np.maximum(pref_speed[:, None], pref_speed[None, :])
-    reach = tau * (2.0 * vm + 2.0 * pm + v_ab + a1[:, None] + a1[None, :]) * (1.0 + _CULL_SAFETY)
-    near = dist - R * (1.0 + 1e-7) - R_extra <= reach + _CULL_SAFETY * (R + R_extra + 1e-12)
-    np.fill_diagonal(near, False)
-    near &= movable[:, None] | movable[None, :]
-    # Grow through movable agents only: a fixed agent is a boundary, never a bridge.
-    through = near & movable[:, None] & movable[None, :]
-    reached = _components(through, seeds & movable) >= 0
-    return reached | near[reached].any(axis=0)
-
-
-#: Above this many agents :func:`_candidates` evaluates only the pairs a k-d tree finds within
-#: the largest possible reach (the same mask, without n x n arrays).
-_DENSE_CANDIDATES_MAX = 256
-
-
-def _candidates_sparse(positions, radii, prefs, max_speeds, S, tau, R_extra, seeds, movable, extra=None):
-    """:func:`_candidates` for many agents: the same per-pair test, on the pairs within the
-    largest distance at which it can hold (from a k-d tree), and the components of the
-    sparse graph (scipy.sparse.csgraph) instead of a dense breadth-first search."""
-    from scipy.sparse.csgraph import connected_components
-    from scipy.spatial import cKDTree
-
-    n = len(positions)
-    pref_speed = np.linalg.norm(prefs, axis=1)
-    a1 = np.zeros(n) if S is None else np.sqrt(np.maximum(np.linalg.eigvalsh(S)[:, 1], 0.0))
-    if extra is not None:
-        a1 = a1 + extra  # the largest ground-velocity error: a1 + delta
-    r_top = float(radii.max())
     # Every term of the test at its largest (||v_AB|| <= 2 max ||v^pref||), widened for rounding.
-    reach_top = tau * (2.0 * float(max_speeds.max()) + 4.0 * float(pref_speed.max()) + 2.0 * float(a1.max()))
+    r_top = radii.max()
+    reach_top = tau * (2.0 * max_speeds.max() + 4.0 * speeds.max() + 2.0 * a1.max())
     reach_top *= (1.0 + _CULL_SAFETY) * (1.0 + 1e-9)
     cutoff = 2.0 * r_top * (1.0 + 1e-7) + R_extra + reach_top + _CULL_SAFETY * (2.0 * r_top + R_extra + 1e-12)
-    cutoff = cutoff * (1.0 + 1e-9) + 1e-300
-    pairs = cKDTree(positions).query_pairs(cutoff, output_type="ndarray")
-    i, j = pairs[:, 0], pairs[:, 1]
-    # The dense version's expressions, pair by pair (the test is symmetric in A and B).
-    c = positions[j] - positions[i]
-    dist = np.sqrt(np.einsum("pk,pk->p", c, c))
-    R = radii[i] + radii[j]
-    v_ab = np.linalg.norm(prefs[i] - prefs[j], axis=-1)
-    vm = np.maximum(max_speeds[i], max_speeds[j])
-    pm = np.maximum(pref_speed[i], pref_speed[j])
-    reach = tau * (2.0 * vm + 2.0 * pm + v_ab + a1[i] + a1[j]) * (1.0 + _CULL_SAFETY)
-    near = dist - R * (1.0 + 1e-7) - R_extra <= reach + _CULL_SAFETY * (R + R_extra + 1e-12)
-    near &= movable[i] | movable[j]
-    i, j = i[near], j[near]
-    through = movable[i] & movable[j]
-    graph = sp.coo_matrix((np.ones(int(through.sum()), dtype=np.int8), (i[through], j[through])), shape=(n, n))
-    _, labels = connected_components(graph, directed=False)
-    start = seeds & movable
-    reached = np.zeros(n, dtype=bool)
-    reached[np.isin(labels, np.unique(labels[start]))] = True
-    out = reached.copy()
-    out[j[reached[i]]] = True
-    out[i[reached[j]]] = True
-    return out
+    # Cells a relative 1e-9 wider than the cutoff: a pair within it is never two cells apart.
+    grid = build_grid(positions, cutoff * (1.0 + 1e-9) + 1e-300)
+    xmin, ymin, cell, nx, ny, starts, order = grid
+    reached = np.zeros(n, dtype=np.bool_)
+    near_any = np.zeros(n, dtype=np.bool_)
+    queue = np.empty(n, dtype=np.int64)
+    tail = 0
+    for i in range(n):
+        if seeds[i] and movable[i]:
+            reached[i] = True
+            queue[tail] = i
+            tail += 1
+    head = 0
+    while head < tail:
+        i = queue[head]
+        head += 1
+        gx = min(max(int((positions[i, 0] - xmin) / cell), 0), nx - 1)
+        gy = min(max(int((positions[i, 1] - ymin) / cell), 0), ny - 1)
+        for cx in range(max(gx - 1, 0), min(gx + 2, nx)):
+            for cy in range(max(gy - 1, 0), min(gy + 2, ny)):
+                c = cx * ny + cy
+                for q in range(starts[c], starts[c + 1]):
+                    j = order[q]
+                    if j == i:
+                        continue
+                    dx = positions[j, 0] - positions[i, 0]
+                    dy = positions[j, 1] - positions[i, 1]
+                    dist = math.sqrt(dx * dx + dy * dy)
+                    R = radii[i] + radii[j]
+                    wx = prefs[i, 0] - prefs[j, 0]
+                    wy = prefs[i, 1] - prefs[j, 1]
+                    v_ab = math.sqrt(wx * wx + wy * wy)
+                    vm = max(max_speeds[i], max_speeds[j])
+                    pm = max(speeds[i], speeds[j])
+                    reach = tau * (2.0 * vm + 2.0 * pm + v_ab + a1[i] + a1[j]) * (1.0 + _CULL_SAFETY)
+                    if dist - R * (1.0 + 1e-7) - R_extra <= reach + _CULL_SAFETY * (R + R_extra + 1e-12):
+                        near_any[j] = True  # i is movable, so the pair counts
+                        if movable[j] and not reached[j]:
+                            reached[j] = True
+                            queue[tail] = j
+                            tail += 1
+    return reached | near_any
 
 
 class _Problem(NamedTuple):
@@ -352,10 +357,9 @@ def _solve(prob, prefs, vmax, act_c, act_l, area_m, area_off, relax, scale):
         cone_b[:, 1, 0] = act_l * inv - delta
         cone_b[:, 1, 1:] = -act_c * inv
     b.append(cone_b.ravel())
-    A = sp.csc_matrix(
-        (np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))), shape=(n_lin + 3 * n_soc * k, nx)
-    )
-    P = sp.csc_matrix((np.full(nv, 2.0), (np.arange(nv), np.arange(nv))), shape=(nx, nx))
+    A = _csc(np.concatenate(rows), np.concatenate(cols), np.concatenate(vals), (n_lin + 3 * n_soc * k, nx))
+    P_ptr = np.minimum(np.arange(nx + 1), nv)  # 2 on the diagonal of the velocity columns
+    P = sp.csc_matrix((np.full(nv, 2.0), np.arange(nv), P_ptr), shape=(nx, nx))
     q = np.concatenate((-2.0 * inv * prefs.ravel(), np.full(ns, _SLACK_WEIGHT)))
     cones = [clarabel.NonnegativeConeT(n_lin)] + [clarabel.SecondOrderConeT(3)] * (n_soc * k)
     settings = clarabel.DefaultSettings()
@@ -371,6 +375,16 @@ def _solve(prob, prefs, vmax, act_c, act_l, area_m, area_off, relax, scale):
     if not np.all(np.isfinite(x)):
         return None
     return x[:nv].reshape(k, 2) * scale
+
+
+def _csc(rows, cols, vals, shape):
+    """The CSC matrix of distinct (row, col, value) triplets, indices sorted within each column:
+    the canonical form scipy's triplet constructor gives, without its duplicate summing (the
+    triplets of :func:`_solve` never repeat an entry), which was half of a small solve's time."""
+    order = np.lexsort((rows, cols))
+    indptr = np.zeros(shape[1] + 1, dtype=np.int64)
+    np.cumsum(np.bincount(cols, minlength=shape[1]), out=indptr[1:])
+    return sp.csc_matrix((vals[order], rows[order], indptr), shape=shape)
 
 
 def _verified(v, prob, vmax, act_c, act_l, area_m, area_off, hard_only=True):
@@ -493,7 +507,7 @@ def repair_jointly(
 
     area_m = area_b = None
     if area is not None:
-        area_m, area_b = convex_polygon_halfplanes(as_convex_polygon(area))
+        area_m, area_b = _area_normals(area)  # cached: the env's area is the same every step
     act_c = None if actuator_centers is None else np.asarray(actuator_centers, dtype=np.float64)
     act_l = None if max_thrusts is None else np.asarray(max_thrusts, dtype=np.float64)
 
