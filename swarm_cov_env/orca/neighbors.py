@@ -16,41 +16,11 @@ from collections import namedtuple
 import numba
 import numpy as np
 
+from swarm_cov_env.geometry.grid import build_grid
+
 #: Relative safety factor on culling radii, so that rounding can never turn a pair the proof
 #: says is harmless into one that is not.
 _CULL_SAFETY = 1e-9
-
-
-@numba.njit(cache=True)
-def _build_grid(positions, cell):
-    """Counting-sort agents into square cells of side ``cell``."""
-    n = positions.shape[0]
-    xmin = positions[:, 0].min()
-    ymin = positions[:, 1].min()
-    xmax = positions[:, 0].max()
-    ymax = positions[:, 1].max()
-    # Cap the cell count at about 4 n (a huge domain with a tiny reach).
-    span = max(xmax - xmin, ymax - ymin)
-    max_cells_side = max(1.0, 2.0 * math.sqrt(n))
-    if span / cell > max_cells_side:
-        cell = span / max_cells_side
-    nx = int((xmax - xmin) / cell) + 1
-    ny = int((ymax - ymin) / cell) + 1
-    cell_of = np.empty(n, dtype=np.int64)
-    counts = np.zeros(nx * ny + 1, dtype=np.int64)
-    for i in range(n):
-        gx = min(int((positions[i, 0] - xmin) / cell), nx - 1)
-        gy = min(int((positions[i, 1] - ymin) / cell), ny - 1)
-        cell_of[i] = gx * ny + gy
-        counts[cell_of[i] + 1] += 1
-    for c in range(nx * ny):
-        counts[c + 1] += counts[c]
-    order = np.empty(n, dtype=np.int64)
-    fill = counts[:-1].copy()
-    for i in range(n):
-        order[fill[cell_of[i]]] = i
-        fill[cell_of[i]] += 1
-    return xmin, ymin, cell, nx, ny, counts, order
 
 
 @numba.njit(cache=True)
@@ -158,7 +128,8 @@ def exact_cull_radius(max_speed, max_pref_speed, max_semi_axis, time_horizon):
 ALL_PAIRS, EXACT_GRID, RVO2_LIMITS = 0, 1, 2
 
 #: A uniform grid over the agents: origin, cell side, cell counts, the counting-sort ``starts``
-#: and ``order`` of :func:`_build_grid`, and the cells searched on each side (``k_cells``).
+#: and ``order`` of :func:`~swarm_cov_env.geometry.grid.build_grid`, and the cells searched on
+#: each side (``k_cells``).
 Grid = namedtuple("Grid", ["xmin", "ymin", "cell", "nx", "ny", "starts", "order", "k_cells"])
 
 
@@ -190,7 +161,7 @@ def _search_grid(positions, reach):
         positions[:, 1].max() - positions[:, 1].min(),
     )
     reach = min(reach, diag * (1.0 + _CULL_SAFETY) + 1e-9)
-    xmin, ymin, cell, gnx, gny, starts, order = _build_grid(positions, 0.5 * reach)
+    xmin, ymin, cell, gnx, gny, starts, order = build_grid(positions, 0.5 * reach)
     return Grid(xmin, ymin, cell, gnx, gny, starts, order, int(math.ceil(reach / cell)))
 
 
