@@ -293,3 +293,44 @@ def test_repair_csc_assembly_equals_scipys_triplet_constructor():
         np.testing.assert_array_equal(got.indptr, want.indptr)
         np.testing.assert_array_equal(got.indices, want.indices)
         np.testing.assert_array_equal(got.data, want.data)
+
+
+def test_repair_rejects_bad_values_with_a_message_naming_them():
+    x = np.array([[0.0, 0.0], [0.5, 0.0], [1.0, 0.0]])
+    radii, prefs, vmax = np.full(3, 0.2), np.zeros((3, 2)), np.ones(3)
+    seeds = np.array([True, False, False])
+    kw = dict(time_horizon=DT, time_step=DT)
+    bad_x = x.copy()
+    bad_x[1, 0] = np.nan
+    with pytest.raises(ValueError, match="positions"):
+        repair_jointly(bad_x, radii, prefs, vmax, prefs, seeds, **kw)
+    with pytest.raises(ValueError, match="radii"):
+        repair_jointly(x, -radii, prefs, vmax, prefs, seeds, **kw)
+    with pytest.raises(ValueError, match="time_horizon"):
+        repair_jointly(x, radii, prefs, vmax, prefs, seeds, time_horizon=0.0, time_step=DT)
+    with pytest.raises(ValueError, match="safety_buffer"):
+        repair_jointly(x, radii, prefs, vmax, prefs, seeds, safety_buffer=-1.0, **kw)
+
+
+@pytest.mark.parametrize("with_errors", [False, True])
+def test_repair_rows_from_the_compiled_lines_equal_joint_pair_rows_of_orca_lines(with_errors):
+    """The repair reads its (J) rows straight from the compiled all-pairs lines; the public
+    joint_pair_rows(orca_lines(...)) gives the same arrays, bit for bit."""
+    from swarm_cov_env.orca import orca_lines
+    from swarm_cov_env.orca.repair import _pair_rows, joint_pair_rows
+
+    rng = np.random.default_rng(7)
+    for m in (1, 2, 5, 12):
+        x = rng.uniform(0, 2, (m, 2))
+        radii, vmax = rng.uniform(0.05, 0.2, m), rng.uniform(0.5, 1.5, m)
+        prefs = rng.uniform(-1, 1, (m, 2))
+        a = rng.normal(0, 0.05, (m, 2, 2))
+        S = np.einsum("nij,nkj->nik", a, a)
+        extra = rng.uniform(0, 0.02, m) if with_errors else None
+        for buffer in (0.0, 0.03):
+            lines = orca_lines(x, radii, prefs, vmax, time_horizon=0.05, time_step=DT, uncertainty=S,
+                               safety_buffer=buffer, extra_velocity_errors=extra)
+            want = joint_pair_rows(lines, prefs, np.arange(m))
+            got = _pair_rows(x, radii, prefs, vmax, S, 0.05, DT, 1e-8, buffer, extra)
+            for g, w in zip(got, want):
+                np.testing.assert_array_equal(g, w)

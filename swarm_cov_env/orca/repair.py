@@ -79,6 +79,7 @@ already in contact (the "collision" branch) are outside the theorem; their lines
 
 from __future__ import annotations
 
+import functools
 import math
 import time
 from typing import NamedTuple
@@ -87,13 +88,16 @@ import numba
 import numpy as np
 import scipy.sparse as sp
 
-from swarm_cov_env.wind import ellipse_support
+from swarm_cov_env.wind import ellipse_support_at
 
 from swarm_cov_env.geometry.grid import build_grid
 
 from .driver import _speeds_and_axes
-from .lines import error_bounds, orca_lines
-from .validate import _area_normals
+from .lines import DX, DY, PX, PY, _all_lines, error_bounds
+from .validate import (
+    _EMPTY_1, _EMPTY_2, _EMPTY_22, _area_normals, _positive, _radius_margin, _raise_for, _safety_buffer,
+    _validate_values,
+)
 
 __all__ = ["JointRepair", "repair_jointly", "joint_pair_rows", "SOFT_MODES"]
 
@@ -147,7 +151,7 @@ class JointRepair(NamedTuple):
 
 def _shaped(name, value, tail, n=None, dtype=np.float64):
     """``value`` as an array of shape (n, *tail), or a ValueError that says what it got."""
-    a = np.asarray(value, dtype=dtype)
+    a = np.ascontiguousarray(value, dtype=dtype)
     if a.ndim != 1 + len(tail) or a.shape[1:] != tail or (n is not None and len(a) != n):
         want = ", ".join(["n" if n is None else str(n), *map(str, tail)])
         raise ValueError(f"{name} must have shape ({want}), got {a.shape}")
@@ -168,6 +172,36 @@ def joint_pair_rows(lines, pref_velocities, members):
         ``(v_a - v_b) . n >= rhs``, whether the line can bind for a or for b, and A's branch.
     """
     m = len(members)
+    if m < 2:
+        return _rows_from(m, None, None, None, None, None, pref_velocities)
+    return _rows_from(
+        m, np.concatenate([ln.others for ln in lines]), np.concatenate([ln.normal for ln in lines]),
+        np.concatenate([ln.point for ln in lines]), np.concatenate([ln.redundant for ln in lines]),
+        np.concatenate([ln.branch for ln in lines]), pref_velocities,
+    )
+
+
+def _pair_rows(x, radii, prefs, vmax, S, tau, dt, margin, buffer, extra):
+    """``joint_pair_rows(orca_lines(...), prefs, ...)`` for the repair's own checked arrays: the
+    compiled all-pairs lines (the kernel :func:`~swarm_cov_env.orca.orca_lines` runs), read
+    straight into the (m, m) arrays without a list of per-agent lines. The same values."""
+    m = len(x)
+    if m < 2:
+        return _rows_from(m, None, None, None, None, None, prefs)
+    out, js, branches, redundant = _all_lines(
+        x, radii, prefs, prefs, vmax, _EMPTY_22 if S is None else S, tau, dt, margin, buffer,
+        _EMPTY_1 if extra is None else extra,
+    )
+    normal = np.empty((m * (m - 1), 2))
+    normal[:, 0] = -out[:, :, DY].ravel()  # OrcaLines.normal: (-direction_y, direction_x)
+    normal[:, 1] = out[:, :, DX].ravel()
+    return _rows_from(m, js.ravel(), normal, out[:, :, PX : PY + 1].reshape(-1, 2), redundant.ravel(),
+                      branches.ravel(), prefs)
+
+
+def _rows_from(m, cols, nrm, pts, redundant_lines, branch_lines, pref_velocities):
+    """The (m, m) arrays of :func:`joint_pair_rows` from the m (m - 1) lines, agent by agent
+    (rows 0, 0, ..., 1, 1, ...), each against ``cols``."""
     normal = np.zeros((m, m, 2))
     rhs = np.full((m, m), -np.inf)
     redundant = np.ones((m, m), dtype=bool)
@@ -175,35 +209,39 @@ def joint_pair_rows(lines, pref_velocities, members):
     if m < 2:
         return normal, rhs, ~redundant, branch
     rows = np.repeat(np.arange(m), m - 1)
-    cols = np.concatenate([ln.others for ln in lines])
-    nrm = np.concatenate([ln.normal for ln in lines])
-    pts = np.concatenate([ln.point for ln in lines])
     v_ab = pref_velocities[rows] - pref_velocities[cols]
     normal[rows, cols] = nrm
     rhs[rows, cols] = 2.0 * np.einsum("kj,kj->k", pts - pref_velocities[rows], nrm) + np.einsum("kj,kj->k", v_ab, nrm)
-    redundant[rows, cols] = np.concatenate([ln.redundant for ln in lines])
-    branch[rows, cols] = np.concatenate([ln.branch for ln in lines])
+    redundant[rows, cols] = redundant_lines
+    branch[rows, cols] = branch_lines
     binding = ~(redundant & redundant.T)
     np.fill_diagonal(binding, False)
     return normal, rhs, binding, branch
 
 
-def _components(adjacency, seeds):
-    """Labels (m,) of the connected components that contain a seed (-1 elsewhere), by
-    vectorised breadth-first search on a dense symmetric boolean adjacency (m, m)."""
-    labels = np.full(len(adjacency), -1, dtype=np.int64)
+@numba.njit(cache=True)
+def _components(adjacency, seeds):  # pragma: no cover - jitted
+    """Labels (m,) of the connected components that contain a seed (-1 elsewhere), numbered in
+    the order of their first seed, by breadth-first search on a dense symmetric boolean
+    adjacency (m, m)."""
+    m = adjacency.shape[0]
+    labels = np.full(m, -1, dtype=np.int64)
+    queue = np.empty(m, dtype=np.int64)
     k = 0
-    for s in np.flatnonzero(seeds):
-        if labels[s] >= 0:
+    for s in range(m):
+        if not seeds[s] or labels[s] >= 0:
             continue
-        reach = np.zeros(len(adjacency), dtype=bool)
-        reach[s] = True
-        frontier = reach.copy()
-        while frontier.any():
-            new = adjacency[frontier].any(axis=0) & ~reach
-            reach |= new
-            frontier = new
-        labels[reach] = k
+        labels[s] = k
+        queue[0] = s
+        head, tail = 0, 1
+        while head < tail:
+            a = queue[head]
+            head += 1
+            for b in range(m):
+                if adjacency[a, b] and labels[b] < 0:
+                    labels[b] = k
+                    queue[tail] = b
+                    tail += 1
         k += 1
     return labels
 
@@ -358,8 +396,7 @@ def _solve(prob, prefs, vmax, act_c, act_l, area_m, area_off, relax, scale):
         cone_b[:, 1, 1:] = -act_c * inv
     b.append(cone_b.ravel())
     A = _csc(np.concatenate(rows), np.concatenate(cols), np.concatenate(vals), (n_lin + 3 * n_soc * k, nx))
-    P_ptr = np.minimum(np.arange(nx + 1), nv)  # 2 on the diagonal of the velocity columns
-    P = sp.csc_matrix((np.full(nv, 2.0), np.arange(nv), P_ptr), shape=(nx, nx))
+    P = _objective_matrix(nv, nx)
     q = np.concatenate((-2.0 * inv * prefs.ravel(), np.full(ns, _SLACK_WEIGHT)))
     cones = [clarabel.NonnegativeConeT(n_lin)] + [clarabel.SecondOrderConeT(3)] * (n_soc * k)
     settings = clarabel.DefaultSettings()
@@ -382,26 +419,63 @@ def _csc(rows, cols, vals, shape):
     the canonical form scipy's triplet constructor gives, without its duplicate summing (the
     triplets of :func:`_solve` never repeat an entry), which was half of a small solve's time."""
     order = np.lexsort((rows, cols))
-    indptr = np.zeros(shape[1] + 1, dtype=np.int64)
+    indptr = np.zeros(shape[1] + 1, dtype=np.int32)  # scipy's own index type at these sizes
     np.cumsum(np.bincount(cols, minlength=shape[1]), out=indptr[1:])
-    return sp.csc_matrix((vals[order], rows[order], indptr), shape=shape)
+    return sp.csc_matrix((vals[order], rows[order].astype(np.int32), indptr), shape=shape)
+
+
+@functools.lru_cache(maxsize=64)
+def _objective_matrix(nv, nx):
+    """P of :func:`_solve`: 2 on the diagonal of the nv velocity columns of nx (slacks: 0).
+    Cached by size (the solver only reads it)."""
+    indptr = np.minimum(np.arange(nx + 1), nv).astype(np.int32)
+    return sp.csc_matrix((np.full(nv, 2.0), np.arange(nv, dtype=np.int32), indptr), shape=(nx, nx))
 
 
 def _verified(v, prob, vmax, act_c, act_l, area_m, area_off, hard_only=True):
     """Every hard row of the cluster at v, checked in double precision with no tolerance."""
     keep = ~prob.soft if hard_only else np.ones(len(prob.rhs), dtype=bool)
-    vb = np.where((prob.pair_b >= 0)[:, None], v[np.maximum(prob.pair_b, 0)], 0.0)
-    lhs = np.einsum("kj,kj->k", v[prob.pair_a] - vb, prob.normal)
-    if np.any(lhs[keep] < prob.rhs[keep]):
-        return False
-    if np.any(np.einsum("kj,kj->k", v, v) > vmax * vmax):
-        return False
-    if act_c is not None:
-        u = v - act_c
-        if np.any(np.einsum("kj,kj->k", u, u) > act_l * act_l * (1.0 - 1e-12)):
+    return _rows_hold(
+        v, prob.pair_a, prob.pair_b, prob.normal, prob.rhs, keep, vmax,
+        _EMPTY_2 if act_c is None else act_c, _EMPTY_1 if act_l is None else act_l,
+        _EMPTY_2 if area_m is None else area_m, _EMPTY_2 if area_off is None else area_off,
+    )
+
+
+@numba.njit(cache=True)
+def _area_supports(S, agents, area_m):  # pragma: no cover - jitted
+    """h_i(m_e) (4.39) of each listed agent's ellipse along each area normal, (k, e)."""
+    h = np.empty((agents.shape[0], area_m.shape[0]))
+    for r in range(agents.shape[0]):
+        for e in range(area_m.shape[0]):
+            h[r, e] = ellipse_support_at(S, agents[r], area_m[e, 0], area_m[e, 1])
+    return h
+
+
+@numba.njit(cache=True)
+def _rows_hold(v, pair_a, pair_b, normal, rhs, keep, vmax, act_c, act_l, area_m, area_off):  # pragma: no cover
+    """:func:`_verified`'s checks: (J) rows ``(v_a - v_b) . n >= rhs`` (B fixed when
+    ``pair_b < 0``: its n . v_B is in rhs), speed discs, exact actuator discs, area rows."""
+    for r in range(rhs.shape[0]):
+        if not keep[r]:
+            continue
+        a = pair_a[r]
+        b = pair_b[r]
+        dx = v[a, 0] - (v[b, 0] if b >= 0 else 0.0)
+        dy = v[a, 1] - (v[b, 1] if b >= 0 else 0.0)
+        if dx * normal[r, 0] + dy * normal[r, 1] < rhs[r]:
             return False
-    if area_m is not None and np.any(v @ area_m.T > area_off):
-        return False
+    for i in range(v.shape[0]):
+        if v[i, 0] * v[i, 0] + v[i, 1] * v[i, 1] > vmax[i] * vmax[i]:
+            return False
+        if act_c.shape[0] > 0:
+            ux = v[i, 0] - act_c[i, 0]
+            uy = v[i, 1] - act_c[i, 1]
+            if ux * ux + uy * uy > act_l[i] * act_l[i] * (1.0 - 1e-12):
+                return False
+        for e in range(area_m.shape[0]):
+            if v[i, 0] * area_m[e, 0] + v[i, 1] * area_m[e, 1] > area_off[i, e]:
+                return False
     return True
 
 
@@ -473,8 +547,10 @@ def repair_jointly(
             raise ValueError(f"area must have at least 3 vertices, got {len(area)}")
     if soft not in SOFT_MODES:
         raise ValueError(f"soft must be one of {SOFT_MODES}, got {soft!r}")
-    buffer = float(safety_buffer)
-    tau, dt = float(time_horizon), float(time_step)
+    buffer = _safety_buffer(safety_buffer)
+    tau, dt = _positive("time_horizon", time_horizon), _positive("time_step", time_step)
+    _raise_for(*_validate_values(x, radii, prefs, prefs, vmax_all, _EMPTY_22 if S is None else S,
+                                 _EMPTY_2, _EMPTY_2, _EMPTY_1))
     rho, delta = error_bounds(position_bounds, extra_velocity_errors, n)
     errors = rho.shape[0] > 0
     if errors:
@@ -487,17 +563,12 @@ def repair_jointly(
 
     cand = np.flatnonzero(_candidates(x, radii, prefs, vmax_all, S, tau, buffer, seeds, movable,
                                       delta if errors else None))
-    sub = dict(
-        time_horizon=tau, time_step=dt, radius_margin=radius_margin,
-        uncertainty=None if S is None else S[cand],
-    )
-    if errors:
-        sub["extra_velocity_errors"] = delta[cand]
-    hard_lines = orca_lines(x[cand], radii[cand], prefs[cand], vmax_all[cand], **sub)
-    normal, rhs, binding, branch = joint_pair_rows(hard_lines, prefs[cand], cand)
+    margin = _radius_margin(radius_margin)
+    sub = (x[cand], radii[cand], prefs[cand], vmax_all[cand], None if S is None else np.ascontiguousarray(S[cand]))
+    sub_extra = delta[cand] if errors else None
+    normal, rhs, binding, branch = _pair_rows(*sub, tau, dt, margin, 0.0, sub_extra)
     if buffer > 0.0:
-        buf_lines = orca_lines(x[cand], radii[cand], prefs[cand], vmax_all[cand], safety_buffer=buffer, **sub)
-        b_normal, b_rhs, b_binding, _ = joint_pair_rows(buf_lines, prefs[cand], cand)
+        b_normal, b_rhs, b_binding, _ = _pair_rows(*sub, tau, dt, margin, buffer, sub_extra)
         edges = binding | b_binding
     else:
         edges = binding
@@ -550,8 +621,7 @@ def repair_jointly(
         if area_m is not None:
             h = 0.0
             if S is not None:
-                h = ellipse_support(np.repeat(S[glob], len(area_m), axis=0), np.tile(area_m, (len(glob), 1)))
-                h = h.reshape(len(glob), len(area_m))
+                h = _area_supports(S, glob, area_m)
             if errors:  # the TRUE position stays in Q (docs/safety.md, section 8)
                 off = np.maximum(area_b[None, :] - x[glob] @ area_m.T - rho[glob, None], 0.0) / dt - h - delta[glob, None]
             else:
@@ -579,8 +649,7 @@ def repair_jointly(
             # step (condition 1 of docs/safety.md is tau >= dt). Pairs to agents outside the
             # cluster are not binding under tau, so they stay safe over tau >= dt.
             if short is None:
-                short_lines = orca_lines(x[cand], radii[cand], prefs[cand], vmax_all[cand], **(sub | dict(time_horizon=dt)))
-                short = joint_pair_rows(short_lines, prefs[cand], cand)
+                short = _pair_rows(*sub, dt, dt, margin, 0.0, sub_extra)
             s_normal, s_rhs, s_binding, s_branch = short
             sa, sb, sn, sr, ss = rows_of(s_normal, s_rhs, s_binding, s_branch == _COLLISION_BRANCH)
             short_prob = _Problem(pos_in[sa], sb, sn, sr, ss)
