@@ -201,15 +201,19 @@ def test_shielded_agents_on_the_boundary_stay_inside(wind):
             assert infos[a]["collision_onsets"] == 0
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "the shield's area line m . v <= (b - m . x) / dt is met with equality, and x + dt v rounds "
-    "past the edge by ~1e-18, so SwarmWorld.step's strict test (world.py: area_normals @ end.T > "
-    "area_offsets) clamps and reports boundary_contact under the shield, although "
-    "docs/safety.md 3.2 says the wall is never needed there"
-))
-def test_shielded_agents_never_touch_the_wall():
-    for env, _, infos in _shielded_boundary_run(WindConfig()):
+@pytest.mark.parametrize("wind", [WindConfig(), WindConfig(field="thesis", error="adversarial")])
+def test_shielded_agents_never_touch_the_wall(wind):
+    """Agents pushed against the edges and corners under the shield: the area lines keep room
+    for the rounding of the Euler step, so the env's wall never acts (docs/safety.md 3.2)."""
+    pressed = 0
+    for env, reached, infos in _shielded_boundary_run(wind, steps=200):
+        world = env.unwrapped.world
         assert not any(infos[a]["boundary_contact"] for a in env.possible_agents)
+        assert (world.area_normals @ reached.T - world.area_offsets[:, None]).max() <= 0.0
+        pressed += int(((world.area_normals @ reached.T - world.area_offsets[:, None]).max(axis=0) > -1e-9).sum())
+    assert world.metrics["boundary_contacts"] == 0
+    if wind.field == "none":  # in the wind the ellipse's support keeps them h(m) dt inside
+        assert pressed > 20  # agents really were on the edges, where rounding could cross
 
 
 # ------------------------------------------------------------------ coincident agents of one swarm

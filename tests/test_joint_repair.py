@@ -199,12 +199,15 @@ def test_area_rows_match_orca_area_lines():
     x = np.array([2.0, 3.0])
     S = np.array([[2e-4, 5e-5], [5e-5, 1e-4]])
     h = np.sqrt(np.einsum("ki,ij,kj->k", m, S, m))
-    point, direction = area_lines(area, x, DT, S)
+    step_speed = 1.7
+    point, direction = area_lines(area, x, DT, S, step_speed=step_speed)
     normal = np.column_stack((-direction[:, 1], direction[:, 0]))  # inward: permitted side
+    room = 1e-12 * (np.abs(off) + np.abs(m[:, 0] * x[0]) + np.abs(m[:, 1] * x[1]) + DT * step_speed)
     for mk, ok in zip(-normal, point):
         k = int(np.argmin(np.linalg.norm(m - mk, axis=1)))
         np.testing.assert_allclose(m[k], mk, atol=1e-12)
-        np.testing.assert_allclose((off[k] - m[k] @ x) / DT - h[k], mk @ ok, rtol=1e-12)
+        np.testing.assert_allclose((off[k] - m[k] @ x - room[k]) / DT - h[k], mk @ ok, rtol=1e-14)
+        assert mk @ ok < (off[k] - m[k] @ x) / DT - h[k]  # the rounding room is really there
 
 
 def pinned_with_slow_backer(scale, slack):

@@ -811,3 +811,33 @@ def test_fallback_stays_in_speed_disc_with_nearly_parallel_bisectors():
                           time_step=0.16798663797474406)
     assert res.fallback[9]
     assert (np.hypot(*res.velocities.T) <= speeds * (1 + 1e-12)).all()
+
+
+@pytest.mark.parametrize("scale", [1e-3, 1.0, 1e4])
+def test_velocities_on_the_area_lines_never_carry_a_centre_out_by_rounding(scale):
+    """Agents exactly on edges and at vertices, wanting to leave at full speed: the Euler step
+    x + dt v of the shield's velocity passes the world's own strict wall test (m . x > b) in
+    every case: the area lines keep a rounding margin (AREA_MARGIN)."""
+    from swarm_cov_env.geometry import as_convex_polygon, convex_polygon_halfplanes
+
+    rng = np.random.default_rng(int(scale * 1000) % 997)
+    crossed = checked = 0
+    for _ in range(150):
+        k = int(rng.integers(3, 8))
+        angles = np.sort(rng.uniform(0, 2 * np.pi, k))
+        area = as_convex_polygon(scale * np.column_stack((np.cos(angles), np.sin(angles))) + scale * rng.normal(size=2))
+        normals, offsets = convex_polygon_halfplanes(area)
+        n = 6
+        edge = rng.integers(0, len(area), n)
+        t = rng.choice([0.0, 1.0, rng.uniform()], size=n)
+        pos = area[edge] + t[:, None] * (area[(edge + 1) % len(area)] - area[edge])
+        pos[0] = area[0]  # a vertex
+        outward = pos - area.mean(axis=0)
+        vmax = np.full(n, scale * rng.uniform(0.5, 2.0))
+        prefs = vmax[:, None] * outward / np.linalg.norm(outward, axis=1, keepdims=True)
+        dt = float(rng.choice([0.01, 0.1, 0.37]))
+        res = safe_velocities(pos, np.full(n, 1e-9 * scale), prefs, vmax, time_horizon=dt, time_step=dt, area=area)
+        end = pos + dt * res.velocities
+        checked += n
+        crossed += int((normals @ end.T > offsets[:, None]).any(axis=0).sum())
+    assert checked == 150 * 6 and crossed == 0

@@ -175,8 +175,9 @@ def safe_velocities(
 
     Hard lines (listed first in the LP, never relaxed by the fallback):
       * area: for each edge with outward unit normal m and offset b (m . x <= b inside),
-        m . v <= (b - m . x_A) / time_step - h_A(m): the centre stays in the area after one
-        step for any wind error in the ellipse;
+        m . v <= (b - m . x_A - mu) / time_step - h_A(m): the centre stays in the area after one
+        step for any wind error in the ellipse (mu = 1e-12 (|b| + |m_x x| + |m_y y| + dt (v_max +
+        ||v_hat||)) leaves room for the rounding of the step, docs/safety.md 3.2);
       * actuator: ||v - v_hat|| <= u_max as an inscribed regular polygon with
         ``actuator_sides`` sides, so that u = v_new - v_hat never exceeds u_max.
     If the hard lines have no common point in D(0, v_max), the area lines are satisfied as well
@@ -228,7 +229,7 @@ def safe_velocities(
             its row (beyond the thesis; docs/safety.md, section 8). Every pair plans with the
             combined radius r_A + r_B + rho_A + rho_B (the disc bound along the pair's
             direction), and the area lines keep the TRUE position in Q:
-            ``m . v <= max(b - m . x_hat - rho_A, 0) / dt - h_A(m) - delta_A`` (the true position
+            ``m . v <= (max(b - m . x_hat - rho_A, 0) - mu) / dt - h_A(m) - delta_A`` (the true position
             is inside Q and within rho_A of x_hat).
         extra_velocity_errors: None, or (n,) delta_A >= 0: a disc of radius delta_A added to
             each agent's velocity-error set (with position error: the wind read at x_hat is

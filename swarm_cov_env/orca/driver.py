@@ -66,16 +66,21 @@ def _speeds_and_axes(prefs, others, S):
 
 @numba.njit(cache=True, inline="always")
 def _fill_hard_lines(lines, area_n, area_b, act_c, act_l, poly_n, apothem_factor, positions, S, i, inv_dt, pos_err,
-                     vel_err):
+                     vel_err, max_speed):
     """Agent i's area lines, then its actuator lines; returns their count.
 
     (numba's cache keys on this file's text only: a change to a kernel of :mod:`.lines` that
     this loop calls needs a change here too, or stale machine code is loaded. Area lines with
-    position bounds: ``max(b - m . x_hat - rho, 0) / dt - h(m) - delta``.)
+    position bounds: ``(max(b - m . x_hat - rho, 0) - mu) / dt - h(m) - delta``, mu the
+    rounding margin, which scales with v_max + ||v_hat||.)
     """
     n_area = area_n.shape[0]
     if n_area > 0:
-        _fill_area_lines(lines, area_n, area_b, positions[i, 0], positions[i, 1], S, i, inv_dt, pos_err, vel_err)
+        step_speed = max_speed
+        if act_c.shape[0] > 0:
+            step_speed += math.sqrt(act_c[i, 0] * act_c[i, 0] + act_c[i, 1] * act_c[i, 1])
+        _fill_area_lines(lines, area_n, area_b, positions[i, 0], positions[i, 1], S, i, inv_dt, pos_err, vel_err,
+                         step_speed)
     if act_c.shape[0] == 0:
         return n_area
     _fill_actuator_lines(lines, n_area, act_c[i, 0], act_c[i, 1], act_l[i] * apothem_factor, poly_n)
@@ -178,7 +183,7 @@ def _solve_all(scene, hard, hz, search, neighbor_dist, max_neighbors):
     starts, order = grid.starts, grid.order
     for i in range(n):
         n_hard = _fill_hard_lines(lines, area_n, area_b, act_c, act_l, poly_n, apothem_factor, positions, S, i,
-                                  hz.inv_dt, pos_err, vel_err)
+                                  hz.inv_dt, pos_err, vel_err, max_speeds[i])
         if search == ALL_PAIRS:
             count = _all_candidates(i, n, cand)
         else:

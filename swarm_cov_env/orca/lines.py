@@ -240,24 +240,60 @@ def _sort_lines_by_other(lines, start, stop, line_j):
 # --------------------------------------------------------------------------------------------
 
 
-@numba.njit(cache=True)
-def _fill_area_lines(lines, area_n, area_b, x, y, S, i, inv_dt, pos_err, vel_err):
-    """Area lines of agent i: m . v <= (b - m . x_A) / dt - h_A(m) for each edge.
+#: Rounding margin of the area lines, relative to the size of the coordinates and of one
+#: step's displacement: the Euler step ``x + dt (u + v_d)`` and the wall's test ``m . x > b``
+#: are rounded, so a velocity exactly on the line could leave the area by an ulp (about 1e-18
+#: was seen); each line keeps this much more room. (1e-12 of the thesis area's size is 8e-12.)
+AREA_MARGIN = 1e-12
 
-    With position bounds (``pos_err``, (n,), else empty): m . v <= max(b - m . x_hat - rho_A, 0)
-    / dt - h_A(m) - delta_A, delta_A = ``vel_err[i]``: the true position is within rho_A of
-    x_hat and inside Q, so ``m . x <= min(b, m . x_hat + rho_A)`` (docs/safety.md, section 8).
-    """
+
+@numba.njit(cache=True, inline="always")
+def _area_offset(b, mx, my, x, y, h, inv_dt, rho, delta, step_speed, with_errors):  # pragma: no cover
+    """The offset of one area line, ``m . v <= offset`` (docs/safety.md 3.2 and section 8):
+    ``(b - m . x - mu) / dt - h``, or with position bounds ``(max(b - m . x_hat - rho, 0) - mu)
+    / dt - h - delta``; mu = :data:`AREA_MARGIN` ``(|b| + |m_x x| + |m_y y| + dt step_speed)``."""
+    room = AREA_MARGIN * (abs(b) + abs(mx * x) + abs(my * y) + step_speed / inv_dt)
+    if with_errors:
+        return (max(b - (mx * x + my * y) - rho, 0.0) - room) * inv_dt - h - delta
+    return (b - (mx * x + my * y) - room) * inv_dt - h
+
+
+@numba.njit(cache=True)
+def _fill_area_lines(lines, area_n, area_b, x, y, S, i, inv_dt, pos_err, vel_err, step_speed):
+    """Area lines of agent i: ``m . v <= offset`` (:func:`_area_offset`) for each edge, the
+    permitted side toward the inside. With position bounds (``pos_err``, (n,), else empty)
+    the true position is within rho_A of x_hat and inside Q, so ``m . x <= min(b, m . x_hat +
+    rho_A)`` (docs/safety.md, section 8); delta_A = ``vel_err[i]``."""
+    with_errors = pos_err.shape[0] > 0
     for e in range(area_n.shape[0]):
         mx = area_n[e, 0]
         my = area_n[e, 1]
         h = ellipse_support_at(S, i, mx, my) if S.shape[0] > 0 else 0.0
-        if pos_err.shape[0] > 0:
-            off = max(area_b[e] - (mx * x + my * y) - pos_err[i], 0.0) * inv_dt - h - vel_err[i]
-        else:
-            off = (area_b[e] - (mx * x + my * y)) * inv_dt - h
+        rho = pos_err[i] if with_errors else 0.0
+        delta = vel_err[i] if with_errors else 0.0
+        off = _area_offset(area_b[e], mx, my, x, y, h, inv_dt, rho, delta, step_speed, with_errors)
         # The permitted normal is -m.
         _store_line(lines, e, mx * off, my * off, -mx, -my)
+
+
+@numba.njit(cache=True)
+def area_offsets(positions, agents, area_n, area_b, S, inv_dt, pos_err, vel_err, step_speeds):  # pragma: no cover
+    """(k, e) offsets of the area lines of the listed agents, the values :func:`_fill_area_lines`
+    gives them (the joint repair's area rows; ``S``, ``pos_err``, ``vel_err`` indexed by agent,
+    or empty; ``step_speeds`` (k,) per listed agent)."""
+    out = np.empty((agents.shape[0], area_n.shape[0]))
+    with_errors = pos_err.shape[0] > 0
+    for r in range(agents.shape[0]):
+        i = agents[r]
+        for e in range(area_n.shape[0]):
+            mx = area_n[e, 0]
+            my = area_n[e, 1]
+            h = ellipse_support_at(S, i, mx, my) if S.shape[0] > 0 else 0.0
+            rho = pos_err[i] if with_errors else 0.0
+            delta = vel_err[i] if with_errors else 0.0
+            out[r, e] = _area_offset(area_b[e], mx, my, positions[i, 0], positions[i, 1], h, inv_dt, rho, delta,
+                                     step_speeds[r], with_errors)
+    return out
 
 
 @numba.njit(cache=True)
@@ -506,25 +542,29 @@ def error_bounds(position_bounds, extra_velocity_errors, n):
     return out[0], out[1]
 
 
-def area_lines(area, position, time_step, shape_matrix=None, position_bound=0.0, extra_velocity_error=0.0):
-    """Hard area lines of one agent: m . v <= (b - m . x_A) / dt - h_A(m) per edge.
+def area_lines(area, position, time_step, shape_matrix=None, position_bound=0.0, extra_velocity_error=0.0,
+               step_speed=0.0):
+    """Hard area lines of one agent, as :func:`safe_velocities` builds them:
+    m . v <= (b - m . x_A - mu) / dt - h_A(m) per edge.
 
-    With a position bound rho and an extra velocity error delta (docs/safety.md, section 8):
-    m . v <= max(b - m . x_hat - rho, 0) / dt - h_A(m) - delta.
+    mu = ``AREA_MARGIN * (|b| + |m_x x| + |m_y y| + dt * step_speed)`` keeps room for the
+    rounding of the Euler step (``step_speed``: a bound on the speeds it adds; the shield
+    passes v_max + ||v_hat||). With a position bound rho and an extra velocity error delta
+    (docs/safety.md, section 8): m . v <= (max(b - m . x_hat - rho, 0) - mu) / dt - h_A(m) - delta.
 
     Returns:
         (point, direction): (k, 2) each, permitted side to the left of direction.
     """
     normals, offsets = _area_normals(area)
-    x = _vec2("position", position)
+    x = _vec2("position", position)[None, :]
     dt = _positive("time_step", time_step)
-    h = np.zeros(len(normals))
-    if shape_matrix is not None:
-        S = np.broadcast_to(np.asarray(shape_matrix, dtype=np.float64), (len(normals), 2, 2))
-        h = ellipse_support(S, normals)
-    off = (offsets - normals @ x) / dt - h
-    if position_bound or extra_velocity_error:
-        off = np.maximum(offsets - normals @ x - float(position_bound), 0.0) / dt - h - float(extra_velocity_error)
+    S = _EMPTY_22 if shape_matrix is None else np.ascontiguousarray(
+        np.broadcast_to(np.asarray(shape_matrix, dtype=np.float64), (1, 2, 2)))
+    with_errors = bool(position_bound or extra_velocity_error)
+    rho = np.array([float(position_bound)]) if with_errors else _EMPTY_1
+    delta = np.array([float(extra_velocity_error)]) if with_errors else _EMPTY_1
+    off = area_offsets(x, np.zeros(1, dtype=np.int64), normals, offsets, S, 1.0 / dt, rho, delta,
+                       np.array([float(step_speed)]))[0]
     return normals * off[:, None], np.column_stack((-normals[:, 1], normals[:, 0]))
 
 

@@ -49,7 +49,7 @@ already in contact (the "collision" branch) are outside the theorem; their lines
                    (full responsibility against B's fixed first-pass velocity),
                    ||v_i|| <= v_max,i                          (2.28)
                    ||v_i - v_hat_i|| <= u_max,i                (assumption 7, the exact disc)
-                   m . v_i <= (b - m . x_i) / dt - h_i(m)      (area lines, docs/safety.md 3.2)
+                   m . v_i <= (b - m . x_i - mu) / dt - h_i(m)  (area lines, docs/safety.md 3.2)
 
    solved by Clarabel (an interior-point conic solver: the discs stay exact discs, unlike the
    first pass's inscribed actuator polygon). Rows are planned with a small margin and the
@@ -88,12 +88,11 @@ import numba
 import numpy as np
 import scipy.sparse as sp
 
-from swarm_cov_env.wind import ellipse_support_at
 
 from swarm_cov_env.geometry.grid import build_grid
 
 from .driver import _speeds_and_axes
-from .lines import DX, DY, PX, PY, _all_lines, error_bounds
+from .lines import DX, DY, PX, PY, _all_lines, area_offsets, error_bounds
 from .validate import (
     _EMPTY_1, _EMPTY_2, _EMPTY_22, _area_normals, _positive, _radius_margin, _raise_for, _safety_buffer,
     _validate_values,
@@ -443,16 +442,6 @@ def _verified(v, prob, vmax, act_c, act_l, area_m, area_off, hard_only=True):
 
 
 @numba.njit(cache=True)
-def _area_supports(S, agents, area_m):  # pragma: no cover - jitted
-    """h_i(m_e) (4.39) of each listed agent's ellipse along each area normal, (k, e)."""
-    h = np.empty((agents.shape[0], area_m.shape[0]))
-    for r in range(agents.shape[0]):
-        for e in range(area_m.shape[0]):
-            h[r, e] = ellipse_support_at(S, agents[r], area_m[e, 0], area_m[e, 1])
-    return h
-
-
-@numba.njit(cache=True)
 def _rows_hold(v, pair_a, pair_b, normal, rhs, keep, vmax, act_c, act_l, area_m, area_off):  # pragma: no cover
     """:func:`_verified`'s checks: (J) rows ``(v_a - v_b) . n >= rhs`` (B fixed when
     ``pair_b < 0``: its n . v_B is in rhs), speed discs, exact actuator discs, area rows."""
@@ -523,7 +512,8 @@ def repair_jointly(
         position_bounds, extra_velocity_errors: None or (n,) rho and delta, as in
             ``safe_velocities``: the pair rows plan with r_A + r_B + rho_A + rho_B and the
             support sum grows by delta_A + delta_B; the area rows are
-            ``m . v <= max(b - m . x - rho, 0) / dt - h(m) - delta`` (docs/safety.md, section 8).
+            ``m . v <= (max(b - m . x - rho, 0) - mu) / dt - h(m) - delta``, mu the rounding room of
+            :func:`~swarm_cov_env.orca.lines.area_offsets` (docs/safety.md, section 8).
     Returns:
         :class:`JointRepair`.
     """
@@ -618,14 +608,10 @@ def repair_jointly(
         ac = None if act_c is None else act_c[glob]
         al = None if act_l is None else act_l[glob]
         off = None
-        if area_m is not None:
-            h = 0.0
-            if S is not None:
-                h = _area_supports(S, glob, area_m)
-            if errors:  # the TRUE position stays in Q (docs/safety.md, section 8)
-                off = np.maximum(area_b[None, :] - x[glob] @ area_m.T - rho[glob, None], 0.0) / dt - h - delta[glob, None]
-            else:
-                off = (area_b[None, :] - x[glob] @ area_m.T) / dt - h  # docs/safety.md 3.2
+        if area_m is not None:  # the first pass's own area lines (docs/safety.md 3.2 and section 8)
+            step_speed = vm if ac is None else vm + np.sqrt(np.einsum("ij,ij->i", ac, ac))
+            off = area_offsets(x, glob, area_m, area_b, _EMPTY_22 if S is None else S, 1.0 / dt,
+                               rho if errors else _EMPTY_1, delta if errors else _EMPTY_1, step_speed)
         scale = float(vm.max())  # v_max > 0: the solver's unit of velocity
         v = None
         was_relaxed = False
