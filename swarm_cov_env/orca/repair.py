@@ -88,7 +88,6 @@ import numba
 import numpy as np
 import scipy.sparse as sp
 
-
 from swarm_cov_env.geometry.grid import build_grid
 
 from .driver import _speeds_and_axes
@@ -255,14 +254,10 @@ def _candidates(positions, radii, prefs, max_speeds, S, tau, R_extra, seeds, mov
     The chains grow through movable agents only (a fixed agent is a boundary, never a bridge);
     the result also holds the agents next to the chains. Returns a boolean mask (n,).
     """
-    S = _NO_ELLIPSES if S is None else np.ascontiguousarray(S, dtype=np.float64)
-    extra = _NO_EXTRA if extra is None else np.ascontiguousarray(extra, dtype=np.float64)
+    S = _EMPTY_22 if S is None else np.ascontiguousarray(S, dtype=np.float64)
+    extra = _EMPTY_1 if extra is None else np.ascontiguousarray(extra, dtype=np.float64)
     return _candidate_mask(positions, radii, prefs, max_speeds, S, extra, float(tau), float(R_extra),
                            np.ascontiguousarray(seeds, dtype=np.bool_), np.ascontiguousarray(movable, dtype=np.bool_))
-
-
-_NO_ELLIPSES = np.zeros((0, 2, 2))
-_NO_EXTRA = np.zeros(0)
 
 
 @numba.njit(cache=True)

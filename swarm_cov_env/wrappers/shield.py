@@ -256,7 +256,8 @@ class OrcaShield(BaseParallelWrapper):
 
         n = world.n_agents
         pairs = result.dropped_pairs
-        dropped = np.bincount(pairs[:, 0], minlength=n) if len(pairs) else np.zeros(n, dtype=np.int64)  # row (i, j): i ignored j
+        # Row (i, j) of the dropped pairs: agent i ignored j.
+        dropped = np.bincount(pairs[:, 0], minlength=n) if len(pairs) else np.zeros(n, dtype=np.int64)
         consistent = np.ones(n, dtype=bool) if others_pref is None else np.all(others_pref == v_pref, axis=1)
         holds = (
             self.time_horizon >= world.dt
