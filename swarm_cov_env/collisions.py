@@ -139,6 +139,20 @@ def _contact_state(positions, radii, in_contact):
     return min_clearance
 
 
+@njit(cache=True, inline="always")
+def _record_contact(a, b, in_contact, touched, onsets):  # pragma: no cover - jitted
+    """Pair (a, b) touched at some instant of the step (2.20): mark both agents touched and,
+    if the pair was apart at the step's start (``in_contact`` not yet updated), count a contact
+    onset for each. Returns 1 for an onset, else 0."""
+    touched[a] = True
+    touched[b] = True
+    if in_contact[a, b]:
+        return 0
+    onsets[a] += 1
+    onsets[b] += 1
+    return 1
+
+
 @njit(cache=True)
 def _contacts_all_pairs(start, end, radii, in_contact):
     """:func:`update_contacts` over every pair."""
@@ -160,13 +174,8 @@ def _contacts_all_pairs(start, end, radii, in_contact):
             if gap < min_clearance[b]:
                 min_clearance[b] = gap
             if gap <= 0.0:  # (2.20), at some instant of the step
-                touched[a] = True
-                touched[b] = True
                 n_contact_pairs += 1
-                if not in_contact[a, b]:
-                    onsets[a] += 1
-                    onsets[b] += 1
-                    n_onsets += 1
+                n_onsets += _record_contact(a, b, in_contact, touched, onsets)
             now = d1x * d1x + d1y * d1y <= rsum * rsum
             in_contact[a, b] = now
             in_contact[b, a] = now
@@ -257,13 +266,8 @@ def _contacts_grid(start, end, radii, in_contact, at_rest):  # pragma: no cover 
                     rsum_sq = rsum * rsum
                     now = d1x * d1x + d1y * d1y <= rsum_sq
                     if gap <= 0.0:  # (2.20), at some instant of the step
-                        touched[a] = True
-                        touched[b] = True
                         n_contact_pairs += 1
-                        if not in_contact[a, b]:
-                            onsets[a] += 1
-                            onsets[b] += 1
-                            n_onsets += 1
+                        n_onsets += _record_contact(a, b, in_contact, touched, onsets)
                         in_contact[a, b] = now
                         in_contact[b, a] = now
                     elif now or d0x * d0x + d0y * d0y <= rsum_sq * (1.0 + 1e-9):
