@@ -278,24 +278,61 @@ def test_short_horizon_tier_is_not_used_when_tau_is_dt():
     assert rep.fallback.any() and not rep.horizon_shortened.any()
 
 
-def test_repair_csc_assembly_equals_scipys_triplet_constructor():
-    """The solver's matrices are built without scipy's duplicate summing: the same canonical
-    CSC (indptr, sorted indices, data) for any set of distinct triplets."""
+@pytest.mark.parametrize("relax", [False, True])
+@pytest.mark.parametrize("with_actuator", [False, True])
+def test_conic_problem_data_equal_the_rows_written_out_with_scipy(relax, with_actuator):
+    """The compiled assembly of the repair's conic program gives scipy's canonical CSC (from
+    the triplets written out here, row by row as the repair docstring states them) and the same
+    b and q, bit for bit."""
     import scipy.sparse as sp
 
-    from swarm_cov_env.orca.repair import _csc
+    from swarm_cov_env.orca.repair import _conic_problem
 
-    rng = np.random.default_rng(0)
-    for _ in range(200):
-        m, n = (int(v) for v in rng.integers(1, 40, 2))
-        flat = rng.choice(m * n, int(rng.integers(0, m * n + 1)), replace=False)
-        rows, cols = flat // n, flat % n
-        vals = rng.normal(size=len(flat))
-        want = sp.csc_matrix((vals, (rows, cols)), shape=(m, n))
-        got = _csc(rows, cols, vals, (m, n))
-        np.testing.assert_array_equal(got.indptr, want.indptr)
-        np.testing.assert_array_equal(got.indices, want.indices)
-        np.testing.assert_array_equal(got.data, want.data)
+    rng = np.random.default_rng(int(relax) + 2 * int(with_actuator))
+    for _ in range(40):
+        k, p, edges = int(rng.integers(1, 6)), int(rng.integers(0, 12)), int(rng.integers(0, 6))
+        pair_a = rng.integers(0, k, p)
+        pair_b = np.where(rng.random(p) < 0.3, -1, (pair_a + rng.integers(1, k + 1, p)) % k)
+        pair_b[pair_b == pair_a] = -1
+        normal, rhs, soft = rng.normal(size=(p, 2)), rng.normal(size=p), rng.random(p) < 0.5
+        vmax, prefs = rng.uniform(0.5, 2.0, k), rng.normal(size=(k, 2))
+        area_m, area_off = rng.normal(size=(edges, 2)), rng.uniform(-1.0, 3.0, (k, edges))
+        act_c = rng.normal(size=(k, 2)) if with_actuator else np.zeros((0, 2))
+        act_l = rng.uniform(0.5, 2.0, k) if with_actuator else np.zeros(0)
+        inv, delta, weight = 1.0 / 1.7, 1e-7, 1e4
+        data, indices, indptr, b, q, n_lin, n_soc = _conic_problem(
+            pair_a, pair_b, normal, rhs, soft, relax, vmax, act_c, act_l, area_m, area_off, prefs, inv, delta, weight)
+        rows, cols, vals, want_b = [], [], [], []
+        for r in range(p):
+            rows += [r, r]; cols += [2 * pair_a[r], 2 * pair_a[r] + 1]; vals += [-normal[r, 0], -normal[r, 1]]
+            if pair_b[r] >= 0:
+                rows += [r, r]; cols += [2 * pair_b[r], 2 * pair_b[r] + 1]; vals += [normal[r, 0], normal[r, 1]]
+            want_b.append(-(rhs[r] * inv + delta))
+        slacks = np.flatnonzero(soft) if relax else []
+        for s_i, r in enumerate(slacks):
+            rows += [r, p + s_i]; cols += [2 * k + s_i] * 2; vals += [-1.0, -1.0]
+            want_b.append(0.0)
+        for i in range(k):
+            for e in range(edges):
+                if area_off[i, e] < vmax[i]:
+                    row = len(want_b)
+                    rows += [row, row]; cols += [2 * i, 2 * i + 1]; vals += [area_m[e, 0], area_m[e, 1]]
+                    want_b.append(area_off[i, e] * inv - delta)
+        assert n_lin == len(want_b) and n_soc == (2 if with_actuator else 1)
+        for i in range(k):
+            row = len(want_b)
+            for d in range(n_soc):
+                rows += [row + 3 * d + 1, row + 3 * d + 2]; cols += [2 * i, 2 * i + 1]; vals += [-1.0, -1.0]
+            want_b += [vmax[i] * inv - delta, 0.0, 0.0]
+            if with_actuator:
+                want_b += [act_l[i] * inv - delta, -act_c[i, 0] * inv, -act_c[i, 1] * inv]
+        nx = 2 * k + len(slacks)
+        want = sp.csc_matrix((vals, (rows, cols)), shape=(len(want_b), nx))
+        np.testing.assert_array_equal(indptr, want.indptr)
+        np.testing.assert_array_equal(indices, want.indices)
+        np.testing.assert_array_equal(data, want.data)
+        np.testing.assert_array_equal(b, want_b)
+        np.testing.assert_array_equal(q, np.concatenate((-2.0 * inv * prefs.ravel(), np.full(len(slacks), weight))))
 
 
 def test_repair_rejects_bad_values_with_a_message_naming_them():

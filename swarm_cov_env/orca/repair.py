@@ -341,57 +341,15 @@ def _solve(prob, prefs, vmax, act_c, act_l, area_m, area_off, relax, scale):
 
     k = len(prefs)
     nv = 2 * k
-    p = len(prob.rhs)
-    soft = np.flatnonzero(prob.soft) if relax else np.zeros(0, dtype=np.int64)
-    ns = len(soft)
-    nx = nv + ns
-    inv = 1.0 / scale
-    delta = _PLAN_MARGIN
-    rows, cols, vals, b = [], [], [], []
-    # Pair rows: -(n . v_a) + n . v_b - s <= -(rhs + delta), v and rhs in units of scale.
-    r = np.arange(p)
-    rows += [r, r]
-    cols += [2 * prob.pair_a, 2 * prob.pair_a + 1]
-    vals += [-prob.normal[:, 0], -prob.normal[:, 1]]
-    inside = prob.pair_b >= 0
-    ri = r[inside]
-    rows += [ri, ri]
-    cols += [2 * prob.pair_b[inside], 2 * prob.pair_b[inside] + 1]
-    vals += [prob.normal[inside, 0], prob.normal[inside, 1]]
-    b.append(-(prob.rhs * inv + delta))
-    row = p
-    if ns:
-        rows += [soft, row + np.arange(ns)]
-        cols += [nv + np.arange(ns), nv + np.arange(ns)]
-        vals += [-np.ones(ns), -np.ones(ns)]
-        b.append(np.zeros(ns))
-        row += ns
-    if area_m is not None:
-        agent, edge = np.nonzero(area_off < vmax[:, None])  # the others hold for any ||v|| <= v_max
-        ra = row + np.arange(len(agent))
-        rows += [ra, ra]
-        cols += [2 * agent, 2 * agent + 1]
-        vals += [area_m[edge, 0], area_m[edge, 1]]
-        b.append(area_off[agent, edge] * inv - delta)
-        row += len(agent)
-    n_lin = row
-    # Second-order cones (t, x): t - ||x|| >= 0 with t = b0, x = b[1:] - A[1:] v.
-    n_soc = 2 if act_c is not None else 1
-    base = row + 3 * n_soc * np.arange(k)
-    for d in range(n_soc):
-        rs = base + 3 * d
-        rows += [rs + 1, rs + 2]
-        cols += [2 * np.arange(k), 2 * np.arange(k) + 1]
-        vals += [-np.ones(k), -np.ones(k)]
-    cone_b = np.zeros((k, n_soc, 3))
-    cone_b[:, 0, 0] = vmax * inv - delta
-    if act_c is not None:
-        cone_b[:, 1, 0] = act_l * inv - delta
-        cone_b[:, 1, 1:] = -act_c * inv
-    b.append(cone_b.ravel())
-    A = _csc(np.concatenate(rows), np.concatenate(cols), np.concatenate(vals), (n_lin + 3 * n_soc * k, nx))
+    data, indices, indptr, b, q, n_lin, n_soc = _conic_problem(
+        prob.pair_a, prob.pair_b, prob.normal, prob.rhs, prob.soft, relax, vmax,
+        _EMPTY_2 if act_c is None else act_c, _EMPTY_1 if act_l is None else act_l,
+        _EMPTY_2 if area_m is None else area_m, _EMPTY_2 if area_off is None else area_off,
+        prefs, 1.0 / scale, _PLAN_MARGIN, _SLACK_WEIGHT,
+    )
+    nx = len(q)
+    A = sp.csc_matrix((data, indices, indptr), shape=(len(b), nx))
     P = _objective_matrix(nv, nx)
-    q = np.concatenate((-2.0 * inv * prefs.ravel(), np.full(ns, _SLACK_WEIGHT)))
     cones = [clarabel.NonnegativeConeT(n_lin)] + [clarabel.SecondOrderConeT(3)] * (n_soc * k)
     settings = clarabel.DefaultSettings()
     settings.verbose = False
@@ -399,7 +357,7 @@ def _solve(prob, prefs, vmax, act_c, act_l, area_m, area_off, relax, scale):
     settings.tol_gap_abs = 1e-10
     settings.tol_gap_rel = 1e-10
     settings.max_iter = 200
-    solution = clarabel.DefaultSolver(P, q, A, np.concatenate(b), cones, settings).solve()
+    solution = clarabel.DefaultSolver(P, q, A, b, cones, settings).solve()
     if str(solution.status) not in ("Solved", "AlmostSolved"):
         return None
     x = np.asarray(solution.x, dtype=np.float64)
@@ -408,14 +366,108 @@ def _solve(prob, prefs, vmax, act_c, act_l, area_m, area_off, relax, scale):
     return x[:nv].reshape(k, 2) * scale
 
 
-def _csc(rows, cols, vals, shape):
-    """The CSC matrix of distinct (row, col, value) triplets, indices sorted within each column:
-    the canonical form scipy's triplet constructor gives, without its duplicate summing (the
-    triplets of :func:`_solve` never repeat an entry), which was half of a small solve's time."""
-    order = np.lexsort((rows, cols))
-    indptr = np.zeros(shape[1] + 1, dtype=np.int32)  # scipy's own index type at these sizes
-    np.cumsum(np.bincount(cols, minlength=shape[1]), out=indptr[1:])
-    return sp.csc_matrix((vals[order], rows[order].astype(np.int32), indptr), shape=shape)
+@numba.njit(cache=True)
+def _conic_problem(pair_a, pair_b, normal, rhs, soft, relax, vmax, act_c, act_l, area_m, area_off, prefs, inv,
+                   delta, slack_weight):  # pragma: no cover - jitted
+    """The data of :func:`_solve`'s conic program, in the solver's units (velocities times
+    ``inv``): A as CSC (data, int32 row indices sorted within each column, int32 column
+    pointers), b, q, the number of linear rows and of cones per agent.
+
+    Rows, in order: the pair rows ``-(n . v_a) + n . v_b - s <= -(rhs inv + delta)`` (B fixed
+    when ``pair_b < 0``; the slack s only on soft rows, with ``relax``); ``-s <= 0`` per slack;
+    the area rows ``m . v <= off inv - delta`` of every agent and edge with ``off < v_max`` (the
+    others hold for any ||v|| <= v_max); then per agent its speed cone ``(vmax inv - delta, v)``
+    and, with actuator discs, ``(u_max inv - delta, v - v_hat inv)``.
+    """
+    k = prefs.shape[0]
+    nv = 2 * k
+    p = rhs.shape[0]
+    ns = 0
+    if relax:
+        for r in range(p):
+            if soft[r]:
+                ns += 1
+    nx = nv + ns
+    n_area = 0
+    for i in range(k if area_m.shape[0] > 0 else 0):
+        for e in range(area_m.shape[0]):
+            if area_off[i, e] < vmax[i]:
+                n_area += 1
+    n_soc = 2 if act_c.shape[0] > 0 else 1
+    n_lin = p + ns + n_area
+    n_rows = n_lin + 3 * n_soc * k
+    cap = 4 * p + 2 * ns + 2 * n_area + 2 * n_soc * k
+    t_row = np.empty(cap, dtype=np.int64)
+    t_col = np.empty(cap, dtype=np.int64)
+    t_val = np.empty(cap)
+    b = np.zeros(n_rows)
+    t = 0
+    for r in range(p):
+        a = pair_a[r]
+        t_row[t], t_col[t], t_val[t] = r, 2 * a, -normal[r, 0]
+        t_row[t + 1], t_col[t + 1], t_val[t + 1] = r, 2 * a + 1, -normal[r, 1]
+        t += 2
+        if pair_b[r] >= 0:
+            t_row[t], t_col[t], t_val[t] = r, 2 * pair_b[r], normal[r, 0]
+            t_row[t + 1], t_col[t + 1], t_val[t + 1] = r, 2 * pair_b[r] + 1, normal[r, 1]
+            t += 2
+        b[r] = -(rhs[r] * inv + delta)
+    row = p
+    if ns > 0:
+        slack = 0
+        for r in range(p):
+            if soft[r]:
+                t_row[t], t_col[t], t_val[t] = r, nv + slack, -1.0
+                t_row[t + 1], t_col[t + 1], t_val[t + 1] = row + slack, nv + slack, -1.0
+                t += 2
+                slack += 1
+        row += ns
+    for i in range(k if area_m.shape[0] > 0 else 0):
+        for e in range(area_m.shape[0]):
+            if area_off[i, e] < vmax[i]:
+                t_row[t], t_col[t], t_val[t] = row, 2 * i, area_m[e, 0]
+                t_row[t + 1], t_col[t + 1], t_val[t + 1] = row, 2 * i + 1, area_m[e, 1]
+                t += 2
+                b[row] = area_off[i, e] * inv - delta
+                row += 1
+    # Second-order cones (t, x): t - ||x|| >= 0 with t = b0, x = b[1:] - A[1:] v.
+    for i in range(k):
+        base = row + 3 * n_soc * i
+        for d in range(n_soc):
+            t_row[t], t_col[t], t_val[t] = base + 3 * d + 1, 2 * i, -1.0
+            t_row[t + 1], t_col[t + 1], t_val[t + 1] = base + 3 * d + 2, 2 * i + 1, -1.0
+            t += 2
+        b[base] = vmax[i] * inv - delta
+        if n_soc == 2:
+            b[base + 3] = act_l[i] * inv - delta
+            b[base + 4] = -act_c[i, 0] * inv
+            b[base + 5] = -act_c[i, 1] * inv
+    # CSC: bucket the triplets by column, rows ascending within each (no entry repeats).
+    indptr = np.zeros(nx + 1, dtype=np.int32)
+    for u in range(t):
+        indptr[t_col[u] + 1] += 1
+    for c in range(nx):
+        indptr[c + 1] += indptr[c]
+    fill = indptr[:-1].copy()
+    indices = np.empty(t, dtype=np.int32)
+    data = np.empty(t)
+    for u in range(t):
+        c = t_col[u]
+        pos = fill[c]
+        while pos > indptr[c] and indices[pos - 1] > t_row[u]:
+            indices[pos] = indices[pos - 1]
+            data[pos] = data[pos - 1]
+            pos -= 1
+        indices[pos] = t_row[u]
+        data[pos] = t_val[u]
+        fill[c] += 1
+    q = np.empty(nx)
+    for i in range(k):
+        q[2 * i] = -2.0 * inv * prefs[i, 0]
+        q[2 * i + 1] = -2.0 * inv * prefs[i, 1]
+    for c in range(nv, nx):
+        q[c] = slack_weight
+    return data, indices, indptr, b, q, n_lin, n_soc
 
 
 @functools.lru_cache(maxsize=64)
