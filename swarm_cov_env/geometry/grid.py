@@ -19,7 +19,7 @@ import math
 import numpy as np
 from numba import njit
 
-__all__ = ["build_grid", "grid_ordered", "cell_of", "ring_cells", "region_bound", "k_nearest", "insert_nearest"]
+__all__ = ["build_grid", "grid_ordered", "cell_of", "ring_cells", "region_bound", "k_nearest"]
 
 #: Relative shortfall of :func:`region_bound` (and absolute, times the coordinates' size).
 BOUND_SLACK = 1e-9
@@ -140,28 +140,6 @@ def region_bound(x, y, gx, gy, k, xmin, ymin, cell, nx, ny):  # pragma: no cover
     return max(b - slack, 0.0)
 
 
-@njit(cache=True, inline="always")
-def insert_nearest(d, j, best_d, best_j, n_best, k):  # pragma: no cover - jitted
-    """Insert (d, j) into the sorted ``best_d[:n_best]`` / ``best_j[:n_best]``, the k smallest
-    (distance, index) pairs seen so far, ties broken by index (so the result does not depend on
-    the order the pairs come in); returns the new count, at most k >= 1."""
-    if n_best == k:
-        last = n_best - 1
-        if d > best_d[last] or (d == best_d[last] and j > best_j[last]):
-            return n_best
-        pos = last
-    else:
-        pos = n_best
-        n_best += 1
-    while pos > 0 and (d < best_d[pos - 1] or (d == best_d[pos - 1] and j < best_j[pos - 1])):
-        best_d[pos] = best_d[pos - 1]
-        best_j[pos] = best_j[pos - 1]
-        pos -= 1
-    best_d[pos] = d
-    best_j[pos] = j
-    return n_best
-
-
 @njit(cache=True)
 def k_nearest(positions, k_used, cell):  # pragma: no cover - jitted
     """The ``k_used`` nearest other points of every point, (n, k_used) int64, nearest first,
@@ -214,7 +192,22 @@ def k_nearest(positions, k_used, cell):  # pragma: no cover - jitted
         # The k_used smallest (distance, index) among the candidates, by insertion.
         n_best = 0
         for t in range(n_cand):
-            n_best = insert_nearest(cand_d[t], cand_j[t], best_d, best_j, n_best, k_used)
+            d = cand_d[t]
+            j = cand_j[t]
+            if n_best == k_used:
+                last = n_best - 1
+                if d > best_d[last] or (d == best_d[last] and j > best_j[last]):
+                    continue
+                pos = last
+            else:
+                pos = n_best
+                n_best += 1
+            while pos > 0 and (d < best_d[pos - 1] or (d == best_d[pos - 1] and j < best_j[pos - 1])):
+                best_d[pos] = best_d[pos - 1]
+                best_j[pos] = best_j[pos - 1]
+                pos -= 1
+            best_d[pos] = d
+            best_j[pos] = j
         for t in range(k_used):
             chosen[i, t] = best_j[t]
     return chosen

@@ -16,7 +16,7 @@ from collections import namedtuple
 import numba
 import numpy as np
 
-from swarm_cov_env.geometry.grid import build_grid, insert_nearest
+from swarm_cov_env.geometry.grid import build_grid
 
 #: Relative safety factor on culling radii, so that rounding can never turn a pair the proof
 #: says is harmless into one that is not.
@@ -221,8 +221,24 @@ def _keep_neighbors(cand, cand_d, n_cand, nd_sq, max_neighbors, nb_j, nb_d):
     if max_neighbors <= 0:
         return 0
     for idx in range(n_cand):
-        if cand_d[idx] < nd_sq:
-            n_nb = insert_nearest(cand_d[idx], cand[idx], nb_d, nb_j, n_nb, max_neighbors)
+        j = cand[idx]
+        dsq = cand_d[idx]
+        if not dsq < nd_sq:
+            continue
+        if n_nb == max_neighbors:
+            last = n_nb - 1
+            if dsq > nb_d[last] or (dsq == nb_d[last] and j > nb_j[last]):
+                continue
+            pos = last
+        else:
+            pos = n_nb
+            n_nb += 1
+        while pos > 0 and (dsq < nb_d[pos - 1] or (dsq == nb_d[pos - 1] and j < nb_j[pos - 1])):
+            nb_d[pos] = nb_d[pos - 1]
+            nb_j[pos] = nb_j[pos - 1]
+            pos -= 1
+        nb_d[pos] = dsq
+        nb_j[pos] = j
     return n_nb
 
 
