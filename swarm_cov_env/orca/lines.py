@@ -258,29 +258,26 @@ def _area_offset(b, mx, my, x, y, h, inv_dt, rho, delta, step_speed, with_errors
     return (b - (mx * x + my * y) - room) * inv_dt - h
 
 
-@numba.njit(cache=True, inline="always")
-def _agent_area_offset(area_n, area_b, e, S, i, x, y, inv_dt, pos_err, vel_err, step_speed):  # pragma: no cover
-    """:func:`_area_offset` of agent i at (x, y) for edge e, with its ellipse (row i of S, or
-    none) and its position bound and extra velocity error (``pos_err``, ``vel_err``, or empty)."""
-    mx = area_n[e, 0]
-    my = area_n[e, 1]
-    h = ellipse_support_at(S, i, mx, my) if S.shape[0] > 0 else 0.0
-    with_errors = pos_err.shape[0] > 0
-    rho = pos_err[i] if with_errors else 0.0
-    delta = vel_err[i] if with_errors else 0.0
-    return _area_offset(area_b[e], mx, my, x, y, h, inv_dt, rho, delta, step_speed, with_errors)
-
-
 @numba.njit(cache=True)
 def _fill_area_lines(lines, area_n, area_b, x, y, S, i, inv_dt, pos_err, vel_err, step_speed):
     """Area lines of agent i: ``m . v <= offset`` (:func:`_area_offset`) for each edge, the
     permitted side toward the inside. With position bounds (``pos_err``, (n,), else empty)
     the true position is within rho_A of x_hat and inside Q, so ``m . x <= min(b, m . x_hat +
-    rho_A)`` (docs/safety.md, section 8); delta_A = ``vel_err[i]``."""
+    rho_A)`` (docs/safety.md, section 8); delta_A = ``vel_err[i]``.
+
+    (The per-edge values are computed here and in :func:`area_offsets` with scalar helpers
+    only: a compiled helper that takes arrays costs reference counting on every call, which
+    measured 0.4 ms per 1000-agent step in this loop.)"""
+    with_errors = pos_err.shape[0] > 0
+    rho = pos_err[i] if with_errors else 0.0
+    delta = vel_err[i] if with_errors else 0.0
     for e in range(area_n.shape[0]):
-        off = _agent_area_offset(area_n, area_b, e, S, i, x, y, inv_dt, pos_err, vel_err, step_speed)
+        mx = area_n[e, 0]
+        my = area_n[e, 1]
+        h = ellipse_support_at(S, i, mx, my) if S.shape[0] > 0 else 0.0
+        off = _area_offset(area_b[e], mx, my, x, y, h, inv_dt, rho, delta, step_speed, with_errors)
         # The permitted normal is -m.
-        _store_line(lines, e, area_n[e, 0] * off, area_n[e, 1] * off, -area_n[e, 0], -area_n[e, 1])
+        _store_line(lines, e, mx * off, my * off, -mx, -my)
 
 
 @numba.njit(cache=True)
@@ -289,11 +286,17 @@ def area_offsets(positions, agents, area_n, area_b, S, inv_dt, pos_err, vel_err,
     gives them (the joint repair's area rows; ``S``, ``pos_err``, ``vel_err`` indexed by agent,
     or empty; ``step_speeds`` (k,) per listed agent)."""
     out = np.empty((agents.shape[0], area_n.shape[0]))
+    with_errors = pos_err.shape[0] > 0
     for r in range(agents.shape[0]):
         i = agents[r]
+        rho = pos_err[i] if with_errors else 0.0
+        delta = vel_err[i] if with_errors else 0.0
         for e in range(area_n.shape[0]):
-            out[r, e] = _agent_area_offset(area_n, area_b, e, S, i, positions[i, 0], positions[i, 1], inv_dt,
-                                           pos_err, vel_err, step_speeds[r])
+            mx = area_n[e, 0]
+            my = area_n[e, 1]
+            h = ellipse_support_at(S, i, mx, my) if S.shape[0] > 0 else 0.0
+            out[r, e] = _area_offset(area_b[e], mx, my, positions[i, 0], positions[i, 1], h, inv_dt, rho, delta,
+                                     step_speeds[r], with_errors)
     return out
 
 
