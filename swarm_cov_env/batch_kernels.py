@@ -390,6 +390,19 @@ def observe(mask, positions, velocities, swarm_ids, wind_estimates, centroids, m
                                       masses[b], n_neighbors, offsets, low, high)
 
 
+@njit(cache=True)
+def _error_draw(S, positions, mode, bias, mix, rng_state, b, uniforms):  # pragma: no cover - jitted
+    """World b's measurement errors in the ellipses (or discs) S: toward each agent's nearest
+    other (``adversarial``), else from two PCG64 doubles per agent (the draws of
+    ``sample_measurement_errors`` / ``sample_position_errors``), into the scratch ``uniforms``."""
+    if mode == ERROR_ADVERSARIAL:
+        return _adversarial_unchecked(S, _nearest_other_unchecked(positions))
+    for i in range(positions.shape[0]):
+        uniforms[i, 0] = pcg64_next_double(rng_state, b)
+        uniforms[i, 1] = pcg64_next_double(rng_state, b)
+    return _combine(S, bias, uniforms, mix, mode == ERROR_BOUNDARY)
+
+
 @njit(cache=_CACHE)
 def world_step(active, commands, shielded, physics, wind, reward, shield_in, state, metrics, shield_metrics,
                rng_state, out, position, estimates):  # pragma: no cover - jitted
@@ -510,13 +523,7 @@ def world_step(active, commands, shielded, physics, wind, reward, shield_in, sta
             coverage_costs[b, swarm_ids[i]] += costs[i]  # np.bincount's order
         # position estimates x_hat = P_Q(x + zeta), ||zeta|| <= rho, and the cells seen from them
         if pe_on:
-            if pe_mode == ERROR_ADVERSARIAL:
-                zeta = _adversarial_unchecked(pe_discs, _nearest_other_unchecked(end))
-            else:
-                for i in range(n):
-                    uniforms[i, 0] = pcg64_next_double(rng_state, b)
-                    uniforms[i, 1] = pcg64_next_double(rng_state, b)
-                zeta = _combine(pe_discs, pe_bias[b], uniforms, pe_mix, pe_mode == ERROR_BOUNDARY)
+            zeta = _error_draw(pe_discs, end, pe_mode, pe_bias[b], pe_mix, rng_state, b, uniforms)
             for i in range(n):
                 est[i, 0] = end[i, 0] + zeta[i, 0]
                 est[i, 1] = end[i, 1] + zeta[i, 1]
@@ -534,13 +541,7 @@ def world_step(active, commands, shielded, physics, wind, reward, shield_in, sta
         v_d = _wind_at(end, field, wind_velocity)
         read = _wind_at(est, field, wind_velocity) if pe_on else v_d
         S = _uncertainty_ellipses_unchecked(read, along, across, floor)
-        if error_mode == ERROR_ADVERSARIAL:
-            xi = _adversarial_unchecked(S, _nearest_other_unchecked(end))
-        else:
-            for i in range(n):
-                uniforms[i, 0] = pcg64_next_double(rng_state, b)
-                uniforms[i, 1] = pcg64_next_double(rng_state, b)
-            xi = _combine(S, bias_directions[b], uniforms, mix, error_mode == ERROR_BOUNDARY)
+        xi = _error_draw(S, end, error_mode, bias_directions[b], mix, rng_state, b, uniforms)
         for i in range(n):
             true_wind[b, i, 0] = v_d[i, 0]
             true_wind[b, i, 1] = v_d[i, 1]
