@@ -4,85 +4,110 @@ pettingzoo.mpe v3 where pettingzoo still ships it), in the same run on the same 
 Actions are uniform random in the action Box.
 
     pip install -e ".[bench]"          # mpe2==1.2.0, which brings pygame-ce
-    python benchmarks/bench_env.py [--steps 20000]
+    python benchmarks/bench_env.py [--steps 20000] [--rounds 5]
 
-Prints a table and the machine; the numbers go into BENCHMARKS.md.
+Every env is built once and stepped in ``--rounds`` rounds of ``steps / rounds`` steps each,
+the envs taking turns within a round (the order rotates from round to round), each episode
+carried on from round to round and reset only when it ends (resets are not timed). A round's
+ratio compares each env with MPE in that round, so that a slower or faster stretch of a shared
+machine hits both; the table gives the median rate and the median ratio over the rounds, with
+the ratios' range. Prints the machine; the numbers go into BENCHMARKS.md.
 """
 
 from __future__ import annotations
 
 import argparse
+import statistics
 import time
 
 import numpy as np
 from _common import describe_machine  # noqa: E402  (benchmarks/_common.py, beside this script)
 
 
+class TimedEnv:
+    """One env with 256 pre-sampled action dicts, stepped chunk by chunk."""
 
-def steps_per_second(make_env, steps: int, repeats: int = 3) -> float:
-    """Best of ``repeats`` runs of ``steps`` env.step calls with pre-sampled actions (resets excluded)."""
-    env = make_env()
-    rng = np.random.default_rng(0)
-    agents = list(env.possible_agents)
-    spaces = {a: env.action_space(a) for a in agents}
-    actions = [
-        {a: rng.uniform(spaces[a].low, spaces[a].high).astype(spaces[a].dtype) for a in agents} for _ in range(256)
-    ]
-    best = 0.0
-    for _ in range(repeats):
-        env.reset(seed=0)
-        elapsed, done = 0.0, 0
+    def __init__(self, label: str, make_env):
+        self.label = label
+        self.env = make_env()
+        rng = np.random.default_rng(0)
+        agents = list(self.env.possible_agents)
+        spaces = {a: self.env.action_space(a) for a in agents}
+        self.actions = [
+            {a: rng.uniform(spaces[a].low, spaces[a].high).astype(spaces[a].dtype) for a in agents}
+            for _ in range(256)
+        ]
+        self.env.reset(seed=0)
+        self.k = 0
+
+    def steps_per_second(self, steps: int) -> float:
+        """``steps`` env.step calls, resets (at episode ends) excluded from the time."""
+        env, elapsed, done = self.env, 0.0, 0
         while done < steps:
+            if not env.agents:
+                env.reset()
             start = time.perf_counter()
-            k = 0
             while env.agents and done < steps:
-                env.step(actions[k % 256])
-                k += 1
+                env.step(self.actions[self.k % 256])
+                self.k += 1
                 done += 1
             elapsed += time.perf_counter() - start
-            env.reset()
-        best = max(best, steps / elapsed)
-    env.close()
-    return best
+        return steps / elapsed
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--steps", type=int, default=20000)
+    parser.add_argument("--steps", type=int, default=20000, help="steps of each env in all")
+    parser.add_argument("--rounds", type=int, default=5)
     args = parser.parse_args()
 
     from swarm_cov_env import multiswarm_coverage_v0 as msc
     from swarm_cov_env.config import ShieldConfig
     from swarm_cov_env.wrappers import OrcaShield
 
-    rows = []
+    timed = []
     for scenario in ("thesis", "thesis_wind"):
-        rows.append((f"swarm_cov_env {scenario} (8 agents, no shield)",
-                     steps_per_second(lambda: msc.parallel_env(scenario, max_cycles=1000), args.steps)))
-        rows.append((f"swarm_cov_env {scenario} + OrcaShield(ShieldConfig.thesis())",
-                     steps_per_second(lambda: OrcaShield(msc.parallel_env(scenario, max_cycles=1000), ShieldConfig.thesis()), args.steps)))
-        rows.append((f"swarm_cov_env {scenario} + OrcaShield() (default)",
-                     steps_per_second(lambda: OrcaShield(msc.parallel_env(scenario, max_cycles=1000)), args.steps)))
-    spread, name = None, None
+        timed.append(TimedEnv(f"swarm_cov_env {scenario} (8 agents, no shield)",
+                              lambda: msc.parallel_env(scenario, max_cycles=1000)))
+        timed.append(TimedEnv(f"swarm_cov_env {scenario} + OrcaShield(ShieldConfig.thesis())",
+                              lambda: OrcaShield(msc.parallel_env(scenario, max_cycles=1000), ShieldConfig.thesis())))
+        timed.append(TimedEnv(f"swarm_cov_env {scenario} + OrcaShield() (default)",
+                              lambda: OrcaShield(msc.parallel_env(scenario, max_cycles=1000))))
+    mpe = None
     for module, version in (("mpe2", "simple_spread_v4"), ("pettingzoo.mpe", "simple_spread_v3")):
         try:
             spread = getattr(__import__(module, fromlist=[version]), version)
-            name = f"MPE {version} (N=8, continuous)"
-            break
         except (ImportError, AttributeError):
             continue
-    if spread is not None:
-        mpe = steps_per_second(lambda: spread.parallel_env(N=8, max_cycles=1000, continuous_actions=True), args.steps)
-        rows.append((name, mpe))
-    else:
-        mpe = None
+        mpe = TimedEnv(f"MPE {version} (N=8, continuous)",
+                       lambda: spread.parallel_env(N=8, max_cycles=1000, continuous_actions=True))
+        timed.append(mpe)
+        break
+    if mpe is None:
         print("MPE not installed (pip install -e '.[bench]'): no peer measured")
 
+    chunk = max(1, args.steps // args.rounds)
+    for t in timed:  # load the compiled kernels, warm the caches
+        t.steps_per_second(min(chunk, 200))
+    rates = {t.label: [] for t in timed}
+    for r in range(args.rounds):
+        shift = r % len(timed)
+        for t in timed[shift:] + timed[:shift]:
+            rates[t.label].append(t.steps_per_second(chunk))
+    for t in timed:
+        t.env.close()
+
     print(f"machine: {describe_machine()}")
-    print(f"{'env':<62} {'steps/s':>10} {'vs MPE':>8}")
-    for label, rate in rows:
-        ratio = f"{rate / mpe:7.1f}x" if mpe else "   n/a"
-        print(f"{label:<62} {rate:10.0f} {ratio}")
+    print(f"{args.rounds} rounds of {chunk} steps per env; medians over the rounds")
+    print(f"{'env':<62} {'steps/s':>10} {'vs MPE':>8} {'(range)':>15}")
+    for t in timed:
+        rate = statistics.median(rates[t.label])
+        if mpe is None:
+            print(f"{t.label:<62} {rate:10.0f}      n/a")
+            continue
+        ratios = [a / b for a, b in zip(rates[t.label], rates[mpe.label])]
+        spread_txt = f"({min(ratios):.1f}-{max(ratios):.1f})"
+        print(f"{t.label:<62} {rate:10.0f} {statistics.median(ratios):7.1f}x {spread_txt:>15}")
 
 
 if __name__ == "__main__":
