@@ -27,7 +27,7 @@ from numba import njit, types
 from numba.extending import intrinsic
 
 from swarm_cov_env.collisions import update_contacts
-from swarm_cov_env.coverage import _clip_to_disc, energy_criterion_rates
+from swarm_cov_env.coverage import _clip_to_disc, energy_criterion_rates, shielded_commands
 from swarm_cov_env.geometry.polygon import _project_unchecked
 from swarm_cov_env.geometry.voronoi import _moments_core
 from swarm_cov_env.observations import observation_rows
@@ -466,21 +466,11 @@ def world_step(active, commands, shielded, physics, wind, reward, shield_in, sta
         if not active[b]:
             continue
         # OrcaShield: u = v_new - v_hat where the velocity changed (Algorithm 2, line 23).
-        u_cmd = np.empty((n, 2))
         if shielded:
+            u_cmd, changed, correction = shielded_commands(u_prop[b], v_prop[b], first_velocities[b], wind_estimates[b])
             for i in range(n):
-                changed = (first_velocities[b, i, 0] != v_prop[b, i, 0]) or \
-                    (first_velocities[b, i, 1] != v_prop[b, i, 1])
-                if changed:
-                    u_cmd[i, 0] = first_velocities[b, i, 0] - wind_estimates[b, i, 0]
-                    u_cmd[i, 1] = first_velocities[b, i, 1] - wind_estimates[b, i, 1]
-                else:
-                    u_cmd[i, 0] = u_prop[b, i, 0]
-                    u_cmd[i, 1] = u_prop[b, i, 1]
-                dx = u_cmd[i, 0] - u_prop[b, i, 0]
-                dy = u_cmd[i, 1] - u_prop[b, i, 1]
-                o_intervened[b, i] = changed
-                o_correction[b, i] = np.sqrt(dx * dx + dy * dy)
+                o_intervened[b, i] = changed[i]
+                o_correction[b, i] = correction[i]
                 if normalized:  # the shield hands the env actions u / u_max, the env multiplies back
                     u_cmd[i, 0] = (u_cmd[i, 0] / action_scales[i]) * action_scales[i]
                     u_cmd[i, 1] = (u_cmd[i, 1] / action_scales[i]) * action_scales[i]

@@ -13,7 +13,7 @@ import warnings
 import numpy as np
 from numba import njit
 
-__all__ = ["coverage_gains", "preferred_velocities", "clip_to_disc", "coverage_commands"]
+__all__ = ["coverage_gains", "preferred_velocities", "clip_to_disc", "coverage_commands", "shielded_commands"]
 
 
 def coverage_gains(masses, lloyd_gains, coverage_weights, energy_weights, *, energy_efficient: bool = True):
@@ -75,6 +75,36 @@ def _clip_to_disc(vectors, limits):
             clipped[i, 1] = vectors[i, 1] * scale
             outside[i] = True
     return clipped, outside
+
+
+@njit(cache=True)
+def shielded_commands(u_prop, v_prop, v_new, v_hat):  # pragma: no cover - jitted
+    """The shield's commands (thesis Algorithm 2, line 23): ``u = v_new - v_hat`` for every agent
+    whose velocity the shield changed (``v_new != v_prop``), the proposal ``u_prop`` itself for
+    the others.
+
+    Args:
+        u_prop: (n, 2) the proposed commands (on the actuator disc).
+        v_prop: (n, 2) their ground velocities ``u_prop + v_hat``.
+        v_new: (n, 2) the shield's velocities.
+        v_hat: (n, 2) the wind estimates.
+    Returns:
+        (u (n, 2), changed (n,) bool, correction (n,) ``||u - u_prop||``). One compiled pass,
+        used by :class:`~swarm_cov_env.wrappers.OrcaShield` and the batched worlds alike.
+    """
+    n = u_prop.shape[0]
+    u = u_prop.copy()
+    changed = np.zeros(n, dtype=np.bool_)
+    correction = np.zeros(n)
+    for i in range(n):
+        if v_new[i, 0] != v_prop[i, 0] or v_new[i, 1] != v_prop[i, 1]:
+            changed[i] = True
+            u[i, 0] = v_new[i, 0] - v_hat[i, 0]
+            u[i, 1] = v_new[i, 1] - v_hat[i, 1]
+        dx = u[i, 0] - u_prop[i, 0]
+        dy = u[i, 1] - u_prop[i, 1]
+        correction[i] = np.sqrt(dx * dx + dy * dy)
+    return u, changed, correction
 
 
 def coverage_commands(centroid_offsets, gains, wind_estimates, max_thrusts):

@@ -19,7 +19,7 @@ from pettingzoo import ParallelEnv
 from pettingzoo.utils.wrappers import BaseParallelWrapper
 
 from swarm_cov_env.config import ShieldConfig
-from swarm_cov_env.coverage import clip_to_disc
+from swarm_cov_env.coverage import clip_to_disc, shielded_commands
 from swarm_cov_env.multiswarm_coverage_v0 import MultiSwarmCoverageEnv
 from swarm_cov_env.orca import safe_velocities
 from swarm_cov_env.wrappers.rewards import apply_correction_penalty
@@ -238,11 +238,7 @@ class OrcaShield(BaseParallelWrapper):
         others_pref = self._modelled_preferences(v_hat)
         result = self._safe_velocities(v_pref, others_pref, v_hat)
         self.last_result = result
-        changed = (result.velocities != v_prop).any(axis=1)
-        u_new = u_prop.copy()
-        u_new[changed] = result.velocities[changed] - v_hat[changed]  # Algorithm 2, line 23
-        diff = u_new - u_prop
-        correction = np.sqrt(np.einsum("ij,ij->i", diff, diff))
+        u_new, changed, correction = shielded_commands(u_prop, v_prop, result.velocities, v_hat)  # Algorithm 2, line 23
         agents = base.possible_agents
         applied = base.actions_from_commands(u_new)
         if len(actions) != len(agents):
