@@ -27,7 +27,7 @@ from numba import njit, types
 from numba.extending import intrinsic
 
 from swarm_cov_env.collisions import update_contacts
-from swarm_cov_env.coverage import _clip_to_disc, energy_criterion_rates, shielded_commands
+from swarm_cov_env.coverage import _clip_to_disc, energy_criterion_rates, shielded_commands_into
 from swarm_cov_env.geometry.polygon import _project_unchecked
 from swarm_cov_env.geometry.voronoi import _moments_core
 from swarm_cov_env.observations import observation_rows
@@ -462,16 +462,17 @@ def world_step(active, commands, shielded, physics, wind, reward, shield_in, sta
     end = np.empty((n, 2))
     previous_costs = np.empty(n_swarms)
     est = np.empty((n, 2))
+    shield_u = np.empty((n, 2))
     for b in range(n_worlds):
         if not active[b]:
             continue
         # OrcaShield: u = v_new - v_hat where the velocity changed (Algorithm 2, line 23).
         if shielded:
-            u_cmd, changed, correction = shielded_commands(u_prop[b], v_prop[b], first_velocities[b], wind_estimates[b])
-            for i in range(n):
-                o_intervened[b, i] = changed[i]
-                o_correction[b, i] = correction[i]
-                if normalized:  # the shield hands the env actions u / u_max, the env multiplies back
+            u_cmd = shield_u  # scratch: _clip_to_disc below copies it
+            shielded_commands_into(u_prop[b], v_prop[b], first_velocities[b], wind_estimates[b], u_cmd,
+                                   o_intervened[b], o_correction[b])
+            if normalized:  # the shield hands the env actions u / u_max, the env multiplies back
+                for i in range(n):
                     u_cmd[i, 0] = (u_cmd[i, 0] / action_scales[i]) * action_scales[i]
                     u_cmd[i, 1] = (u_cmd[i, 1] / action_scales[i]) * action_scales[i]
         else:

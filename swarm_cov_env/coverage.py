@@ -13,7 +13,7 @@ import warnings
 import numpy as np
 from numba import njit
 
-__all__ = ["coverage_gains", "preferred_velocities", "clip_to_disc", "coverage_commands", "shielded_commands"]
+__all__ = ["coverage_gains", "preferred_velocities", "clip_to_disc", "coverage_commands", "shielded_commands", "shielded_commands_into"]
 
 
 def coverage_gains(masses, lloyd_gains, coverage_weights, energy_weights, *, energy_efficient: bool = True):
@@ -89,22 +89,33 @@ def shielded_commands(u_prop, v_prop, v_new, v_hat):  # pragma: no cover - jitte
         v_new: (n, 2) the shield's velocities.
         v_hat: (n, 2) the wind estimates.
     Returns:
-        (u (n, 2), changed (n,) bool, correction (n,) ``||u - u_prop||``). One compiled pass,
-        used by :class:`~swarm_cov_env.wrappers.OrcaShield` and the batched worlds alike.
+        (u (n, 2), changed (n,) bool, correction (n,) ``||u - u_prop||``), from one compiled
+        pass (:func:`shielded_commands_into`, which the batched worlds call with their own
+        output rows).
     """
     n = u_prop.shape[0]
-    u = u_prop.copy()
-    changed = np.zeros(n, dtype=np.bool_)
-    correction = np.zeros(n)
-    for i in range(n):
-        if v_new[i, 0] != v_prop[i, 0] or v_new[i, 1] != v_prop[i, 1]:
-            changed[i] = True
+    u = np.empty((n, 2))
+    changed = np.empty(n, dtype=np.bool_)
+    correction = np.empty(n)
+    shielded_commands_into(u_prop, v_prop, v_new, v_hat, u, changed, correction)
+    return u, changed, correction
+
+
+@njit(cache=True)
+def shielded_commands_into(u_prop, v_prop, v_new, v_hat, u, changed, correction):  # pragma: no cover - jitted
+    """:func:`shielded_commands` written into ``u`` (n, 2), ``changed`` (n,) and ``correction``
+    (n,)."""
+    for i in range(u_prop.shape[0]):
+        changed[i] = v_new[i, 0] != v_prop[i, 0] or v_new[i, 1] != v_prop[i, 1]
+        if changed[i]:
             u[i, 0] = v_new[i, 0] - v_hat[i, 0]
             u[i, 1] = v_new[i, 1] - v_hat[i, 1]
+        else:
+            u[i, 0] = u_prop[i, 0]
+            u[i, 1] = u_prop[i, 1]
         dx = u[i, 0] - u_prop[i, 0]
         dy = u[i, 1] - u_prop[i, 1]
         correction[i] = np.sqrt(dx * dx + dy * dy)
-    return u, changed, correction
 
 
 def coverage_commands(centroid_offsets, gains, wind_estimates, max_thrusts):
