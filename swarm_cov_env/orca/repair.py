@@ -327,6 +327,46 @@ class _Problem(NamedTuple):
     soft: np.ndarray  # (p,) bool
 
 
+@numba.njit(cache=True)
+def _cluster_rows(normal, rhs, binding, soft, in_cluster, local, velocities, cand):  # pragma: no cover - jitted
+    """A cluster's (J) rows from the candidates' (m, m) arrays: every binding pair inside the
+    cluster once (owner a < b), and every binding pair to an agent outside it with B fixed at
+    its current velocity (``n . v_B`` moved into the right side). Returns the fields of
+    :class:`_Problem` (A's and B's indices in the cluster, B = -1 when fixed)."""
+    m = binding.shape[0]
+    count = 0
+    for a in range(m):
+        if in_cluster[a]:
+            for b in range(m):
+                if binding[a, b] and (a < b or not in_cluster[b]):
+                    count += 1
+    pair_a = np.empty(count, dtype=np.int64)
+    pair_b = np.empty(count, dtype=np.int64)
+    normals = np.empty((count, 2))
+    right = np.empty(count)
+    soft_rows = np.empty(count, dtype=np.bool_)
+    k = 0
+    for a in range(m):
+        if not in_cluster[a]:
+            continue
+        for b in range(m):
+            if not (binding[a, b] and (a < b or not in_cluster[b])):
+                continue
+            pair_a[k] = local[a]
+            normals[k, 0] = normal[a, b, 0]
+            normals[k, 1] = normal[a, b, 1]
+            if in_cluster[b]:
+                pair_b[k] = local[b]
+                right[k] = rhs[a, b]
+            else:
+                g = cand[b]
+                pair_b[k] = -1
+                right[k] = rhs[a, b] + (normal[a, b, 0] * velocities[g, 0] + normal[a, b, 1] * velocities[g, 1])
+            soft_rows[k] = soft[a, b]
+            k += 1
+    return pair_a, pair_b, normals, right, soft_rows
+
+
 def _solve(prob, prefs, vmax, act_c, act_l, area_m, area_off, relax, scale):
     """One Clarabel solve. ``relax``: the soft rows get penalised slacks. Returns v (k, 2) or None.
 
@@ -635,21 +675,12 @@ def repair_jointly(
         pos_in[loc] = np.arange(len(loc))
 
         def rows_of(nrm, r, bind, soft_mask):
-            # Inside pairs once (owner a < b); pairs to outside agents with B fixed.
-            a, b = np.nonzero(bind & in_c[:, None])
-            keep = (a < b) | ~in_c[b]
-            a, b = a[keep], b[keep]
-            nn = nrm[a, b]
-            rr = r[a, b].copy()
-            outside = ~in_c[b]
-            rr[outside] += np.einsum("kj,kj->k", nn[outside], out[cand[b[outside]]])
-            return a, np.where(outside, -1, pos_in[b]), nn, rr, soft_mask[a, b]
+            return _Problem(*_cluster_rows(nrm, r, bind, soft_mask, in_c, pos_in, out, cand))
 
         parts = [rows_of(normal, rhs, binding, branch == _COLLISION_BRANCH)]
         if buffer > 0.0:
             parts.append(rows_of(b_normal, b_rhs, b_binding, np.ones_like(b_binding)))
-        a, bb, nn, rr, sf = (np.concatenate(z) for z in zip(*parts))
-        prob = _Problem(pos_in[a], bb, nn, rr, sf)
+        prob = parts[0] if len(parts) == 1 else _Problem(*(np.concatenate(z) for z in zip(*parts)))
         kp = prefs[glob]
         vm = vmax_all[glob]
         ac = None if act_c is None else act_c[glob]
@@ -684,8 +715,7 @@ def repair_jointly(
             if short is None:
                 short = _pair_rows(*sub, dt, dt, margin, 0.0, sub_extra)
             s_normal, s_rhs, s_binding, s_branch = short
-            sa, sb, sn, sr, ss = rows_of(s_normal, s_rhs, s_binding, s_branch == _COLLISION_BRANCH)
-            short_prob = _Problem(pos_in[sa], sb, sn, sr, ss)
+            short_prob = rows_of(s_normal, s_rhs, s_binding, s_branch == _COLLISION_BRANCH)
             short_prob = _Problem(*(f[~short_prob.soft] for f in short_prob))
             cand_v = _solve(short_prob, kp, vm, ac, al, area_m, off, False, scale)
             if cand_v is not None and _verified(cand_v, short_prob, vm, ac, al, area_m, off, hard_only=True):
