@@ -13,7 +13,7 @@ Cases:
   directions, tau = 2, time step 0.25; RVO2-style limits (neighbor_dist 2.5,
   max_neighbors 10, with the dropped-pair report) and the exact mode (every pair that can
   bind, identical to all pairs). Microseconds per agent-step.
-* peer: if the PyPI package ``pyrvo`` (Python bindings of the RVO2 C++ library) is installed,
+* peer: if the PyPI package ``pyrvo`` (Python bindings of the RVO2 C++ library; ``.[bench]``) is installed,
   ``RVOSimulator.do_step`` on the same crowd layout and parameters (state reset outside the
   timed region, so only the library's step is timed).
 
@@ -177,7 +177,7 @@ def main() -> None:
         print(f"{'pyrvo RVOSimulator.do_step (peer, C++)':<44} {peer * 1e3:>8.3f} {per:>9.3f}"
               f" {per / RVO2_CPP_US_PER_AGENT:>7.2f}x {1.0:>8.2f}x")
     else:
-        print("pyrvo not installed: peer measurement skipped (pip install pyrvo)")
+        print("pyrvo not installed: peer measurement skipped (pip install -e '.[bench]', which pins pyrvo 0.4.3)")
 
 
 if __name__ == "__main__":
