@@ -17,7 +17,7 @@ from typing import NamedTuple
 import numba
 import numpy as np
 
-from swarm_cov_env.wind import ellipse_support, ellipse_support_at
+from swarm_cov_env.wind import ellipse_support_at
 
 from .validate import (
     _EMPTY_1,
@@ -413,7 +413,7 @@ def orca_half_plane(
         combined_radius: r_A + r_B (the TRUE radius; ``radius_margin`` inflates it).
         time_horizon: tau > 0.
         support_sum: h_A(n) + h_B(n) >= 0, the uncertainty ellipses' support along the normal
-            (use :func:`ellipse_support`; it depends on n, so compute n first with 0).
+            (use :func:`~swarm_cov_env.wind.ellipse_support`; it depends on n, so compute n first with 0).
         time_step: dt, needed only for overlapping agents (cut-off disc of horizon dt).
         radius_margin: relative inflation of R, as in :func:`safe_velocities`.
         safety_buffer: b >= 0, as in :func:`safe_velocities` (default 0, the thesis).
