@@ -19,7 +19,7 @@ import math
 import numpy as np
 from numba import njit
 
-from swarm_cov_env.geometry.grid import k_nearest
+from swarm_cov_env.geometry.grid import k_nearest, unit_cell_side
 
 __all__ = [
     "OWN_FEATURES",
@@ -129,14 +129,9 @@ _GRID_MIN_AGENTS = 32
 
 @njit(cache=True)
 def _knn_cell(positions, k):  # pragma: no cover - jitted
-    """Grid cell side for K-nearest queries: about k / 2 points per cell."""
-    n = positions.shape[0]
-    wx = positions[:, 0].max() - positions[:, 0].min()
-    wy = positions[:, 1].max() - positions[:, 1].min()
-    box = wx * wy
-    if not box > 0.0:
-        box = max(wx, wy) ** 2
-    return math.sqrt(box * max(k, 1) / (2.0 * n))
+    """Grid cell side for K-nearest queries: about k / 2 points per cell (the one-point cell of
+    :func:`~swarm_cov_env.geometry.grid.unit_cell_side`, widened by sqrt(k / 2))."""
+    return unit_cell_side(positions) * math.sqrt(max(k, 1) / 2.0)
 
 
 @njit(cache=True)
