@@ -7,7 +7,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from swarm_cov_env.geometry import as_convex_polygon, convex_polygon_halfplanes
-from swarm_cov_env.orca.repair import repair_jointly
+from swarm_cov_env.orca.repair import SOLVERS, repair_jointly
 from swarm_cov_env.orca import area_lines, safe_velocities
 
 DT = 0.01
@@ -103,14 +103,16 @@ def check_result(x, radii, prefs, vmax, v_hat, umax, S, area, first, rep, tau):
 
 @settings(max_examples=80, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(seed=st.integers(0, 2**32 - 1), n=st.integers(2, 7), tau_factor=st.sampled_from([1.0, 3.0]),
-       buffer_factor=st.sampled_from([0.0, 2.0]), soft=st.sampled_from(["hard_first", "penalty"]))
-def test_repaired_jams_are_safe_under_every_wind_error(seed, n, tau_factor, buffer_factor, soft):
+       buffer_factor=st.sampled_from([0.0, 2.0]), soft=st.sampled_from(["hard_first", "penalty"]),
+       solver=st.sampled_from(SOLVERS))
+def test_repaired_jams_are_safe_under_every_wind_error(seed, n, tau_factor, buffer_factor, soft, solver):
     x, radii, prefs, vmax, v_hat, umax, S, area, buffer = jam(seed, n, buffer_factor)
     tau = tau_factor * DT
     kw = dict(time_horizon=tau, time_step=DT, uncertainty=S, area=area, safety_buffer=buffer)
     first = first_pass(x, radii, prefs, vmax, v_hat=v_hat, umax=umax, **kw)
     rep = repair_jointly(x, radii, prefs, vmax, first.velocities, first.fallback | first.saturated,
-                         actuator_centers=v_hat, max_thrusts=umax, fixed=first.saturated, soft=soft, **kw)
+                         actuator_centers=v_hat, max_thrusts=umax, fixed=first.saturated, soft=soft, solver=solver,
+                         **kw)
     # Agents outside every cluster keep the first pass bit for bit.
     outside = rep.cluster < 0
     np.testing.assert_array_equal(rep.velocities[outside], first.velocities[outside])

@@ -51,8 +51,11 @@ already in contact (the "collision" branch) are outside the theorem; their lines
                    ||v_i - v_hat_i|| <= u_max,i                (assumption 7, the exact disc)
                    m . v_i <= (b - m . x_i - mu) / dt - h_i(m)  (area lines, docs/safety.md 3.2)
 
-   solved by Clarabel (an interior-point conic solver: the discs stay exact discs, unlike the
-   first pass's inscribed actuator polygon). Rows are planned with a small margin and the
+   solved by an interior-point method, so the discs stay exact discs (unlike the first pass's
+   inscribed actuator polygon): the compiled dense primal-dual method of
+   :mod:`swarm_cov_env.orca.disc_qp` for small clusters (about 20 us for a cluster of 4), and
+   Clarabel, a sparse conic solver, for large clusters and for any program the compiled one
+   cannot certify feasible or infeasible (``solver`` of :func:`repair_jointly`). Rows are planned with a small margin and the
    result is then VERIFIED in double precision against every hard row with no tolerance; a
    cluster that does not verify is not repaired.
 3. Tiers. Hard rows: (J) with the true combined radius (``safety_buffer = 0``) for pairs that
@@ -90,6 +93,7 @@ import scipy.sparse as sp
 
 from swarm_cov_env.geometry.grid import build_grid
 
+from .disc_qp import INFEASIBLE, SOLVED, solve_disc_qp
 from .driver import _speeds_and_axes
 from .lines import DX, DY, PX, PY, _all_lines, area_offsets, error_bounds
 from .validate import (
@@ -97,9 +101,16 @@ from .validate import (
     _validate_values,
 )
 
-__all__ = ["JointRepair", "repair_jointly", "joint_pair_rows", "SOFT_MODES"]
+__all__ = ["JointRepair", "repair_jointly", "joint_pair_rows", "SOFT_MODES", "SOLVERS", "COMPILED_MAX_VARIABLES"]
 
 SOFT_MODES = ("hard_first", "penalty")
+
+#: Solvers of the cluster programs (:func:`repair_jointly`'s ``solver``).
+SOLVERS = ("auto", "compiled", "clarabel")
+
+#: Largest program (velocity and slack variables) that ``solver="auto"`` gives the compiled
+#: dense interior-point method; larger ones go to Clarabel, whose sparse factorisation wins there.
+COMPILED_MAX_VARIABLES = 32
 
 #: Branch code of pairs already in contact (``swarm_cov_env.orca.BRANCH_NAMES``).
 _COLLISION_BRANCH = 3
@@ -182,7 +193,7 @@ def joint_pair_rows(lines, pref_velocities, members):
 def _pair_rows(x, radii, prefs, vmax, S, tau, dt, margin, buffer, extra):
     """``joint_pair_rows(orca_lines(...), prefs, ...)`` for the repair's own checked arrays: the
     compiled all-pairs lines (the kernel :func:`~swarm_cov_env.orca.orca_lines` runs), read
-    straight into the (m, m) arrays without a list of per-agent lines. The same values."""
+    straight into the (m, m) arrays by :func:`_rows_of_lines`. The same values, bit for bit."""
     m = len(x)
     if m < 2:
         return _rows_from(m, None, None, None, None, None, prefs)
@@ -190,11 +201,36 @@ def _pair_rows(x, radii, prefs, vmax, S, tau, dt, margin, buffer, extra):
         x, radii, prefs, prefs, vmax, _EMPTY_22 if S is None else S, tau, dt, margin, buffer,
         _EMPTY_1 if extra is None else extra,
     )
-    normal = np.empty((m * (m - 1), 2))
-    normal[:, 0] = -out[:, :, DY].ravel()  # OrcaLines.normal: (-direction_y, direction_x)
-    normal[:, 1] = out[:, :, DX].ravel()
-    return _rows_from(m, js.ravel(), normal, out[:, :, PX : PY + 1].reshape(-1, 2), redundant.ravel(),
-                      branches.ravel(), prefs)
+    return _rows_of_lines(out, js, branches, redundant, prefs)
+
+
+@numba.njit(cache=True)
+def _rows_of_lines(out, js, branches, redundant_lines, prefs):  # pragma: no cover - jitted
+    """:func:`_rows_from` on the (m, m - 1) outputs of ``_all_lines`` (A's normal is
+    ``(-direction_y, direction_x)``, as ``OrcaLines.normal``), in one pass, the same arithmetic."""
+    m = out.shape[0]
+    normal = np.zeros((m, m, 2))
+    rhs = np.full((m, m), -np.inf)
+    redundant = np.ones((m, m), dtype=np.bool_)
+    branch = np.zeros((m, m), dtype=np.int64)
+    for a in range(m):
+        for u in range(m - 1):
+            b = js[a, u]
+            n0 = -out[a, u, DY]
+            n1 = out[a, u, DX]
+            normal[a, b, 0] = n0
+            normal[a, b, 1] = n1
+            w0 = prefs[a, 0] - prefs[b, 0]
+            w1 = prefs[a, 1] - prefs[b, 1]
+            rhs[a, b] = (2.0 * ((out[a, u, PX] - prefs[a, 0]) * n0 + (out[a, u, PY] - prefs[a, 1]) * n1)
+                         + (w0 * n0 + w1 * n1))
+            redundant[a, b] = redundant_lines[a, u]
+            branch[a, b] = branches[a, u]
+    binding = np.zeros((m, m), dtype=np.bool_)
+    for a in range(m):
+        for b in range(m):
+            binding[a, b] = a != b and not (redundant[a, b] and redundant[b, a])
+    return normal, rhs, binding, branch
 
 
 def _rows_from(m, cols, nrm, pts, redundant_lines, branch_lines, pref_velocities):
@@ -367,18 +403,22 @@ def _cluster_rows(normal, rhs, binding, soft, in_cluster, local, velocities, can
     return pair_a, pair_b, normals, right, soft_rows
 
 
-def _solve(prob, prefs, vmax, act_c, act_l, area_m, area_off, relax, scale):
-    """One Clarabel solve. ``relax``: the soft rows get penalised slacks. Returns v (k, 2) or None.
+def _solve(prob, prefs, vmax, act_c, act_l, area_m, area_off, relax, scale, solver="auto"):
+    """One solve of a tier's conic program. ``relax``: the soft rows get penalised slacks.
+    Returns v (k, 2) or None.
 
     The problem is solved in units of ``scale`` (the cluster's largest v_max): velocities are
-    divided by it, so the planning margin, the solver's tolerances and the slack weight are all
+    divided by it, so the planning margin, the solvers' tolerances and the slack weight are all
     relative, and the same jam at any length or speed scale gets the same answer (with
     absolute units a jam scaled by 1e-3 needed 0.3 % of slack to be repaired instead of 1e-5).
     Area rows that cannot bind inside the speed disc (offset >= v_max) are left out of the
     solve (the check in :func:`_verified` keeps them).
-    """
-    import clarabel
 
+    ``solver``: ``"auto"`` solves programs of up to :data:`COMPILED_MAX_VARIABLES` variables with
+    the compiled interior-point method of :mod:`swarm_cov_env.orca.disc_qp` and hands larger
+    ones, and any it is unsure of, to Clarabel; ``"compiled"`` never calls Clarabel (unsure is
+    None); ``"clarabel"`` always does.
+    """
     k = len(prefs)
     nv = 2 * k
     data, indices, indptr, b, q, n_lin, n_soc = _conic_problem(
@@ -387,6 +427,22 @@ def _solve(prob, prefs, vmax, act_c, act_l, area_m, area_off, relax, scale):
         _EMPTY_2 if area_m is None else area_m, _EMPTY_2 if area_off is None else area_off,
         prefs, 1.0 / scale, _PLAN_MARGIN, _SLACK_WEIGHT,
     )
+    nx = len(q)
+    if solver == "compiled" or (solver == "auto" and nx <= COMPILED_MAX_VARIABLES):
+        status, x = solve_disc_qp(data, indices, indptr, b, q, n_lin, n_soc, k)
+        if status == SOLVED:
+            return x[:nv].reshape(k, 2) * scale
+        if status == INFEASIBLE or solver == "compiled":
+            return None
+    return _solve_with_clarabel(data, indices, indptr, b, q, n_lin, n_soc, k, scale)
+
+
+def _solve_with_clarabel(data, indices, indptr, b, q, n_lin, n_soc, k, scale):
+    """:func:`_solve`'s program by Clarabel (an interior-point conic solver; sparse, so it is the
+    one for large clusters). Returns v (k, 2) or None."""
+    import clarabel
+
+    nv = 2 * k
     nx = len(q)
     A = sp.csc_matrix((data, indices, indptr), shape=(len(b), nx))
     P = _objective_matrix(nv, nx)
@@ -575,6 +631,7 @@ def repair_jointly(
     soft="hard_first",
     position_bounds=None,
     extra_velocity_errors=None,
+    solver="auto",
 ):
     """Choose the velocities of the clusters around infeasible agents jointly (module docstring).
 
@@ -601,6 +658,12 @@ def repair_jointly(
             support sum grows by delta_A + delta_B; the area rows are
             ``m . v <= (max(b - m . x - rho, 0) - mu) / dt - h(m) - delta``, mu the rounding room of
             :func:`~swarm_cov_env.orca.lines.area_offsets` (docs/safety.md, section 8).
+        solver: ``"auto"`` (the compiled interior-point method of
+            :mod:`~swarm_cov_env.orca.disc_qp` for clusters of up to
+            :data:`COMPILED_MAX_VARIABLES` variables, Clarabel for larger ones and for any the
+            compiled method cannot certify), ``"compiled"`` or ``"clarabel"``. Every solver's
+            result is verified the same way, so this chooses the speed, not the guarantee;
+            the two solvers' optima agree to their tolerances (about 1e-5 v_max).
     Returns:
         :class:`JointRepair`.
     """
@@ -624,6 +687,8 @@ def repair_jointly(
             raise ValueError(f"area must have at least 3 vertices, got {len(area)}")
     if soft not in SOFT_MODES:
         raise ValueError(f"soft must be one of {SOFT_MODES}, got {soft!r}")
+    if solver not in SOLVERS:
+        raise ValueError(f"solver must be one of {SOLVERS}, got {solver!r}")
     buffer = _safety_buffer(safety_buffer)
     tau, dt = _positive("time_horizon", time_horizon), _positive("time_step", time_step)
     _raise_for(*_validate_values(x, radii, prefs, prefs, vmax_all, _EMPTY_22 if S is None else S,
@@ -701,7 +766,7 @@ def repair_jointly(
         if not prob.soft.any():
             tiers = [(prob, False)]
         for tier, relax in tiers:
-            cand_v = _solve(tier, kp, vm, ac, al, area_m, off, relax, scale)
+            cand_v = _solve(tier, kp, vm, ac, al, area_m, off, relax, scale, solver)
             if cand_v is not None and _verified(cand_v, prob, vm, ac, al, area_m, off, hard_only=True):
                 v = cand_v
                 was_relaxed = not _verified(cand_v, prob, vm, ac, al, area_m, off, hard_only=False)
@@ -717,7 +782,7 @@ def repair_jointly(
             s_normal, s_rhs, s_binding, s_branch = short
             short_prob = rows_of(s_normal, s_rhs, s_binding, s_branch == _COLLISION_BRANCH)
             short_prob = _Problem(*(f[~short_prob.soft] for f in short_prob))
-            cand_v = _solve(short_prob, kp, vm, ac, al, area_m, off, False, scale)
+            cand_v = _solve(short_prob, kp, vm, ac, al, area_m, off, False, scale, solver)
             if cand_v is not None and _verified(cand_v, short_prob, vm, ac, al, area_m, off, hard_only=True):
                 v = cand_v
                 was_shortened = True
