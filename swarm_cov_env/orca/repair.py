@@ -403,6 +403,17 @@ def _cluster_rows(normal, rhs, binding, soft, in_cluster, local, velocities, can
     return pair_a, pair_b, normals, right, soft_rows
 
 
+@numba.njit(cache=True)
+def _cluster_rows_both(normal, rhs, binding, soft, b_normal, b_rhs, b_binding, b_soft, in_cluster, local, velocities,
+                       cand):  # pragma: no cover - jitted
+    """:func:`_cluster_rows` of the rows with the true radius, then of the buffer rows (an
+    all-False ``b_binding`` when there is no buffer), concatenated in that order."""
+    a1, b1, n1, r1, s1 = _cluster_rows(normal, rhs, binding, soft, in_cluster, local, velocities, cand)
+    a2, b2, n2, r2, s2 = _cluster_rows(b_normal, b_rhs, b_binding, b_soft, in_cluster, local, velocities, cand)
+    return (np.concatenate((a1, a2)), np.concatenate((b1, b2)), np.concatenate((n1, n2)), np.concatenate((r1, r2)),
+            np.concatenate((s1, s2)))
+
+
 def _solve(prob, prefs, vmax, act_c, act_l, area_m, area_off, relax, scale, solver="auto"):
     """One solve of a tier's conic program. ``relax``: the soft rows get penalised slacks.
     Returns v (k, 2) or None.
@@ -716,7 +727,12 @@ def repair_jointly(
         edges = binding
     mov = movable[cand]
     labels = _components(edges & mov[:, None] & mov[None, :], seeds[cand] & mov)
-    seed_labels = np.unique(labels[labels >= 0])
+    seed_labels = range(int(labels.max()) + 1)  # numbered 0, 1, ... in the order of their first seed
+    collision = branch == _COLLISION_BRANCH  # soft: pairs already in contact are outside the theorem
+    if buffer > 0.0:
+        b_soft = np.ones_like(b_binding)  # every buffer row is soft
+    else:
+        b_normal, b_rhs, b_binding, b_soft = normal, rhs, np.zeros_like(binding), collision  # no second set
 
     area_m = area_b = None
     if area is not None:
@@ -739,20 +755,16 @@ def repair_jointly(
         pos_in = np.full(len(cand), -1)
         pos_in[loc] = np.arange(len(loc))
 
-        def rows_of(nrm, r, bind, soft_mask):
-            return _Problem(*_cluster_rows(nrm, r, bind, soft_mask, in_c, pos_in, out, cand))
-
-        parts = [rows_of(normal, rhs, binding, branch == _COLLISION_BRANCH)]
-        if buffer > 0.0:
-            parts.append(rows_of(b_normal, b_rhs, b_binding, np.ones_like(b_binding)))
-        prob = parts[0] if len(parts) == 1 else _Problem(*(np.concatenate(z) for z in zip(*parts)))
+        # The (J) rows with the true radius, then (with a buffer) those with the buffer radius.
+        prob = _Problem(*_cluster_rows_both(normal, rhs, binding, collision, b_normal, b_rhs, b_binding, b_soft,
+                                            in_c, pos_in, out, cand))
         kp = prefs[glob]
         vm = vmax_all[glob]
         ac = None if act_c is None else act_c[glob]
         al = None if act_l is None else act_l[glob]
         off = None
         if area_m is not None:  # the first pass's own area lines (docs/safety.md 3.2 and section 8)
-            step_speed = vm if ac is None else vm + np.sqrt(np.einsum("ij,ij->i", ac, ac))
+            step_speed = vm if ac is None else vm + np.sqrt(ac[:, 0] * ac[:, 0] + ac[:, 1] * ac[:, 1])
             off = area_offsets(x, glob, area_m, area_b, _EMPTY_22 if S is None else S, 1.0 / dt,
                                rho if errors else _EMPTY_1, delta if errors else _EMPTY_1, step_speed)
         scale = float(vm.max())  # v_max > 0: the solver's unit of velocity
@@ -761,11 +773,12 @@ def repair_jointly(
         # Tiers: every row hard; soft rows relaxed by penalised slacks; soft rows dropped (the
         # bare hard problem, so that a numerically hard penalised solve never reports a
         # fallback where safe velocities exist).
-        hard = _Problem(*(f[~prob.soft] for f in prob))
-        tiers = [(prob, False), (prob, True), (hard, False)] if soft == "hard_first" else [(prob, True), (hard, False)]
-        if not prob.soft.any():
-            tiers = [(prob, False)]
-        for tier, relax in tiers:
+        any_soft = bool(prob.soft.any())
+        tiers = ((False, False), (False, True), (True, False)) if soft == "hard_first" else ((False, True), (True, False))
+        if not any_soft:
+            tiers = ((False, False),)
+        for hard_only, relax in tiers:
+            tier = _Problem(*(f[~prob.soft] for f in prob)) if hard_only else prob
             cand_v = _solve(tier, kp, vm, ac, al, area_m, off, relax, scale, solver)
             if cand_v is not None and _verified(cand_v, prob, vm, ac, al, area_m, off, hard_only=True):
                 v = cand_v
@@ -780,13 +793,14 @@ def repair_jointly(
             if short is None:
                 short = _pair_rows(*sub, dt, dt, margin, 0.0, sub_extra)
             s_normal, s_rhs, s_binding, s_branch = short
-            short_prob = rows_of(s_normal, s_rhs, s_binding, s_branch == _COLLISION_BRANCH)
+            short_prob = _Problem(*_cluster_rows(s_normal, s_rhs, s_binding, s_branch == _COLLISION_BRANCH, in_c,
+                                                 pos_in, out, cand))
             short_prob = _Problem(*(f[~short_prob.soft] for f in short_prob))
             cand_v = _solve(short_prob, kp, vm, ac, al, area_m, off, False, scale, solver)
             if cand_v is not None and _verified(cand_v, short_prob, vm, ac, al, area_m, off, hard_only=True):
                 v = cand_v
                 was_shortened = True
-                was_relaxed = bool(prob.soft.any())  # the soft rows were left out
+                was_relaxed = any_soft  # the soft rows were left out
         if v is not None:
             out[glob] = v
             repaired[glob] = True
