@@ -58,6 +58,8 @@ __all__ = [
     "REWARD_SWARM_COST",
     "REWARD_COVERAGE_PROGRESS",
     "DOT_PLAIN",
+    "advance_world",
+    "probe_dot_mode",
     "DOT_FMA_SECOND",
     "DOT_FMA_FIRST",
 ]
@@ -236,6 +238,33 @@ def halfplane_values(normals, points, dot_mode):  # pragma: no cover - jitted
     return out
 
 
+_DOT_MODES: dict = {}  # (area normals bytes, n) -> the BLAS rounding of normals @ points.T
+
+
+def probe_dot_mode(normals: np.ndarray, n: int, low: np.ndarray, high: np.ndarray) -> int | None:
+    """How ``normals @ points.T`` rounds on this machine's BLAS for (n, 2) points, or None.
+
+    The env's wall test (:func:`swarm_cov_env.geometry.onto_convex_polygon`) finds the centres
+    carried out of the area with that product; BLAS kernels use a fused multiply-add or not,
+    so the compiled physics (:func:`advance_world`, the batched loops) reproduces whichever
+    this BLAS uses (:data:`DOT_PLAIN`), found by comparing on random points around the area
+    (cached per area and n). None: no mode reproduces it on every probe.
+    """
+    key = (normals.tobytes(), int(n))
+    if key not in _DOT_MODES:
+        rng = np.random.default_rng(0)
+        extent = high - low
+        modes = [DOT_PLAIN, DOT_FMA_SECOND, DOT_FMA_FIRST]
+        for _ in range(200):
+            points = rng.uniform(low - 0.1 * extent, high + 0.1 * extent, size=(n, 2))
+            reference = normals @ points.T
+            modes = [m for m in modes if np.array_equal(halfplane_values(normals, points, m), reference)]
+            if not modes:
+                break
+        _DOT_MODES[key] = modes[0] if modes else None
+    return _DOT_MODES[key]
+
+
 # ------------------------------------------------------------------------------ shield
 
 
@@ -404,6 +433,31 @@ def _error_draw(S, positions, mode, bias, mix, rng_state, b, uniforms):  # pragm
 
 
 @njit(cache=_CACHE)
+def advance_world(commands, max_thrusts, start, true_wind, dt, area, area_normals, area_offsets, dot_mode, radii,
+                  in_contact, end):  # pragma: no cover - jitted
+    """One world's physics over a step, ``SwarmWorld.step`` steps 1-4: the actuator disc
+    (assumption 7), forward Euler (4.1) into ``end`` (n, 2), the area's wall, and the contacts
+    over the step (2.20) (``in_contact`` updated in place).
+
+    The same arithmetic as the numpy expressions it replaces, bit for bit (the wall test rounds
+    as ``dot_mode`` says, :func:`probe_dot_mode`). Returns (u, clipped, outside, velocities,
+    min_clearance, touched, onsets, n_onsets, n_contact_pairs), velocities ``(end - start) / dt``.
+    """
+    u, clipped = _clip_to_disc(commands, max_thrusts)
+    n = start.shape[0]
+    for i in range(n):
+        end[i, 0] = start[i, 0] + dt * (u[i, 0] + true_wind[i, 0])
+        end[i, 1] = start[i, 1] + dt * (u[i, 1] + true_wind[i, 1])
+    outside = _onto_area(end, area, area_normals, area_offsets, dot_mode)
+    min_clear, touched, onsets, n_onsets, n_pairs = update_contacts(start, end, radii, in_contact)
+    velocities = np.empty((n, 2))
+    for i in range(n):
+        velocities[i, 0] = (end[i, 0] - start[i, 0]) / dt
+        velocities[i, 1] = (end[i, 1] - start[i, 1]) / dt
+    return u, clipped, outside, velocities, min_clear, touched, onsets, n_onsets, n_pairs
+
+
+@njit(cache=_CACHE)
 def world_step(active, commands, shielded, physics, wind, reward, shield_in, state, metrics, shield_metrics,
                rng_state, out, position, estimates):  # pragma: no cover - jitted
     """One step of every active world: (the shield's last part), ``SwarmWorld.step``, rewards.
@@ -477,18 +531,13 @@ def world_step(active, commands, shielded, physics, wind, reward, shield_in, sta
                     u_cmd[i, 1] = (u_cmd[i, 1] / action_scales[i]) * action_scales[i]
         else:
             u_cmd = _commands_from_actions(commands[b], action_scales, normalized)
-        # 1. the actuator disc (assumption 7)
-        u, clipped = _clip_to_disc(u_cmd, max_thrusts)
-        # 2. forward Euler (4.1)
+        # 1-4. the actuator disc, forward Euler, the wall, the contacts (SwarmWorld.step's kernel)
         for i in range(n):
             start[i, 0] = positions[b, i, 0]
             start[i, 1] = positions[b, i, 1]
-            end[i, 0] = start[i, 0] + dt * (u[i, 0] + true_wind[b, i, 0])
-            end[i, 1] = start[i, 1] + dt * (u[i, 1] + true_wind[b, i, 1])
-        # 3. the wall: centres carried out of Q go back onto its boundary
-        outside = _onto_area(end, area, area_normals, area_offsets, dot_mode)
-        # 4. contacts over the step (2.20)
-        min_clear, touched, onsets, step_onsets, step_pairs = update_contacts(start, end, radii, in_contact[b])
+        u, clipped, outside, step_velocities, min_clear, touched, onsets, step_onsets, step_pairs = advance_world(
+            u_cmd, max_thrusts, start, true_wind[b], dt, area, area_normals, area_offsets, dot_mode, radii,
+            in_contact[b], end)
         for j in range(n_swarms):
             previous_costs[j] = coverage_costs[b, j]
         steps = num_steps[b] + 1
@@ -498,8 +547,8 @@ def world_step(active, commands, shielded, physics, wind, reward, shield_in, sta
         for i in range(n):
             positions[b, i, 0] = end[i, 0]
             positions[b, i, 1] = end[i, 1]
-            velocities[b, i, 0] = (end[i, 0] - start[i, 0]) / dt
-            velocities[b, i, 1] = (end[i, 1] - start[i, 1]) / dt
+            velocities[b, i, 0] = step_velocities[i, 0]
+            velocities[b, i, 1] = step_velocities[i, 1]
             applied[b, i, 0] = u[i, 0]
             applied[b, i, 1] = u[i, 1]
         # 5. cells: masses (2.5), centroids (2.6), costs (2.3)

@@ -58,37 +58,18 @@ SHIELD_INFO_KEYS = tuple(SHIELD_REPORT_AT_RESET)
 
 _ACTUATOR_SIDES = 16  # safe_velocities' default, as OrcaShield uses it
 _RADIUS_MARGIN = 1e-8  # safe_velocities' default
-_DOT_MODES: dict = {}  # (area normals bytes, n) -> the BLAS rounding of normals @ points.T
-
-
 def _probe_dot_mode(normals: np.ndarray, n: int, low: np.ndarray, high: np.ndarray) -> int:
-    """How ``normals @ points.T`` rounds on this machine's BLAS, for (n, 2) points.
-
-    ``SwarmWorld.step`` finds the centres carried out of the area with that product; BLAS
-    kernels use a fused multiply-add or not, so the batched loop reproduces whichever this
-    BLAS uses (see :data:`swarm_cov_env.batch_kernels.DOT_PLAIN`), found by comparing on
-    random points around the area.
-    """
-    key = (normals.tobytes(), n)
-    if key not in _DOT_MODES:
-        rng = np.random.default_rng(0)
-        extent = high - low
-        modes = [bk.DOT_PLAIN, bk.DOT_FMA_SECOND, bk.DOT_FMA_FIRST]
-        for _ in range(200):
-            points = rng.uniform(low - 0.1 * extent, high + 0.1 * extent, size=(n, 2))
-            reference = normals @ points.T
-            modes = [m for m in modes if np.array_equal(bk.halfplane_values(normals, points, m), reference)]
-            if not modes:
-                break
-        if not modes:
-            warnings.warn(
-                "this BLAS rounds the area test normals @ points.T in a way the batched worlds do not "
-                "reproduce; a centre within a rounding error of the wall may be judged differently than "
-                "in the single env", stacklevel=3,
-            )
-            modes = [bk.DOT_PLAIN]
-        _DOT_MODES[key] = modes[0]
-    return _DOT_MODES[key]
+    """:func:`swarm_cov_env.batch_kernels.probe_dot_mode`, warning (and taking the plain
+    rounding) where no mode reproduces this machine's BLAS."""
+    mode = bk.probe_dot_mode(normals, n, low, high)
+    if mode is None:
+        warnings.warn(
+            "this BLAS rounds the area test normals @ points.T in a way the batched worlds do not "
+            "reproduce; a centre within a rounding error of the wall may be judged differently than "
+            "in the single env", stacklevel=3,
+        )
+        return bk.DOT_PLAIN
+    return mode
 
 
 class VectorMultiSwarmEnv:

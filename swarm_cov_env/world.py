@@ -33,6 +33,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+from swarm_cov_env.batch_kernels import advance_world, probe_dot_mode
 from swarm_cov_env.collisions import contact_state, update_contacts
 from swarm_cov_env.config import EnvConfig
 from swarm_cov_env.coverage import clip_to_disc
@@ -122,6 +123,10 @@ class SwarmWorld:
         #: L of the wind field in space (0 without position error: no term needs it).
         self.wind_lipschitz = 0.0 if pe is None else wind_lipschitz(self.wind, pe.wind_lipschitz)
         self._no_position_errors = np.zeros((self.n_agents, 2))
+        # How this machine's BLAS rounds the wall test normals @ points.T, so that the compiled
+        # step (batch_kernels.advance_world) is the numpy step bit for bit; None (never seen):
+        # the numpy step.
+        self._dot_mode = probe_dot_mode(self.area_normals, self.n_agents, self.area.min(axis=0), self.area.max(axis=0))
 
     def _wind_function(self):
         """v_d(points, t), from the one dispatcher (:func:`swarm_cov_env.wind.wind_field`)."""
@@ -129,14 +134,18 @@ class SwarmWorld:
         return wind_field(self.wind.field, velocity=velocity, validate=False)
 
     def __getstate__(self) -> dict:
-        # Everything but the wind function (a closure), which is rebuilt from the config.
+        # Everything but the wind function (a closure), which is rebuilt from the config, and
+        # the BLAS probe, which is redone.
         state = self.__dict__.copy()
         del state["wind_at"]
+        del state["_dot_mode"]
         return state
 
     def __setstate__(self, state: dict) -> None:
         self.__dict__.update(state)
         self.wind_at = self._wind_function()
+        # Probed again: the machine unpickling may have another BLAS.
+        self._dot_mode = probe_dot_mode(self.area_normals, self.n_agents, self.area.min(axis=0), self.area.max(axis=0))
 
     # ------------------------------------------------------------------ derived constants
 
@@ -254,14 +263,21 @@ class SwarmWorld:
 
     def step(self, commands: np.ndarray, rng: np.random.Generator) -> StepResult:
         """Advance one step ``dt`` under ``commands`` ((n, 2) float64, finite, checked by the caller)."""
-        u, clipped = self.clip_commands(commands)                             # assumption 7
         start = self.positions
-        end = start + self.dt * (u + self.true_wind)                          # (4.1), forward Euler
-        outside = onto_convex_polygon(end, self.area, self.area_normals, self.area_offsets)  # the area is a wall
-        min_clear, touched, onsets, n_onsets, n_pairs = update_contacts(start, end, self.radii, self.in_contact)  # (2.20)
+        if self._dot_mode is not None:  # the same four lines below, compiled into one call
+            end = np.empty_like(start)
+            u, clipped, outside, velocities, min_clear, touched, onsets, n_onsets, n_pairs = advance_world(
+                np.ascontiguousarray(commands, dtype=np.float64), self.max_thrusts, start, self.true_wind, self.dt,
+                self.area, self.area_normals, self.area_offsets, self._dot_mode, self.radii, self.in_contact, end)
+        else:
+            u, clipped = self.clip_commands(commands)                             # assumption 7
+            end = start + self.dt * (u + self.true_wind)                          # (4.1), forward Euler
+            outside = onto_convex_polygon(end, self.area, self.area_normals, self.area_offsets)  # the area is a wall
+            min_clear, touched, onsets, n_onsets, n_pairs = update_contacts(start, end, self.radii, self.in_contact)  # (2.20)
+            velocities = (end - start) / self.dt
 
         self.positions = end
-        self.velocities = (end - start) / self.dt
+        self.velocities = velocities
         self.commands = u
         self.num_steps += 1
         self.time = self.num_steps * self.dt

@@ -79,3 +79,42 @@ def test_non_finite_reset_positions_name_the_agent_and_a_crowded_region_is_a_val
     crowded = EnvConfig(area=square, swarms=(SwarmConfig(40, radius=0.2, max_speed=1.0, start_region=((0, 0), (1, 0), (1, 1), (0, 1))),))
     with pytest.raises(ValueError, match="too crowded .enlarge start_region"):
         msc.parallel_env(config=dataclasses.replace(crowded))
+
+
+@pytest.mark.parametrize("scenario", ["thesis", "thesis_wind", "thesis_montecarlo"])
+def test_compiled_physics_step_is_the_numpy_step_bit_for_bit(scenario):
+    """SwarmWorld.step's compiled path (batch_kernels.advance_world, with the probed BLAS
+    rounding of the wall test) against its numpy lines, on walls pressed hard (straight runs
+    at 3 u_max and more, clipped, so that centres are carried out and projected back)."""
+    config = scenarios.get(scenario)
+    compiled, numpy_path = SwarmWorld(config), SwarmWorld(config)
+    assert compiled._dot_mode is not None  # this machine's BLAS is reproduced
+    numpy_path._dot_mode = None
+    rng_a, rng_b = np.random.default_rng(5), np.random.default_rng(5)
+    starts = compiled.sample_starts(np.random.default_rng(4))
+    compiled.reset(starts.copy(), rng_a)
+    numpy_path.reset(starts.copy(), rng_b)
+    draw = np.random.default_rng(6)
+    walls = 0
+    for k in range(600):
+        if k % 150 == 0:  # a new heading per agent: straight runs reach the walls and slide on them
+            heading = draw.normal(size=(compiled.n_agents, 2))
+        u = (3 * heading + draw.uniform(-1, 1, size=heading.shape)) * compiled.max_thrusts[:, None]
+        a, b = compiled.step(u.copy(), rng_a), numpy_path.step(u.copy(), rng_b)
+        for name, x, y in zip(StepResult._fields, a, b):
+            np.testing.assert_array_equal(x, y, err_msg=name)
+        np.testing.assert_array_equal(compiled.positions, numpy_path.positions)
+        np.testing.assert_array_equal(compiled.velocities, numpy_path.velocities)
+        np.testing.assert_array_equal(compiled.in_contact, numpy_path.in_contact)
+        walls += int(a.boundary_contact.sum())
+    assert compiled.metrics == numpy_path.metrics
+    assert walls > 0  # the wall branch ran
+
+
+def test_blas_probe_is_redone_when_a_world_is_unpickled():
+    import pickle
+
+    world = SwarmWorld(scenarios.get("thesis"))
+    assert "_dot_mode" not in world.__getstate__()
+    copy = pickle.loads(pickle.dumps(world))
+    assert copy._dot_mode == world._dot_mode
