@@ -19,9 +19,9 @@ included) are alike.
 Policies: ``lloyd`` is the thesis's controller (:class:`~swarm_cov_env.policies.LloydPolicy`,
 batched over the observations with the same function); it never needs the shield's joint
 repair in the thesis scenarios. ``random`` is uniform random actions in the action box, drawn
-afresh every step: where the agents jam, the default shield's joint repair (Python and
-Clarabel, about 1-2 ms per repaired world-step, the same in both) runs; the table reports the
-share of world-steps that needed it.
+afresh every step: where the agents jam, the default shield's joint repair (Python around
+compiled parts and the compiled solver, about 0.1 ms per repaired world-step, the same in both)
+runs; the table reports the share of world-steps that needed it.
 
 ``--profile`` splits the batched step at B = 256 into its parts (shield first pass, joint
 repair, world step, observations, the rest in Python), in CPU time.
