@@ -165,13 +165,40 @@ def test_auto_hands_unsure_and_large_programs_to_clarabel(monkeypatch):
     assert ref.repaired.any()
     compiled = repair_jointly(*args, fixed=first.saturated, solver="compiled", **kw)
     assert not np.array_equal(compiled.velocities, ref.velocities)  # two solvers, two roundings
+    # Above the size gate the compiled cluster call defers, and the program goes to Clarabel.
     monkeypatch.setattr(repair, "COMPILED_MAX_VARIABLES", 0)
     np.testing.assert_array_equal(repair_jointly(*args, fixed=first.saturated, **kw).velocities, ref.velocities)
     monkeypatch.setattr(repair, "COMPILED_MAX_VARIABLES", 10**6)
+    # A deferred cluster whose compiled solve is unsure: "auto" asks Clarabel, "compiled" does not.
+    outcomes = []
+
+    def defer(*a):
+        outcomes.append(repair._DEFERRED)
+        return repair._DEFERRED, False, False
+
+    monkeypatch.setattr(repair, "_repair_cluster", defer)
     monkeypatch.setattr(repair, "solve_disc_qp", lambda *a: (disc_qp.UNSURE, None))
     np.testing.assert_array_equal(repair_jointly(*args, fixed=first.saturated, **kw).velocities, ref.velocities)
     unsure = repair_jointly(*args, fixed=first.saturated, solver="compiled", **kw)
     assert not unsure.repaired.any()  # "compiled" never asks Clarabel: unsure is not repaired
+    assert len(outcomes) == 2
+
+
+def test_compiled_cluster_call_equals_the_python_loop(monkeypatch):
+    """repair_jointly's one compiled call per cluster against its Python loop (the path of a
+    deferred cluster) with the same compiled solver: bit for bit, on random jams."""
+    for seed in range(60):
+        _, (x, radii, prefs, vmax, v_hat, umax, first, kw, seed), _ = tier_programs(seed)
+        call = dict(actuator_centers=v_hat, max_thrusts=umax, fixed=first.saturated,
+                    soft=("hard_first", "penalty")[seed % 4 // 2], solver="compiled", **kw)
+        args = (x, radii, prefs, vmax, first.velocities, first.fallback | first.saturated)
+        fast = repair_jointly(*args, **call)
+        with monkeypatch.context() as patch:
+            patch.setattr(repair, "_repair_cluster", lambda *a: (repair._DEFERRED, False, False))
+            slow = repair_jointly(*args, **call)
+        for name, a, b in zip(fast._fields, fast, slow):
+            if name != "solve_seconds":
+                np.testing.assert_array_equal(a, b, err_msg=name)
 
 
 def test_unknown_solver_is_rejected_with_the_choices():

@@ -93,7 +93,7 @@ import scipy.sparse as sp
 
 from swarm_cov_env.geometry.grid import build_grid
 
-from .disc_qp import INFEASIBLE, SOLVED, solve_disc_qp
+from .disc_qp import INFEASIBLE, SOLVED, UNSURE, solve_disc_qp
 from .driver import _speeds_and_axes
 from .lines import DX, DY, PX, PY, _all_lines, area_offsets, error_bounds
 from .validate import (
@@ -414,6 +414,198 @@ def _cluster_rows_both(normal, rhs, binding, soft, b_normal, b_rhs, b_binding, b
             np.concatenate((s1, s2)))
 
 
+@numba.njit(cache=True)
+def _cluster_graph(x, radii, prefs, vmax, S, extra, tau, dt, margin, buffer, seeds, movable):  # pragma: no cover
+    """Steps 1 of :func:`repair_jointly` in one compiled call: the candidates
+    (:func:`_candidate_mask`), their arrays, their (J) rows with the true radius and (with a
+    buffer) the buffer radius (:func:`_pair_rows`), and the clusters (:func:`_components` over
+    the pairs that can bind, through movable agents).
+
+    Returns (cand, sub = (x, radii, prefs, vmax, S, extra) of the candidates, rows = (normal,
+    rhs, binding, collision, b_normal, b_rhs, b_binding, b_soft), labels). Without a buffer the
+    second set repeats the first with no binding pair (so that it adds no row)."""
+    cand = np.nonzero(_candidate_mask(x, radii, prefs, vmax, S, extra, tau, buffer, seeds, movable))[0]
+    m = cand.shape[0]
+    sx = np.empty((m, 2))
+    sp = np.empty((m, 2))
+    sr = np.empty(m)
+    sv = np.empty(m)
+    sS = np.empty((m if S.shape[0] > 0 else 0, 2, 2))
+    se = np.empty(m if extra.shape[0] > 0 else 0)
+    mov = np.empty(m, dtype=np.bool_)
+    start = np.empty(m, dtype=np.bool_)
+    for c in range(m):
+        g = cand[c]
+        sx[c, 0], sx[c, 1] = x[g, 0], x[g, 1]
+        sp[c, 0], sp[c, 1] = prefs[g, 0], prefs[g, 1]
+        sr[c] = radii[g]
+        sv[c] = vmax[g]
+        if S.shape[0] > 0:
+            sS[c] = S[g]
+        if extra.shape[0] > 0:
+            se[c] = extra[g]
+        mov[c] = movable[g]
+        start[c] = seeds[g] and movable[g]
+    normal, rhs, binding, branch = _rows_for(sx, sr, sp, sv, sS, tau, dt, margin, 0.0, se)
+    collision = branch == _COLLISION_BRANCH  # soft: pairs already in contact are outside the theorem
+    if buffer > 0.0:
+        b_normal, b_rhs, b_binding, _ = _rows_for(sx, sr, sp, sv, sS, tau, dt, margin, buffer, se)
+        b_soft = np.ones_like(b_binding)  # every buffer row is soft
+    else:
+        b_normal, b_rhs, b_binding, b_soft = normal, rhs, np.zeros_like(binding), collision
+    adjacency = np.empty((m, m), dtype=np.bool_)
+    for a in range(m):
+        for b in range(m):
+            adjacency[a, b] = (binding[a, b] or b_binding[a, b]) and mov[a] and mov[b]
+    labels = _components(adjacency, start)
+    return cand, (sx, sr, sp, sv, sS, se), (normal, rhs, binding, collision, b_normal, b_rhs, b_binding, b_soft), labels
+
+
+@numba.njit(cache=True)
+def _rows_for(x, radii, prefs, vmax, S, tau, dt, margin, buffer, extra):  # pragma: no cover - jitted
+    """:func:`_pair_rows`, compiled (S and extra empty when absent)."""
+    m = x.shape[0]
+    if m < 2:
+        return (np.zeros((m, m, 2)), np.full((m, m), -np.inf), np.zeros((m, m), dtype=np.bool_),
+                np.zeros((m, m), dtype=np.int64))
+    out, js, branches, redundant = _all_lines(x, radii, prefs, prefs, vmax, S, tau, dt, margin, buffer, extra)
+    return _rows_of_lines(out, js, branches, redundant, prefs)
+
+
+#: Outcomes of :func:`_repair_cluster`.
+_REPAIRED, _FALLBACK, _DEFERRED = 0, 1, 2
+
+
+@numba.njit(cache=True)
+def _compiled_tier(pair_a, pair_b, normal, rhs, soft, keep_soft, relax, kp, vm, ac, al, area_m, off, scale,
+                   gate):  # pragma: no cover - jitted
+    """One tier of :func:`_repair_cluster`: the rows (all, or the hard ones when not
+    ``keep_soft``), solved by :func:`~swarm_cov_env.orca.disc_qp.solve_disc_qp`. Returns
+    (status, v): SOLVED with v (k, 2); INFEASIBLE; or UNSURE, also for a program above ``gate``
+    variables (``gate < 0``: no gate), which :func:`_solve` would give Clarabel."""
+    k = kp.shape[0]
+    if keep_soft:
+        a, b, nrm, r, sf = pair_a, pair_b, normal, rhs, soft
+    else:
+        hard = ~soft
+        a, b, nrm, r, sf = pair_a[hard], pair_b[hard], normal[hard], rhs[hard], soft[hard]
+    data, indices, indptr, bb, q, n_lin, n_soc = _conic_problem(a, b, nrm, r, sf, relax, vm, ac, al, area_m, off, kp,
+                                                            1.0 / scale, _PLAN_MARGIN, _SLACK_WEIGHT)
+    if gate >= 0 and q.shape[0] > gate:
+        return UNSURE, np.empty((k, 2))
+    status, z = solve_disc_qp(data, indices, indptr, bb, q, n_lin, n_soc, k)
+    v = np.empty((k, 2))
+    if status == SOLVED:
+        for i in range(k):
+            v[i, 0] = z[2 * i] * scale
+            v[i, 1] = z[2 * i + 1] * scale
+    return status, v
+
+
+@numba.njit(cache=True)
+def _repair_cluster(lab, k_index, labels, cand, x, prefs, vmax_all, S, rho, delta, sub, tau, dt, margin, rows, area_m,
+                    area_b, act_c, act_l, penalty_only, gate, out, seeds, repaired, fallback, cluster):  # pragma: no cover
+    """One cluster of :func:`repair_jointly` with the compiled solver, the same steps and tiers
+    as its Python loop (which calls :func:`_solve`), bit for bit. ``rows``: the candidates'
+    (normal, rhs, binding, collision, b_normal, b_rhs, b_binding, b_soft); ``sub``: their
+    (x, radii, prefs, vmax, S, extra) for the short-horizon rows; ``gate``: the variables
+    above which ``solver="auto"`` gives Clarabel the program (-1: ``"compiled"``).
+
+    Writes ``out``, ``repaired``, ``fallback``, ``cluster`` for the cluster and returns
+    (outcome, relaxed, shortened); :data:`_DEFERRED` (a tier this solver cannot certify, or too
+    large): nothing of the cluster is decided, the caller solves it as before."""
+    normal, rhs, binding, collision, b_normal, b_rhs, b_binding, b_soft = rows
+    m = cand.shape[0]
+    in_c = np.zeros(m, dtype=np.bool_)
+    pos_in = np.full(m, -1, dtype=np.int64)
+    size = 0
+    for c in range(m):
+        if labels[c] == lab:
+            in_c[c] = True
+            pos_in[c] = size
+            size += 1
+    glob = np.empty(size, dtype=np.int64)
+    for c in range(m):
+        if in_c[c]:
+            glob[pos_in[c]] = cand[c]
+    pair_a, pair_b, nrm, r, soft = _cluster_rows_both(normal, rhs, binding, collision, b_normal, b_rhs, b_binding,
+                                                      b_soft, in_c, pos_in, out, cand)
+    kp = np.empty((size, 2))
+    vm = np.empty(size)
+    for i in range(size):
+        kp[i, 0] = prefs[glob[i], 0]
+        kp[i, 1] = prefs[glob[i], 1]
+        vm[i] = vmax_all[glob[i]]
+    with_act = act_c.shape[0] > 0
+    ac = np.empty((size if with_act else 0, 2))
+    al = np.empty(size if with_act else 0)
+    if with_act:
+        for i in range(size):
+            ac[i, 0] = act_c[glob[i], 0]
+            ac[i, 1] = act_c[glob[i], 1]
+            al[i] = act_l[glob[i]]
+    if area_m.shape[0] > 0:  # the first pass's own area lines (docs/safety.md 3.2 and section 8)
+        step_speed = vm.copy()
+        if with_act:
+            for i in range(size):
+                step_speed[i] = vm[i] + np.sqrt(ac[i, 0] * ac[i, 0] + ac[i, 1] * ac[i, 1])
+        off = area_offsets(x, glob, area_m, area_b, S, 1.0 / dt, rho, delta, step_speed)
+    else:
+        off = np.empty((0, 2))
+    scale = vm.max()
+    any_soft = False
+    for u in range(soft.shape[0]):
+        any_soft = any_soft or soft[u]
+    everything = np.ones(soft.shape[0], dtype=np.bool_)
+    not_soft = ~soft
+    # Tiers as repair_jointly's: (keep the soft rows, relax them).
+    if not any_soft:
+        n_tiers = 1
+    else:
+        n_tiers = 2 if penalty_only else 3
+    for t in range(n_tiers):
+        if not any_soft:
+            keep_soft, relax = True, False
+        elif penalty_only:
+            keep_soft, relax = t == 0, t == 0
+        else:
+            keep_soft, relax = t < 2, t == 1
+        status, v = _compiled_tier(pair_a, pair_b, nrm, r, soft, keep_soft, relax, kp, vm, ac, al, area_m, off,
+                                   scale, gate)
+        if status == UNSURE and gate >= 0:
+            return _DEFERRED, False, False
+        if status == SOLVED and _rows_hold(v, pair_a, pair_b, nrm, r, not_soft, vm, ac, al, area_m, off):
+            relaxed = not _rows_hold(v, pair_a, pair_b, nrm, r, everything, vm, ac, al, area_m, off)
+            _decide(glob, v, k_index, out, repaired, cluster)
+            return _REPAIRED, relaxed, False
+    if tau > dt:  # the last tier: the step's own horizon (repair_jointly's comment)
+        sx, sr, sp, sv, sS, sextra = sub
+        s_normal, s_rhs, s_binding, s_branch = _rows_for(sx, sr, sp, sv, sS, dt, dt, margin, 0.0, sextra)
+        qa, qb, qn, qr, qs = _cluster_rows(s_normal, s_rhs, s_binding, s_branch == _COLLISION_BRANCH, in_c, pos_in,
+                                           out, cand)
+        hard = ~qs
+        qa, qb, qn, qr, qs = qa[hard], qb[hard], qn[hard], qr[hard], qs[hard]
+        status, v = _compiled_tier(qa, qb, qn, qr, qs, True, False, kp, vm, ac, al, area_m, off, scale, gate)
+        if status == UNSURE and gate >= 0:
+            return _DEFERRED, False, False
+        if status == SOLVED and _rows_hold(v, qa, qb, qn, qr, ~qs, vm, ac, al, area_m, off):
+            _decide(glob, v, k_index, out, repaired, cluster)
+            return _REPAIRED, any_soft, True
+    for i in range(size):
+        cluster[glob[i]] = k_index
+        fallback[glob[i]] = seeds[glob[i]]
+    return _FALLBACK, False, False
+
+
+@numba.njit(cache=True)
+def _decide(glob, v, k_index, out, repaired, cluster):  # pragma: no cover - jitted
+    for i in range(glob.shape[0]):
+        out[glob[i], 0] = v[i, 0]
+        out[glob[i], 1] = v[i, 1]
+        repaired[glob[i]] = True
+        cluster[glob[i]] = k_index
+
+
 def _solve(prob, prefs, vmax, act_c, act_l, area_m, area_off, relax, scale, solver="auto"):
     """One solve of a tier's conic program. ``relax``: the soft rows get penalised slacks.
     Returns v (k, 2) or None.
@@ -714,25 +906,15 @@ def repair_jointly(
     if not (seeds & movable).any():
         return empty
 
-    cand = np.flatnonzero(_candidates(x, radii, prefs, vmax_all, S, tau, buffer, seeds, movable,
-                                      delta if errors else None))
     margin = _radius_margin(radius_margin)
-    sub = (x[cand], radii[cand], prefs[cand], vmax_all[cand], None if S is None else np.ascontiguousarray(S[cand]))
-    sub_extra = delta[cand] if errors else None
-    normal, rhs, binding, branch = _pair_rows(*sub, tau, dt, margin, 0.0, sub_extra)
-    if buffer > 0.0:
-        b_normal, b_rhs, b_binding, _ = _pair_rows(*sub, tau, dt, margin, buffer, sub_extra)
-        edges = binding | b_binding
-    else:
-        edges = binding
-    mov = movable[cand]
-    labels = _components(edges & mov[:, None] & mov[None, :], seeds[cand] & mov)
+    cand, sub_arrays, rows, labels = _cluster_graph(
+        x, radii, prefs, vmax_all, _EMPTY_22 if S is None else np.ascontiguousarray(S, dtype=np.float64),
+        delta if errors else _EMPTY_1, float(tau), float(dt), margin, float(buffer), seeds, movable,
+    )
+    normal, rhs, binding, collision, b_normal, b_rhs, b_binding, b_soft = rows
+    sub = sub_arrays[:5]
+    sub_extra = sub_arrays[5] if errors else None
     seed_labels = range(int(labels.max()) + 1)  # numbered 0, 1, ... in the order of their first seed
-    collision = branch == _COLLISION_BRANCH  # soft: pairs already in contact are outside the theorem
-    if buffer > 0.0:
-        b_soft = np.ones_like(b_binding)  # every buffer row is soft
-    else:
-        b_normal, b_rhs, b_binding, b_soft = normal, rhs, np.zeros_like(binding), collision  # no second set
 
     area_m = area_b = None
     if area is not None:
@@ -745,8 +927,25 @@ def repair_jointly(
     cluster = np.full(n, -1, dtype=np.int64)
     sizes, seconds, relaxed, shortened = [], [], [], []
     short = None  # (J) rows of the candidates over the step's own horizon, built when needed
+    compiled = solver != "clarabel"
+    if compiled:
+        gate = COMPILED_MAX_VARIABLES if solver == "auto" else -1
+        no_area = (_EMPTY_2, _EMPTY_1) if area_m is None else (area_m, area_b)
     for k, lab in enumerate(seed_labels):
         t0 = time.perf_counter()
+        if compiled:  # the whole cluster in one compiled call; Python below only if it defers
+            outcome, was_relaxed, was_shortened = _repair_cluster(
+                lab, k, labels, cand, x, prefs, vmax_all, _EMPTY_22 if S is None else S, rho if errors else _EMPTY_1,
+                delta if errors else _EMPTY_1, sub_arrays, tau, dt, margin, rows, no_area[0], no_area[1],
+                _EMPTY_2 if act_c is None else act_c, _EMPTY_1 if act_l is None else act_l, soft == "penalty", gate,
+                out, seeds, repaired, fallback, cluster,
+            )
+            if outcome != _DEFERRED:
+                sizes.append(int(np.count_nonzero(labels == lab)))
+                seconds.append(time.perf_counter() - t0)
+                relaxed.append(bool(was_relaxed))
+                shortened.append(bool(was_shortened))
+                continue
         loc = np.flatnonzero(labels == lab)  # indices into cand
         glob = cand[loc]
         cluster[glob] = k
