@@ -424,3 +424,63 @@ def test_shield_hands_the_env_the_same_commands_with_or_without_a_wrapper_betwee
         assert list(recorder.seen[-1]) == agents
     assert direct.shield_metrics == between.shield_metrics
     assert direct.shield_metrics["interventions"] > 0  # the shield did change actions
+
+
+def _assert_steps_equal(one, other):
+    for part_one, part_other in zip(one, other):
+        assert part_one.keys() == part_other.keys()
+        for a in part_one:
+            x, y = part_one[a], part_other[a]
+            if isinstance(x, dict):
+                assert x.keys() == y.keys()
+                for key in x:
+                    if isinstance(x[key], dict):
+                        assert x[key] == y[key], key
+                    else:
+                        np.testing.assert_array_equal(x[key], y[key], err_msg=key)
+            else:
+                np.testing.assert_array_equal(x, y)
+
+
+@pytest.mark.parametrize(
+    "scenario, shield, options",
+    [
+        ("thesis_wind", ShieldConfig(), {}),  # random actions jam here: the joint repair runs
+        ("thesis_wind", ShieldConfig.thesis(), {}),
+        ("thesis_wind_gnss", ShieldConfig(), {}),  # position errors
+        ("thesis_wind_gnss", ShieldConfig(), {"account_position_error": False}),
+        ("thesis_wind", ShieldConfig(safety_buffer=0.0), {"normalized": True}),
+    ],
+)
+def test_compiled_first_pass_gives_the_python_first_pass_bit_for_bit(scenario, shield, options):
+    """OrcaShield's first pass in one compiled call (the batched worlds' kernel for one world)
+    against the Python calls of safe_velocities it replaces: every output, report, last_result
+    and counter, over 250 steps of large random actions."""
+    options = dict(options)
+    config = scenarios.get(scenario)
+    if options.pop("normalized", False):
+        config = dataclasses.replace(config, normalized_actions=True)
+    compiled = OrcaShield(msc.parallel_env(config=config), shield, **options)
+    python = OrcaShield(msc.parallel_env(config=config), shield, **options)
+    assert compiled._compiled is not None
+    python._compiled = None
+    _assert_steps_equal(compiled.reset(seed=11), python.reset(seed=11))
+    rng = np.random.default_rng(12)
+    agents = compiled.possible_agents
+    high = compiled.action_space(agents[0]).high
+    repaired = 0
+    for _ in range(250):
+        actions = dict(zip(agents, (rng.uniform(-1.2, 1.2, (len(agents), 2)) * high).astype(np.float32)))
+        _assert_steps_equal(compiled.step(actions), python.step(actions))
+        for x, y in zip(compiled.last_result, python.last_result):
+            np.testing.assert_array_equal(x, y)
+        repaired += int(compiled.last_result.repaired.sum())
+    assert compiled.shield_metrics == python.shield_metrics
+    if shield.repairs_jointly and scenario == "thesis_wind" and not options:
+        assert repaired > 0  # the repair branch ran
+
+
+def test_first_pass_stays_in_python_for_model_mode_and_neighbour_limits():
+    assert OrcaShield(msc.parallel_env("thesis"), others="model")._compiled is None
+    assert OrcaShield(msc.parallel_env("thesis"), ShieldConfig(neighbor_dist=2.0, max_neighbors=3))._compiled is None
+    assert OrcaShield(msc.parallel_env("thesis"))._compiled is not None

@@ -293,9 +293,19 @@ def safe_velocities(
     first = SafeVelocities(*arrays, np.zeros(n, bool))
     if not joint_repair or not (first.fallback.any() or first.saturated.any()):
         return first  # every LP feasible: the thesis's answer, bit for bit
+    return _repaired_jointly(first, positions, radii, pref_velocities, max_speeds, time_horizon, time_step,
+                             None if uncertainty is None else S, area, actuator_centers, max_thrusts, safety_buffer,
+                             radius_margin, rho, delta)
+
+
+def _repaired_jointly(first, positions, radii, pref_velocities, max_speeds, time_horizon, time_step, S, area,
+                      actuator_centers, max_thrusts, safety_buffer, radius_margin, rho, delta):
+    """``first`` (the per-agent pass, some agent infeasible or saturated) with its clusters
+    repaired by :func:`~swarm_cov_env.orca.repair.repair_jointly`, as ``safe_velocities(...,
+    joint_repair=True)`` returns it (rho, delta empty without position errors)."""
     joint = repair_jointly(
         positions, radii, pref_velocities, max_speeds, first.velocities, first.fallback | first.saturated,
-        time_horizon=time_horizon, time_step=time_step, uncertainty=None if uncertainty is None else S,
+        time_horizon=time_horizon, time_step=time_step, uncertainty=S,
         area=area, actuator_centers=actuator_centers, max_thrusts=max_thrusts,
         safety_buffer=safety_buffer, radius_margin=radius_margin, fixed=first.saturated,
         position_bounds=None if rho.shape[0] == 0 else rho, extra_velocity_errors=None if rho.shape[0] == 0 else delta,

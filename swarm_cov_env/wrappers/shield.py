@@ -18,10 +18,19 @@ import numpy as np
 from pettingzoo import ParallelEnv
 from pettingzoo.utils.wrappers import BaseParallelWrapper
 
+from swarm_cov_env import batch_kernels as bk
 from swarm_cov_env.config import ShieldConfig
 from swarm_cov_env.coverage import clip_to_disc, shielded_commands
 from swarm_cov_env.multiswarm_coverage_v0 import MultiSwarmCoverageEnv
-from swarm_cov_env.orca import safe_velocities
+from swarm_cov_env.orca import RVO2_LIMITS, SafeVelocities, _repaired_jointly, _search_mode, safe_velocities
+from swarm_cov_env.orca.lines import _apothem_factor, _polygon_normals
+from swarm_cov_env.orca.validate import _area_normals
+
+#: safe_velocities' defaults, which the shield's call keeps: the actuator polygon's sides and
+#: the relative inflation of R.
+_ACTUATOR_SIDES = 16
+_RADIUS_MARGIN = 1e-8
+_ONE_WORLD = np.ones(1, dtype=bool)
 from swarm_cov_env.wrappers.rewards import apply_correction_penalty
 
 __all__ = ["OrcaShield", "SHIELD_REPORT_AT_RESET", "known_apart"]
@@ -206,6 +215,77 @@ class OrcaShield(BaseParallelWrapper):
             self._model = LloydPolicy(base, energy_efficient=config.energy_efficient)
         self.last_result = None
         self.shield_metrics = self._zero_metrics()
+        self._compiled = self._compiled_first_pass_constants()
+
+    def _compiled_first_pass_constants(self):
+        """The constant arguments of the compiled first pass
+        (:func:`swarm_cov_env.batch_kernels.shield_first_pass`, the batched worlds' kernel, here
+        for one world), or None where the step calls :func:`safe_velocities` instead: ``"model"``
+        mode (each agent's own model of the others) and the RVO2-style neighbour limits (whose
+        dropped pairs the compiled pass only counts). Both give the same velocities and
+        reports, bit for bit (tests/test_wrappers.py compares them)."""
+        cfg, world = self.config, self._world
+        n = world.n_agents
+        search, nd, mn = _search_mode(cfg.neighbor_dist, cfg.max_neighbors, "auto", n)
+        if cfg.others != "proposed" or search == RVO2_LIMITS:
+            return None
+        area_n, area_b = _area_normals(world.area)
+        if self._position_bounds is None:
+            rho, plan_radii, delta = np.zeros(0), world.radii, np.zeros(0)
+        else:
+            rho, delta = self._position_bounds, self._extra_velocity_errors
+            plan_radii = world.radii + rho
+        scales = self._base.action_scales  # normalised actions: u = a * u_max
+        return (
+            np.ones(n) if scales is None else np.ascontiguousarray(scales, dtype=np.float64), scales is not None,
+            bool(world.is_calm), area_n, area_b, _polygon_normals(_ACTUATOR_SIDES), _apothem_factor(_ACTUATOR_SIDES),
+            float(self.time_horizon), float(world.dt), _RADIUS_MARGIN, float(self.safety_buffer), search, nd, mn,
+            bool(cfg.repairs_jointly), rho, plan_radii, delta,
+        )
+
+    def _first_pass(self, actions):
+        """Algorithm 2 up to the ORCA velocities, for the stacked ``actions``: (u_prop,
+        proposal clipped, v_prop, v_pref, the others' modelled preferences (None in
+        ``"proposed"`` mode), SafeVelocities)."""
+        world, base = self._world, self._base
+        if self._compiled is None:
+            u_prop, clipped = world.clip_commands(base.commands_from_actions(actions))  # assumption 7
+            v_hat = world.wind_estimates
+            v_prop = u_prop + v_hat  # the proposal's ground velocity, inverse of (4.12)
+            # A ground velocity beyond the speed disc cannot be flown: scale it onto D(0, v_max)
+            # first, as RVO2 builds its lines from velocities inside the disc. Lines through a point
+            # outside the disc can exclude the whole disc and force a needless fallback.
+            v_pref, _ = clip_to_disc(v_prop, world.max_speeds)
+            others_pref = self._modelled_preferences(v_hat)
+            return u_prop, clipped, v_prop, v_pref, others_pref, self._safe_velocities(v_pref, others_pref, v_hat)
+        # The same steps in one compiled call (the batched worlds' kernel, B = 1).
+        scales, normalized, calm, area_n, area_b, poly_n, apothem, tau, dt, margin, buffer, search, nd, mn, joint, \
+            rho, plan_radii, delta = self._compiled
+        n = world.n_agents
+        if world.position_error is not None:
+            self._known_apart = self._position_ignored or known_apart(
+                world.position_estimates, world.radii + world.position_radii
+            )
+        out = (np.empty((1, n, 2)), np.empty((1, n), dtype=bool), np.empty((1, n, 2)), np.empty((1, n, 2)),
+               np.empty((1, n, 2)), np.empty((1, n), dtype=bool), np.empty((1, n), dtype=bool), np.empty((1, n)),
+               np.empty((1, n), dtype=np.int64), np.empty((1, n), dtype=np.int64), np.empty(1, dtype=np.int64),
+               np.empty(1, dtype=bool))
+        positions = np.ascontiguousarray(world.position_estimates)
+        bk.shield_first_pass(
+            _ONE_WORLD, actions[None], scales, normalized, positions[None], world.wind_estimates[None],
+            world.uncertainty[None], world.radii, world.max_speeds, world.max_thrusts, calm, area_n, area_b, poly_n,
+            apothem, tau, dt, margin, buffer, search, nd, mn, joint, rho, plan_radii, delta, *out,
+        )
+        u_prop, clipped, v_prop, v_pref, v, fallback, saturated, violation, neighbors, _, _, needs_repair = out
+        result = SafeVelocities(v[0], fallback[0], saturated[0], violation[0], neighbors[0],
+                                np.zeros((0, 2), dtype=np.int64), np.zeros(n, dtype=bool))
+        if needs_repair[0]:
+            result = _repaired_jointly(
+                result, positions, world.radii, v_pref[0], world.max_speeds, tau, dt,
+                None if calm else world.uncertainty, world.area, world.wind_estimates, world.max_thrusts, buffer,
+                margin, rho, delta,
+            )
+        return u_prop[0], clipped[0], v_prop[0], v_pref[0], None, result
 
     @staticmethod
     def _zero_metrics() -> dict:
@@ -228,15 +308,8 @@ class OrcaShield(BaseParallelWrapper):
 
     def step(self, actions):
         world, base = self._world, self._base
-        u_prop, clipped = world.clip_commands(base.commands_from_actions(base.actions_to_array(actions)))  # assumption 7
+        u_prop, clipped, v_prop, v_pref, others_pref, result = self._first_pass(base.actions_to_array(actions))
         v_hat = world.wind_estimates
-        v_prop = u_prop + v_hat  # the proposal's ground velocity, inverse of (4.12)
-        # A ground velocity beyond the speed disc cannot be flown: scale it onto D(0, v_max)
-        # first, as RVO2 builds its lines from velocities inside the disc. Lines through a point
-        # outside the disc can exclude the whole disc and force a needless fallback.
-        v_pref, _ = clip_to_disc(v_prop, world.max_speeds)
-        others_pref = self._modelled_preferences(v_hat)
-        result = self._safe_velocities(v_pref, others_pref, v_hat)
         self.last_result = result
         u_new, changed, correction = shielded_commands(u_prop, v_prop, result.velocities, v_hat)  # Algorithm 2, line 23
         agents = base.possible_agents
