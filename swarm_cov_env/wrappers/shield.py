@@ -326,14 +326,15 @@ class OrcaShield(BaseParallelWrapper):
         n = world.n_agents
         pairs = result.dropped_pairs
         # Row (i, j) of the dropped pairs: agent i ignored j.
-        dropped = np.bincount(pairs[:, 0], minlength=n) if len(pairs) else np.zeros(n, dtype=np.int64)
-        consistent = np.ones(n, dtype=bool) if others_pref is None else np.all(others_pref == v_pref, axis=1)
+        # Per agent: the pairs it ignored, and whether the others' modelled preferences were its own.
+        dropped = np.bincount(pairs[:, 0], minlength=n).tolist() if len(pairs) else [0] * n
+        consistent = [True] * n if others_pref is None else np.all(others_pref == v_pref, axis=1).tolist()
         holds = (
             self.time_horizon >= world.dt
             and not result.fallback.any()
             and not result.saturated.any()
             and not len(pairs)
-            and bool(consistent.all())
+            and all(consistent)
         )
         if world.position_error is not None:  # docs/safety.md, section 8: conditions 8 and 9
             holds = holds and self._position_aware and self._wind_shift_known and self._known_apart
@@ -349,7 +350,7 @@ class OrcaShield(BaseParallelWrapper):
             for pc, iv, co, fb, sa, rp, nn, mv, dp, mc in zip(
                 clipped.tolist(), changed.tolist(), correction.tolist(), result.fallback.tolist(),
                 result.saturated.tolist(), result.repaired.tolist(), result.n_neighbors.tolist(),
-                result.max_violation.tolist(), dropped.tolist(), consistent.tolist(),
+                result.max_violation.tolist(), dropped, consistent,
             )
         ]
         if self._hands_rows:  # the env's own infos: every agent, in possible_agents order
