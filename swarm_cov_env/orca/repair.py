@@ -109,8 +109,10 @@ SOFT_MODES = ("hard_first", "penalty")
 SOLVERS = ("auto", "compiled", "clarabel")
 
 #: Largest program (velocity and slack variables) that ``solver="auto"`` gives the compiled
-#: dense interior-point method; larger ones go to Clarabel, whose sparse factorisation wins there.
-COMPILED_MAX_VARIABLES = 32
+#: dense interior-point method; larger ones go to Clarabel, whose sparse factorisation wins there
+#: (``jamming_suite.py --timing``: a 20-agent jam, 40 variables, 0.3 ms compiled against 1.2-2.7
+#: ms with Clarabel; a 100-agent jam took 0.6 s dense against 10 ms with Clarabel).
+COMPILED_MAX_VARIABLES = 64
 
 #: Branch code of pairs already in contact (``swarm_cov_env.orca.BRANCH_NAMES``).
 _COLLISION_BRANCH = 3
