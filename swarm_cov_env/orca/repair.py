@@ -55,7 +55,10 @@ already in contact (the "collision" branch) are outside the theorem; their lines
    inscribed actuator polygon): the compiled dense primal-dual method of
    :mod:`swarm_cov_env.orca.disc_qp` for small clusters (about 20 us for a cluster of 4), and
    Clarabel, a sparse conic solver, for large clusters and for any program the compiled one
-   cannot certify feasible or infeasible (``solver`` of :func:`repair_jointly`). Rows are planned with a small margin and the
+   cannot certify feasible or infeasible (``solver`` of :func:`repair_jointly`). With the
+   compiled solver a cluster's rows, tiers and checks run in one compiled call
+   (:func:`_repair_cluster`); a cluster it defers is solved by the Python loop of
+   :func:`repair_jointly`, the same steps with :func:`_solve`. Rows are planned with a small margin and the
    result is then VERIFIED in double precision against every hard row with no tolerance; a
    cluster that does not verify is not repaired.
 3. Tiers. Hard rows: (J) with the true combined radius (``safety_buffer = 0``) for pairs that
