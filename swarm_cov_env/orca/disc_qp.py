@@ -319,9 +319,11 @@ def _interior_point(x, phase1, nv, q, row_ptr, cols, vals, h, agent, centre, rad
             step *= _BETA
         if not accepted:
             break
-        x[:] = x_new
-        f[:] = f_new
-        lam[:] = lam_new
+        for c in range(N):  # element by element: a slice copy compiles numba's shape-error formatting
+            x[c] = x_new[c]
+        for i in range(m):
+            f[i] = f_new[i]
+            lam[i] = lam_new[i]
     else:
         eta = 0.0
         for i in range(m):
@@ -361,7 +363,11 @@ def solve_disc_qp(data, indices, indptr, b, q, n_lin, n_soc, k):  # pragma: no c
     y[nx] = worst + 1.0
     q1 = np.zeros(nx + 1)
     q1[nx] = 1.0  # phase I minimises s
-    status, eta = _interior_point(y, True, nv, q1, row_ptr, cols, vals, h, agent, centre, radius, _MAX_ITER)
+    # Phase flags and the iteration limit as run-time values, not literals: with literals
+    # numba would compile the method once per call site (10 s more of a cold start).
+    phase1 = nx >= 0
+    max_iter = _MAX_ITER + 0 * nx
+    status, eta = _interior_point(y, phase1, nv, q1, row_ptr, cols, vals, h, agent, centre, radius, max_iter)
     if status != SOLVED:
         return UNSURE, np.zeros(nx)
     s = y[nx]
@@ -370,5 +376,5 @@ def solve_disc_qp(data, indices, indptr, b, q, n_lin, n_soc, k):  # pragma: no c
     if not s < -_INTERIOR:
         return UNSURE, np.zeros(nx)
     x = y[:nx].copy()
-    status, eta = _interior_point(x, False, nv, q, row_ptr, cols, vals, h, agent, centre, radius, _MAX_ITER)
+    status, eta = _interior_point(x, not phase1, nv, q, row_ptr, cols, vals, h, agent, centre, radius, max_iter)
     return status, x

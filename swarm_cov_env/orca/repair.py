@@ -446,7 +446,9 @@ def _cluster_graph(x, radii, prefs, vmax, S, extra, tau, dt, margin, buffer, see
         sr[c] = radii[g]
         sv[c] = vmax[g]
         if S.shape[0] > 0:
-            sS[c] = S[g]
+            for r in range(2):  # element by element: a slice copy compiles numba's shape-error formatting
+                for q in range(2):
+                    sS[c, r, q] = S[g, r, q]
         if extra.shape[0] > 0:
             se[c] = extra[g]
         mov[c] = movable[g]
@@ -590,7 +592,9 @@ def _repair_cluster(lab, k_index, labels, cand, x, prefs, vmax_all, S, rho, delt
                                            out, cand)
         hard = ~qs
         qa, qb, qn, qr, qs = qa[hard], qb[hard], qn[hard], qr[hard], qs[hard]
-        status, v = _compiled_tier(qa, qb, qn, qr, qs, True, False, kp, vm, ac, al, area_m, off, scale, gate)
+        every_row = qs.shape[0] >= 0  # True as a run-time value: literal flags would compile the tier twice
+        status, v = _compiled_tier(qa, qb, qn, qr, qs, every_row, not every_row, kp, vm, ac, al, area_m, off, scale,
+                                   gate)
         if status == UNSURE and gate >= 0:
             return _DEFERRED, False, False
         if status == SOLVED and _rows_hold(v, qa, qb, qn, qr, ~qs, vm, ac, al, area_m, off):
