@@ -43,7 +43,7 @@ from swarm_cov_env.orca.lines import _apothem_factor, _polygon_normals
 from swarm_cov_env.orca.repair import repair_jointly
 from swarm_cov_env.orca.validate import _area_normals, _positive, _radius_margin, _safety_buffer
 from swarm_cov_env.position import disc_shape_matrices
-from swarm_cov_env.wrappers.shield import SHIELD_REPORT_AT_RESET
+from swarm_cov_env.wrappers.shield import _ACTUATOR_SIDES, _RADIUS_MARGIN, SHIELD_REPORT_AT_RESET
 
 __all__ = ["VectorMultiSwarmEnv", "AGENT_INFO_KEYS", "SHIELD_INFO_KEYS"]
 
@@ -56,8 +56,7 @@ AGENT_INFO_KEYS = (
 #: The shield report's arrays, ``infos["shield"][key]`` (B, n), as ``infos[a]["shield"][key]``.
 SHIELD_INFO_KEYS = tuple(SHIELD_REPORT_AT_RESET)
 
-_ACTUATOR_SIDES = 16  # safe_velocities' default, as OrcaShield uses it
-_RADIUS_MARGIN = 1e-8  # safe_velocities' default
+
 def _probe_dot_mode(normals: np.ndarray, n: int, low: np.ndarray, high: np.ndarray) -> int:
     """:func:`swarm_cov_env.batch_kernels.probe_dot_mode`, warning (and taking the plain
     rounding) where no mode reproduces this machine's BLAS."""

@@ -123,10 +123,13 @@ class SwarmWorld:
         #: L of the wind field in space (0 without position error: no term needs it).
         self.wind_lipschitz = 0.0 if pe is None else wind_lipschitz(self.wind, pe.wind_lipschitz)
         self._no_position_errors = np.zeros((self.n_agents, 2))
-        # How this machine's BLAS rounds the wall test normals @ points.T, so that the compiled
-        # step (batch_kernels.advance_world) is the numpy step bit for bit; None (never seen):
-        # the numpy step.
-        self._dot_mode = probe_dot_mode(self.area_normals, self.n_agents, self.area.min(axis=0), self.area.max(axis=0))
+        self._dot_mode = self._probe_blas()
+
+    def _probe_blas(self):
+        """How this machine's BLAS rounds the wall test ``normals @ points.T``, so that the
+        compiled step (:func:`swarm_cov_env.batch_kernels.advance_world`) is the numpy step bit
+        for bit; None (no rounding mode reproduces it): :meth:`step` runs the numpy lines."""
+        return probe_dot_mode(self.area_normals, self.n_agents, self.area.min(axis=0), self.area.max(axis=0))
 
     def _wind_function(self):
         """v_d(points, t), from the one dispatcher (:func:`swarm_cov_env.wind.wind_field`)."""
@@ -144,8 +147,7 @@ class SwarmWorld:
     def __setstate__(self, state: dict) -> None:
         self.__dict__.update(state)
         self.wind_at = self._wind_function()
-        # Probed again: the machine unpickling may have another BLAS.
-        self._dot_mode = probe_dot_mode(self.area_normals, self.n_agents, self.area.min(axis=0), self.area.max(axis=0))
+        self._dot_mode = self._probe_blas()  # again: the machine unpickling may have another BLAS
 
     # ------------------------------------------------------------------ derived constants
 

@@ -25,15 +25,15 @@ from swarm_cov_env.multiswarm_coverage_v0 import MultiSwarmCoverageEnv
 from swarm_cov_env.orca import RVO2_LIMITS, SafeVelocities, _repaired_jointly, _search_mode, safe_velocities
 from swarm_cov_env.orca.lines import _apothem_factor, _polygon_normals
 from swarm_cov_env.orca.validate import _area_normals
-
-#: safe_velocities' defaults, which the shield's call keeps: the actuator polygon's sides and
-#: the relative inflation of R.
-_ACTUATOR_SIDES = 16
-_RADIUS_MARGIN = 1e-8
-_ONE_WORLD = np.ones(1, dtype=bool)
 from swarm_cov_env.wrappers.rewards import apply_correction_penalty
 
 __all__ = ["OrcaShield", "SHIELD_REPORT_AT_RESET", "known_apart"]
+
+#: safe_velocities' defaults, which the shield keeps (and the batched worlds with it): the sides
+#: of the inscribed actuator polygon and the relative inflation of R.
+_ACTUATOR_SIDES = 16
+_RADIUS_MARGIN = 1e-8
+_ONE_WORLD = np.ones(1, dtype=bool)
 
 _UNSET = object()
 
