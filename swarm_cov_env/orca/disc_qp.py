@@ -17,9 +17,12 @@ Boyd and Vandenberghe, *Convex Optimization* (2004), section 11.7, on dense Newt
 - a strictly feasible start comes from phase I (section 11.4): ``minimise s subject to
   f_i(x) <= s``, from any point; its dual bound ``s - eta`` certifies infeasibility when it is
   above zero;
-- phase II follows the central path to a surrogate duality gap of ``1e-11`` and a dual residual
-  of ``1e-10``, the tolerances the repair gave Clarabel, every iterate strictly inside every
-  constraint (the line search keeps ``f_i < 0``).
+- phase II follows the central path to a surrogate duality gap of ``1e-11 (1 + |f0|)`` and a
+  dual residual of ``1e-10 (1 + max |q|)``, the tolerances the repair gave Clarabel, relative
+  as Clarabel's are, every iterate strictly inside every constraint (the line search keeps
+  ``f_i < 0``); its multipliers start at the size of the objective's gradient (the slack
+  weight, with penalised slacks), and a run that stalls within ``1e-8`` of those tolerances
+  counts as solved (Clarabel's "AlmostSolved", which the repair accepts too).
 
 Returns a status: :data:`SOLVED`, :data:`INFEASIBLE` (phase I's dual bound is above zero) or
 :data:`UNSURE` (no certificate either way within the iteration limit, or a Newton system that is
