@@ -909,11 +909,10 @@ def repair_jointly(
     errors = rho.shape[0] > 0
     if errors:
         radii = radii + rho  # the disc bound of the position errors along every pair direction
-    empty = JointRepair(out, np.zeros(n, bool), np.zeros(n, bool), np.full(n, -1, np.int64),
-                        np.zeros(0, np.int64), np.zeros(0), np.zeros(0, bool), np.zeros(0, bool))
     movable = ~fixed
-    if not (seeds & movable).any():
-        return empty
+    if not (seeds & movable).any():  # nothing to repair: the first pass as it is
+        return JointRepair(out, np.zeros(n, bool), np.zeros(n, bool), np.full(n, -1, np.int64),
+                           np.zeros(0, np.int64), np.zeros(0), np.zeros(0, bool), np.zeros(0, bool))
 
     margin = _radius_margin(radius_margin)
     cand, sub_arrays, rows, labels = _cluster_graph(
