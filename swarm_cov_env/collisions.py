@@ -93,7 +93,9 @@ def update_contacts(start, end, radii, in_contact):
     """
     n = start.shape[0]
     if n > GRID_MIN_AGENTS and np.all(np.isfinite(start)) and np.all(np.isfinite(end)):
-        return _contacts_grid(start, end, radii, in_contact, False)
+        # at_rest as a run-time value: a literal would compile _contacts_grid once more
+        # (contact_state passes the other value), seconds of every cold start.
+        return _contacts_grid(start, end, radii, in_contact, n < 0)
     return _contacts_all_pairs(start, end, radii, in_contact)
 
 
@@ -122,7 +124,7 @@ def _contact_state(positions, radii, in_contact):
     """:func:`contact_state` into ``in_contact`` (all False on entry); returns min_clearance."""
     n = positions.shape[0]
     if n > GRID_MIN_AGENTS and np.all(np.isfinite(positions)):
-        return _contacts_grid(positions, positions, radii, in_contact, True)[0]
+        return _contacts_grid(positions, positions, radii, in_contact, n >= 0)[0]  # True, run-time (see above)
     min_clearance = np.full(n, np.inf)
     for a in range(n):
         for b in range(a + 1, n):

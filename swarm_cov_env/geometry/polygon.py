@@ -143,7 +143,8 @@ def _normalise(v):  # pragma: no cover - jitted
     m = 0
     for i in range(k):
         if m == 0 or v[i, 0] != keep[m - 1, 0] or v[i, 1] != keep[m - 1, 1]:
-            keep[m] = v[i]
+            keep[m, 0] = v[i, 0]  # element by element: a row copy compiles numba's shape-error text
+            keep[m, 1] = v[i, 1]
             m += 1
     while m > 1 and keep[m - 1, 0] == keep[0, 0] and keep[m - 1, 1] == keep[0, 1]:
         m -= 1
@@ -168,8 +169,10 @@ def _normalise(v):  # pragma: no cover - jitted
         if victim < 0 or w.shape[0] <= 3:
             break
         nw = np.empty((w.shape[0] - 1, 2))
-        nw[:victim] = w[:victim]
-        nw[victim:] = w[victim + 1 :]
+        for i in range(nw.shape[0]):
+            src = i if i < victim else i + 1
+            nw[i, 0] = w[src, 0]
+            nw[i, 1] = w[src, 1]
         w = nw
     turning = 0.0
     for i in range(w.shape[0]):
