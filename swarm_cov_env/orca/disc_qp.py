@@ -355,21 +355,21 @@ def solve_disc_qp(data, indices, indptr, b, q, n_lin, n_soc, k):  # pragma: no c
     for j in range(radius.shape[0]):
         if not radius[j] > 0.0:  # a disc planned away (its margin ate it): no interior
             return INFEASIBLE, np.zeros(nx)
+    # Phase flags and the iteration limit as run-time values, not literals: with literals
+    # numba would compile the method once per call site (10 s more of a cold start).
+    phase1 = nx >= 0
+    max_iter = _MAX_ITER + 0 * nx
     # Phase I from the origin of every variable, s above the largest constraint value.
     y = np.zeros(nx + 1)
     m = h.shape[0] + radius.shape[0]
     f = np.empty(m)
-    _values(y, True, row_ptr, cols, vals, h, agent, centre, radius, f)
+    _values(y, phase1, row_ptr, cols, vals, h, agent, centre, radius, f)
     worst = 0.0
     for i in range(m):
         worst = max(worst, f[i])
     y[nx] = worst + 1.0
     q1 = np.zeros(nx + 1)
     q1[nx] = 1.0  # phase I minimises s
-    # Phase flags and the iteration limit as run-time values, not literals: with literals
-    # numba would compile the method once per call site (10 s more of a cold start).
-    phase1 = nx >= 0
-    max_iter = _MAX_ITER + 0 * nx
     status, eta = _interior_point(y, phase1, nv, q1, row_ptr, cols, vals, h, agent, centre, radius, max_iter)
     if status != SOLVED:
         return UNSURE, np.zeros(nx)
