@@ -38,9 +38,8 @@ from swarm_cov_env.factory import resolve_shield
 from swarm_cov_env.geometry import GaussianMixtureDensity
 from swarm_cov_env.geometry.quadrature import composite_rule
 from swarm_cov_env.geometry.voronoi import DEFAULT_QUADRATURE_ORDER
-from swarm_cov_env.orca import _search_mode
+from swarm_cov_env.orca import SafeVelocities, _repaired_jointly, _search_mode
 from swarm_cov_env.orca.lines import _apothem_factor, _polygon_normals
-from swarm_cov_env.orca.repair import repair_jointly
 from swarm_cov_env.orca.validate import _area_normals, _positive, _radius_margin, _safety_buffer
 from swarm_cov_env.position import disc_shape_matrices
 from swarm_cov_env.wrappers.shield import _ACTUATOR_SIDES, _RADIUS_MARGIN, SHIELD_REPORT_AT_RESET
@@ -55,6 +54,7 @@ AGENT_INFO_KEYS = (
 )
 #: The shield report's arrays, ``infos["shield"][key]`` (B, n), as ``infos[a]["shield"][key]``.
 SHIELD_INFO_KEYS = tuple(SHIELD_REPORT_AT_RESET)
+_NO_PAIRS = np.zeros((0, 2), dtype=np.int64)  # the batch's first pass counts dropped pairs, it lists none
 
 
 def _probe_dot_mode(normals: np.ndarray, n: int, low: np.ndarray, high: np.ndarray) -> int:
@@ -569,18 +569,17 @@ class VectorMultiSwarmEnv:
             self._needs_repair,
         )
         for b in np.flatnonzero(self._needs_repair & active):  # the joint repair, per affected world
-            fallback, saturated = self._fallback[b], self._saturated[b]
-            errors = {} if rho.shape[0] == 0 else {"position_bounds": rho, "extra_velocity_errors": delta}
-            repair = repair_jointly(
-                positions[b], world.radii, self._v_pref[b], world.max_speeds, self._first[b],
-                fallback | saturated, time_horizon=tau, time_step=dt,
-                uncertainty=None if calm else self._uncertainty[b], area=world.area,
-                actuator_centers=self._wind_estimates[b], max_thrusts=world.max_thrusts, safety_buffer=buffer,
-                radius_margin=margin, fixed=saturated.copy(), **errors,
+            first = SafeVelocities(self._first[b], self._fallback[b], self._saturated[b].copy(),
+                                   self._max_violation[b], self._n_neighbors[b], _NO_PAIRS, self._repaired[b])
+            # The call safe_velocities and OrcaShield make, with this world's rows.
+            result = _repaired_jointly(
+                first, positions[b], world.radii, self._v_pref[b], world.max_speeds, tau, dt,
+                None if calm else self._uncertainty[b], world.area, self._wind_estimates[b], world.max_thrusts,
+                buffer, margin, rho, delta,
             )
-            self._first[b] = repair.velocities
-            self._fallback[b] = fallback & ~repair.repaired
-            self._repaired[b] = repair.repaired
+            self._first[b] = result.velocities
+            self._fallback[b] = result.fallback
+            self._repaired[b] = result.repaired
 
     def _observe(self, mask: np.ndarray, out: np.ndarray) -> None:
         swarm_ids, k, offsets, low, high = self._obs_args

@@ -198,15 +198,10 @@ def joint_pair_rows(lines, pref_velocities, members):
 def _pair_rows(x, radii, prefs, vmax, S, tau, dt, margin, buffer, extra):
     """``joint_pair_rows(orca_lines(...), prefs, ...)`` for the repair's own checked arrays: the
     compiled all-pairs lines (the kernel :func:`~swarm_cov_env.orca.orca_lines` runs), read
-    straight into the (m, m) arrays by :func:`_rows_of_lines`. The same values, bit for bit."""
-    m = len(x)
-    if m < 2:
-        return _rows_from(m, None, None, None, None, None, prefs)
-    out, js, branches, redundant = _all_lines(
-        x, radii, prefs, prefs, vmax, _EMPTY_22 if S is None else S, tau, dt, margin, buffer,
-        _EMPTY_1 if extra is None else extra,
-    )
-    return _rows_of_lines(out, js, branches, redundant, prefs)
+    straight into the (m, m) arrays by :func:`_rows_of_lines` (:func:`_rows_for`, with None for
+    no ellipses and no extra errors). The same values, bit for bit."""
+    return _rows_for(x, radii, prefs, vmax, _EMPTY_22 if S is None else S, tau, dt, margin, buffer,
+                     _EMPTY_1 if extra is None else extra)
 
 
 @numba.njit(cache=True)
