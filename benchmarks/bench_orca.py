@@ -7,7 +7,10 @@ Cases:
 * thesis: the 8 agents of the thesis scenario (two swarms of four, r = 0.2,
   tau = dt = 0.01, every pair considered), unit preferred velocities in random directions,
   v_max = 1; plain, with the area lines, with the Example 4.1-sized wind ellipses, and the
-  ``validate=False`` internal path. Microseconds per call including the Python overhead.
+  ``validate=False`` internal path; then the same three through ``OrcaSolver`` (constants
+  prepared once, per-step arrays only, results in the solver's buffers) and, as the peer,
+  pyrvo's ``do_step`` on the same 8 agents (every pair a neighbour). Microseconds per call
+  including the Python overhead.
 * crowd: n agents (default 1000), radius 0.5, packing fraction 0.35 (square side
   sqrt(n pi r^2 / 0.35)), non-overlapping random placement, |v_pref| = v_max = 1 in random
   directions, tau = 2, time step 0.25; RVO2-style limits (neighbor_dist 2.5,
@@ -34,7 +37,7 @@ import time  # noqa: E402
 import numpy as np  # noqa: E402
 from _common import describe_machine, seconds_per_call  # noqa: E402  (benchmarks/_common.py, beside this script)
 
-from swarm_cov_env.orca import safe_velocities  # noqa: E402
+from swarm_cov_env.orca import OrcaSolver, safe_velocities  # noqa: E402
 
 RVO2_CPP_US_PER_AGENT = 1.06
 
@@ -95,6 +98,18 @@ def bench_thesis(repeats):
     ]:
         t = seconds_per_call(lambda: safe_velocities(x, r, v, vmax, **kw, **extra), repeats)
         rows.append((label, t * 1e6, "us/call"))
+    for label, fixed, step in [
+        ("OrcaSolver.solve, thesis 8 agents, plain", {}, {}),
+        ("OrcaSolver.solve, thesis 8 agents, + area", dict(area=THESIS_AREA), {}),
+        ("OrcaSolver.solve, thesis 8 agents, + area + uncertainty", dict(area=THESIS_AREA), dict(uncertainty=S)),
+    ]:
+        solver = OrcaSolver(r, vmax, **kw, **fixed)
+        t = seconds_per_call(lambda: solver.solve(x, v, **step), repeats)
+        rows.append((label, t * 1e6, "us/call"))
+    peer = bench_pyrvo(x, v, repeats, time_step=0.01, neighbor_dist=100.0, max_neighbors=n - 1, time_horizon=0.01,
+                       radius=0.2, steps=2000)
+    if peer is not None:
+        rows.append(("pyrvo RVOSimulator.do_step, thesis 8 agents (peer, C++)", peer * 1e6, "us/call"))
     return rows
 
 
@@ -116,7 +131,10 @@ def bench_crowd(n, repeats):
     return x, v, out
 
 
-def bench_pyrvo(x, v, repeats, steps=20):
+def bench_pyrvo(x, v, repeats, steps=20, time_step=0.25, neighbor_dist=2.5, max_neighbors=10, time_horizon=2.0,
+                radius=0.5):
+    """Seconds per ``do_step`` of pyrvo on positions x with velocities v (best of repeats), or
+    None without pyrvo."""
     try:
         import pyrvo
     except ImportError:
@@ -124,7 +142,8 @@ def bench_pyrvo(x, v, repeats, steps=20):
     n = len(x)
     # RVOSimulator(timeStep, neighborDist, maxNeighbors, timeHorizon, timeHorizonObst, radius,
     #              maxSpeed, velocity)
-    sim = pyrvo.RVOSimulator(0.25, 2.5, 10, 2.0, 2.0, 0.5, 1.0, pyrvo.Vector2(0.0, 0.0))
+    sim = pyrvo.RVOSimulator(time_step, neighbor_dist, max_neighbors, time_horizon, time_horizon, radius, 1.0,
+                             pyrvo.Vector2(0.0, 0.0))
     for i in range(n):
         sim.add_agent(tuple(x[i]))
     pos = [tuple(p) for p in x]

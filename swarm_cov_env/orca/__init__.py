@@ -39,7 +39,7 @@ import numpy as np
 
 from swarm_cov_env.wind import ellipse_support
 
-from .driver import _core, _core_with_errors
+from .driver import _core_into
 from .lines import (
     BRANCH_NAMES,
     DX,
@@ -61,6 +61,7 @@ from .lines import (
 )
 from .lp import LP_EPSILON
 from .repair import repair_jointly
+from .solver import OrcaSolver
 from .neighbors import ALL_PAIRS, EXACT_GRID, RVO2_LIMITS, exact_cull_radius
 from .validate import (
     _EMPTY_1,
@@ -78,6 +79,7 @@ __all__ = [
     "SafeVelocities",
     "OrcaLines",
     "safe_velocities",
+    "OrcaSolver",
     "velocity_obstacle_boundary_point",
     "orca_half_plane",
     "in_velocity_obstacle",
@@ -275,22 +277,16 @@ def safe_velocities(
             np.zeros(0, np.int64), np.zeros((0, 2), np.int64), np.zeros(0, bool),
         )
     rho, delta = error_bounds(position_bounds, extra_velocity_errors, n)
-    if rho.shape[0] == 0:
-        code, k, *arrays = _core(
-            positions, radii, pref_velocities, others, max_speeds, S, area_n, area_b,
-            act_c, act_l, poly_n, apothem, time_horizon, time_step, radius_margin, safety_buffer,
-            search, nd, mn, bool(validate),
-        )
-        plan_radii = radii
-    else:
-        plan_radii = radii + rho  # R + rho_A + rho_B for every pair (docs/safety.md, section 8)
-        code, k, *arrays = _core_with_errors(
-            positions, plan_radii, pref_velocities, others, max_speeds, S, area_n, area_b,
-            act_c, act_l, poly_n, apothem, time_horizon, time_step, radius_margin, safety_buffer,
-            search, nd, mn, bool(validate), rho, delta,
-        )
+    # R + rho_A + rho_B for every pair (docs/safety.md, section 8).
+    plan_radii = radii if rho.shape[0] == 0 else radii + rho
+    outputs = (np.empty((n, 2)), np.zeros(n, bool), np.zeros(n, bool), np.zeros(n), np.zeros(n, np.int64))
+    code, k, dropped = _core_into(
+        positions, plan_radii, pref_velocities, others, max_speeds, S, area_n, area_b, act_c, act_l, poly_n,
+        apothem, time_horizon, time_step, radius_margin, safety_buffer, search, nd, mn, bool(validate), rho, delta,
+        *outputs,
+    )
     _raise_for(code, k)
-    first = SafeVelocities(*arrays, np.zeros(n, bool))
+    first = SafeVelocities(*outputs, dropped, np.zeros(n, bool))
     if not joint_repair or not (first.fallback.any() or first.saturated.any()):
         return first  # every LP feasible: the thesis's answer, bit for bit
     return _repaired_jointly(first, positions, radii, pref_velocities, max_speeds, time_horizon, time_step,

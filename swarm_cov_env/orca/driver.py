@@ -33,14 +33,6 @@ from .neighbors import (
 )
 from .validate import _OK, _validate_values
 
-#: The agents: inputs of safe_velocities plus each one's preferred speed, the speed the others
-#: assume it prefers, and its largest ellipse semi-axis a1.
-Scene = namedtuple(
-    "Scene", ["positions", "radii", "prefs", "others", "max_speeds", "S", "speeds", "other_speeds", "a1", "pos_err",
-              "vel_err"]
-)
-#: The hard lines' data: area normals and offsets, actuator centres, limits, polygon normals.
-Hard = namedtuple("Hard", ["area_n", "area_b", "act_c", "act_l", "poly_n", "apothem_factor"])
 #: Pair parameters: tau, 1 / tau, 1 / dt, 1 + radius margin, safety buffer.
 Horizon = namedtuple("Horizon", ["tau", "inv_tau", "inv_dt", "infl", "clearance"])
 
@@ -64,102 +56,29 @@ def _speeds_and_axes(prefs, others, S):
     return speeds, other_speeds, a1
 
 
-@numba.njit(cache=True, inline="always")
-def _fill_hard_lines(lines, area_n, area_b, act_c, act_l, poly_n, apothem_factor, positions, S, i, inv_dt, pos_err,
-                     vel_err, max_speed):
-    """Agent i's area lines, then its actuator lines; returns their count.
-
-    (numba's cache keys on this file's text only: a change to a kernel of :mod:`.lines` that
-    this loop calls needs a change here too, or stale machine code is loaded. Area lines with
-    position bounds: ``(max(b - m . x_hat - rho, 0) - mu) / dt - h(m) - delta``, mu the
-    rounding margin, which scales with v_max + ||v_hat||.)
-    """
-    n_area = area_n.shape[0]
-    if n_area > 0:
-        step_speed = max_speed
-        if act_c.shape[0] > 0:
-            step_speed += math.sqrt(act_c[i, 0] * act_c[i, 0] + act_c[i, 1] * act_c[i, 1])
-        _fill_area_lines(lines, area_n, area_b, positions[i, 0], positions[i, 1], S, i, inv_dt, pos_err, vel_err,
-                         step_speed)
-    if act_c.shape[0] == 0:
-        return n_area
-    _fill_actuator_lines(lines, n_area, act_c[i, 0], act_c[i, 1], act_l[i] * apothem_factor, poly_n)
-    return n_area + poly_n.shape[0]
-
-
-@numba.njit(cache=True, inline="always")
-def _add_orca_lines(lines, m, line_j, i, others_j, count, positions, radii, prefs, others, max_speeds, S, speeds, a1,
-                    hz, vel_err):
-    """Append agent i's ORCA lines against others_j[:count] from row m; returns the new end.
-
-    A pair the exact rejection proves harmless, or whose half-plane contains the whole speed
-    disc, adds no line (it cannot bind). ``line_j`` records each line's other agent.
-    """
-    tau, inv_tau, inv_dt, infl, clearance = hz
-    start = m
-    xi = positions[i, 0]
-    yi = positions[i, 1]
-    vax = prefs[i, 0]
-    vay = prefs[i, 1]
-    vmax = max_speeds[i]
-    pref_speed = speeds[i]
-    for idx in range(count):
-        j = others_j[idx]
-        cx = positions[j, 0] - xi
-        cy = positions[j, 1] - yi
-        R_true = radii[i] + radii[j]
-        R_sep = R_true * infl
-        R_infl = R_sep + clearance
-        vx = vax - others[j, 0]
-        vy = vay - others[j, 1]
-        if _cannot_bind(cx * cx + cy * cy, R_infl, math.sqrt(vx * vx + vy * vy), pref_speed, vmax, a1[i], a1[j], tau):
-            continue
-        extra = vel_err[i] + vel_err[j] if vel_err.shape[0] > 0 else 0.0
-        px, py, nx, ny, _ = _pair_line(cx, cy, vx, vy, vax, vay, R_true, R_sep, R_infl, inv_tau, inv_dt,
-                                       1.0 if i > j else -1.0, S, i, j, extra)
-        if px * nx + py * ny <= -vmax:
-            continue  # the half-plane contains the whole speed disc
-        _store_line(lines, m, px, py, nx, ny)
-        line_j[m - start] = j
-        m += 1
-    return m
-
-
-@numba.njit(cache=True, inline="always")
-def _solve_lines(lines, n_area, n_hard, m, act_c, act_l, max_speeds, prefs, i, proj):
-    """The LP of agent i on rows [0, m): (x, y, fallback, saturated, max_violation)."""
-    if act_c.shape[0] > 0:
-        act_x, act_y, act_lim = act_c[i, 0], act_c[i, 1], act_l[i]
-    else:
-        act_x, act_y, act_lim = 0.0, 0.0, -1.0
-    x, y, fb, sat = _solve_agent(lines, n_area, n_hard, m, max_speeds[i], prefs[i, 0], prefs[i, 1], proj,
-                                 act_x, act_y, act_lim)
-    worst = 0.0
-    if fb and m > n_hard:
-        worst = _max_violation(lines, n_hard, m, x, y)
-    return x, y, fb, sat, worst if worst > 0.0 else 0.0
-
-
 @numba.njit(cache=True)
-def _solve_all(scene, hard, hz, search, neighbor_dist, max_neighbors):
+def _solve_all(positions, radii, prefs, others, max_speeds, S, speeds, other_speeds, a1, pos_err, vel_err, area_n,
+               area_b, act_c, act_l, poly_n, apothem_factor, hz, search, neighbor_dist, max_neighbors, velocities,
+               fallback, saturated, max_violation, n_neighbors):
     """Every agent's new velocity; the loop of thesis Algorithm 1.
 
+    Writes velocities (n, 2), fallback, saturated (n,) bool, max_violation (n,) and
+    n_neighbors (n,) int64 (the caller owns them: a prepared solver reuses its buffers).
+
     Returns:
-        (velocities, fallback, saturated, max_violation, n_neighbors, dropped).
+        dropped: (p, 2) int64 rows (i, j), empty in exact mode.
+
+    (numba's cache keys on a file's text: a change to a kernel of :mod:`.lines` that this loop
+    calls needs a change here too, or stale machine code is loaded.)
     """
-    # Plain arrays from here on: a tuple handed to a helper would reference-count every member.
-    positions, radii, prefs, others, max_speeds, S, speeds, other_speeds, a1, pos_err, vel_err = scene
-    area_n, area_b, act_c, act_l, poly_n, apothem_factor = hard
+    # Plain arrays, not tuples of them: building or unpacking a tuple reference-counts every
+    # member, atomically, which cost more than the whole loop at n = 8.
     n = positions.shape[0]
     if n <= 1:
         search = ALL_PAIRS  # no pair to search for
     limits = search == RVO2_LIMITS
-    velocities = np.empty((n, 2))
-    fallback = np.zeros(n, dtype=np.bool_)
-    saturated = np.zeros(n, dtype=np.bool_)
-    max_violation = np.zeros(n)
-    n_neighbors = np.zeros(n, dtype=np.int64)
     n_area = area_n.shape[0]
+    n_act = act_c.shape[0]
     cap = n_area + poly_n.shape[0] + n
     lines = np.empty((cap, 4))
     proj = np.empty((cap, 4))
@@ -173,38 +92,90 @@ def _solve_all(scene, hard, hz, search, neighbor_dist, max_neighbors):
     stamp = np.full(n, -1, dtype=np.int64)
     drop_buf = np.empty((min(64 * n, 1 << 21) if limits else 0, 2), dtype=np.int64)  # overflow: exact redo
     n_dropped = 0
-    infl = hz.infl
+    tau, inv_tau, inv_dt, infl, clearance = hz
     if search == ALL_PAIRS:
         grid = _no_grid()
     else:
-        reach = _search_reach(search, positions, radii, max_speeds, speeds, other_speeds, a1, hz.tau, infl,
-                              hz.clearance, neighbor_dist)
+        reach = _search_reach(search, positions, radii, max_speeds, speeds, other_speeds, a1, tau, infl,
+                              clearance, neighbor_dist)
         grid = _search_grid(positions, reach)
     starts, order = grid.starts, grid.order
     for i in range(n):
-        n_hard = _fill_hard_lines(lines, area_n, area_b, act_c, act_l, poly_n, apothem_factor, positions, S, i,
-                                  hz.inv_dt, pos_err, vel_err, max_speeds[i])
+        # Agent i's hard lines: its area lines, then its actuator lines. (Area lines with
+        # position bounds: (max(b - m . x_hat - rho, 0) - mu) / dt - h(m) - delta, mu the
+        # rounding margin, which scales with v_max + ||v_hat||.)
+        n_hard = n_area
+        if n_area > 0:
+            step_speed = max_speeds[i]
+            if n_act > 0:
+                step_speed += math.sqrt(act_c[i, 0] * act_c[i, 0] + act_c[i, 1] * act_c[i, 1])
+            _fill_area_lines(lines, area_n, area_b, positions[i, 0], positions[i, 1], S, i, inv_dt, pos_err,
+                             vel_err, step_speed)
+        if n_act > 0:
+            _fill_actuator_lines(lines, n_area, act_c[i, 0], act_c[i, 1], act_l[i] * apothem_factor, poly_n)
+            n_hard += poly_n.shape[0]
         if search == ALL_PAIRS:
             count = _all_candidates(i, n, cand)
         else:
             count = _grid_candidates(grid.xmin, grid.ymin, grid.cell, grid.nx, grid.ny, starts, order,
                                      grid.k_cells, positions, i, cand, cand_d, limits)
-        others_j = cand
         if limits:
             n_nb = _keep_neighbors(cand, cand_d, count, neighbor_dist * neighbor_dist, max_neighbors, nb_j, nb_d)
             for idx in range(n_nb):
                 kept[i, idx] = nb_j[idx]
                 stamp[nb_j[idx]] = i
             kept_n[i] = n_nb
-            n_dropped = _report_dropped(i, cand, cand_d, count, stamp, radii, max_speeds, a1, hz.tau, infl,
+            n_dropped = _report_dropped(i, cand, cand_d, count, stamp, radii, max_speeds, a1, tau, infl,
                                         drop_buf, n_dropped)
-            others_j = nb_j
-            count = n_nb
-        m = _add_orca_lines(lines, n_hard, line_j, i, others_j, count, positions, radii, prefs, others, max_speeds,
-                            S, speeds, a1, hz, vel_err)
+            for idx in range(n_nb):
+                cand[idx] = nb_j[idx]  # (one candidate array: an array variable reassigned in the
+            count = n_nb               # loop is reference-counted on every pass)
+        # Agent i's ORCA lines against cand[:count], from row n_hard. A pair the exact rejection
+        # proves harmless, or whose half-plane contains the whole speed disc, adds no line (it
+        # cannot bind). line_j records each line's other agent. (Written out here, not in an
+        # inlined helper: a helper's array arguments are reference-counted on every pass.)
+        m = n_hard
+        xi = positions[i, 0]
+        yi = positions[i, 1]
+        vax = prefs[i, 0]
+        vay = prefs[i, 1]
+        vmax = max_speeds[i]
+        for idx in range(count):
+            j = cand[idx]
+            cx = positions[j, 0] - xi
+            cy = positions[j, 1] - yi
+            R_true = radii[i] + radii[j]
+            R_sep = R_true * infl
+            R_infl = R_sep + clearance
+            vx = vax - others[j, 0]
+            vy = vay - others[j, 1]
+            if _cannot_bind(cx * cx + cy * cy, R_infl, math.sqrt(vx * vx + vy * vy), speeds[i], vmax, a1[i], a1[j],
+                            tau):
+                continue
+            extra = vel_err[i] + vel_err[j] if vel_err.shape[0] > 0 else 0.0
+            px, py, nx, ny, _ = _pair_line(cx, cy, vx, vy, vax, vay, R_true, R_sep, R_infl, inv_tau, inv_dt,
+                                           1.0 if i > j else -1.0, S, i, j, extra)
+            if px * nx + py * ny <= -vmax:
+                continue  # the half-plane contains the whole speed disc
+            _store_line(lines, m, px, py, nx, ny)
+            line_j[m - n_hard] = j
+            m += 1
         if search == EXACT_GRID:
             _sort_lines_by_other(lines, n_hard, m, line_j)  # index order, as all pairs: same LP
-        x, y, fb, sat, worst = _solve_lines(lines, n_area, n_hard, m, act_c, act_l, max_speeds, prefs, i, proj)
+        if m == 0 and vax * vax + vay * vay <= vmax * vmax:
+            # No line at all and v_pref in the speed disc: v_pref is the LP's answer (what
+            # _solve_agent returns), without the call.
+            x, y, fb, sat, worst = vax, vay, False, False, 0.0
+        else:
+            if n_act > 0:
+                act_x, act_y, act_lim = act_c[i, 0], act_c[i, 1], act_l[i]
+            else:
+                act_x, act_y, act_lim = 0.0, 0.0, -1.0
+            x, y, fb, sat = _solve_agent(lines, n_area, n_hard, m, vmax, vax, vay, proj, act_x, act_y, act_lim)
+            worst = 0.0
+            if fb and m > n_hard:
+                worst = _max_violation(lines, n_hard, m, x, y)
+                worst = worst if worst > 0.0 else 0.0
         velocities[i, 0] = x
         velocities[i, 1] = y
         fallback[i] = fb
@@ -212,14 +183,12 @@ def _solve_all(scene, hard, hz, search, neighbor_dist, max_neighbors):
         max_violation[i] = worst
         n_neighbors[i] = m - n_hard
     if not limits:
-        dropped = np.empty((0, 2), dtype=np.int64)
-    elif n_dropped <= drop_buf.shape[0]:
-        dropped = drop_buf[:n_dropped].copy()
-    else:
-        # The buffer overflowed: redo the report in two exact passes.
-        dropped = _dropped_pairs(positions, radii, max_speeds, a1, hz.tau, infl, kept, kept_n, grid.xmin,
-                                 grid.ymin, grid.cell, grid.nx, grid.ny, starts, order, grid.k_cells)
-    return velocities, fallback, saturated, max_violation, n_neighbors, dropped
+        return np.empty((0, 2), dtype=np.int64)
+    if n_dropped <= drop_buf.shape[0]:
+        return drop_buf[:n_dropped].copy()
+    # The buffer overflowed: redo the report in two exact passes.
+    return _dropped_pairs(positions, radii, max_speeds, a1, hz.tau, infl, kept, kept_n, grid.xmin,
+                          grid.ymin, grid.cell, grid.nx, grid.ny, starts, order, grid.k_cells)
 
 
 @numba.njit(cache=True)
@@ -244,20 +213,136 @@ def _core_with_errors(positions, radii, prefs, others, max_speeds, S, area_n, ar
         (code, index, velocities, fallback, saturated, max_violation, n_neighbors, dropped):
         code 0 when the values are fine, else the validator's code and the arrays are empty.
     """
+    n = positions.shape[0]
+    velocities = np.empty((n, 2))
+    fallback = np.zeros(n, dtype=np.bool_)
+    saturated = np.zeros(n, dtype=np.bool_)
+    max_violation = np.zeros(n)
+    n_neighbors = np.zeros(n, dtype=np.int64)
+    code, k, dropped = _core_into(positions, radii, prefs, others, max_speeds, S, area_n, area_b, act_c, act_l,
+                                  poly_n, apothem_factor, time_horizon, time_step, radius_margin, clearance, search,
+                                  neighbor_dist, max_neighbors, validate, pos_err, vel_err, velocities, fallback,
+                                  saturated, max_violation, n_neighbors)
+    if code != _OK:
+        return (
+            code, k, np.empty((0, 2)), np.empty(0, dtype=np.bool_), np.empty(0, dtype=np.bool_),
+            np.empty(0), np.empty(0, dtype=np.int64), dropped,
+        )
+    return code, k, velocities, fallback, saturated, max_violation, n_neighbors, dropped
+
+
+@numba.njit(cache=True)
+def _core_into(positions, radii, prefs, others, max_speeds, S, area_n, area_b, act_c, act_l, poly_n,
+               apothem_factor, time_horizon, time_step, radius_margin, clearance, search, neighbor_dist,
+               max_neighbors, validate, pos_err, vel_err, velocities, fallback, saturated, max_violation,
+               n_neighbors):
+    """:func:`_core_with_errors` into the caller's arrays (velocities (n, 2), fallback,
+    saturated, max_violation, n_neighbors (n,)): one compiled call with nothing to box but the
+    dropped pairs, which is what :func:`~swarm_cov_env.orca.safe_velocities` and
+    :class:`~swarm_cov_env.orca.OrcaSolver` call.
+
+    Returns:
+        (code, index, dropped): code 0 when the values are fine, else the validator's code
+        (the outputs are then left unwritten and ``dropped`` is empty).
+    """
     if validate:
         code, k = _validate_values(positions, radii, prefs, others, max_speeds, S, area_n, act_c, act_l)
         if code != _OK:
-            return (
-                code, k, np.empty((0, 2)), np.empty(0, dtype=np.bool_), np.empty(0, dtype=np.bool_),
-                np.empty(0), np.empty(0, dtype=np.int64), np.empty((0, 2), dtype=np.int64),
-            )
+            return code, k, np.empty((0, 2), dtype=np.int64)
+    return _OK, -1, _solve_scene(positions, radii, prefs, others, max_speeds, S, area_n, area_b, act_c, act_l,
+                                 poly_n, apothem_factor, time_horizon, time_step, radius_margin, clearance, search,
+                                 neighbor_dist, max_neighbors, pos_err, vel_err, velocities, fallback, saturated,
+                                 max_violation, n_neighbors)
+
+
+@numba.njit(cache=True)
+def _solve_scene(positions, radii, prefs, others, max_speeds, S, area_n, area_b, act_c, act_l, poly_n,
+                 apothem_factor, time_horizon, time_step, radius_margin, clearance, search, neighbor_dist,
+                 max_neighbors, pos_err, vel_err, velocities, fallback, saturated, max_violation, n_neighbors):
+    """The validated inputs as :func:`_solve_all`'s scene, then :func:`_solve_all`; returns
+    the dropped pairs."""
     speeds, other_speeds, a1 = _speeds_and_axes(prefs, others, S)
     if vel_err.shape[0] > 0:
         # The largest error of an agent's ground velocity is a1 + delta: the culling bound and
         # the dropped-pair reach hold with it (h_A(n) + delta_A <= a1_A + delta_A).
         a1 = a1 + vel_err
-    scene = Scene(positions, radii, prefs, others, max_speeds, S, speeds, other_speeds, a1, pos_err, vel_err)
-    hard = Hard(area_n, area_b, act_c, act_l, poly_n, apothem_factor)
     hz = Horizon(time_horizon, 1.0 / time_horizon, 1.0 / time_step, 1.0 + radius_margin, clearance)
-    v, fb, sat, viol, nn, dropped = _solve_all(scene, hard, hz, search, neighbor_dist, max_neighbors)
-    return _OK, -1, v, fb, sat, viol, nn, dropped
+    return _solve_all(positions, radii, prefs, others, max_speeds, S, speeds, other_speeds, a1, pos_err, vel_err,
+                      area_n, area_b, act_c, act_l, poly_n, apothem_factor, hz, search, neighbor_dist,
+                      max_neighbors, velocities, fallback, saturated, max_violation, n_neighbors)
+
+
+#: Layout of :class:`~swarm_cov_env.orca.OrcaSolver`'s constants: the integer header of
+#: ``fixed_i`` (counts and search settings) and the scalar tail of ``fixed_f``.
+(FI_AREA, FI_ACTUATORS, FI_SIDES, FI_ERRORS, FI_SEARCH, FI_MAX_NEIGHBORS, FI_VALIDATE) = range(7)
+(FF_APOTHEM, FF_HORIZON, FF_STEP, FF_MARGIN, FF_CLEARANCE, FF_NEIGHBOR_DIST) = range(6)
+N_FIXED_SCALARS = 6
+
+
+@numba.njit(cache=True)
+def _core_packed(fixed_f, fixed_i, positions, prefs, others, S, act_c, out_f, out_b, out_i, out_dropped):
+    """:func:`_core_into` for a prepared solver: the constants packed in two flat arrays and
+    the outputs in four, so that one call passes eleven arrays and returns two integers (the
+    dispatch of each argument and the boxing of each returned array are fixed costs that
+    dominate a handful of agents).
+
+    ``fixed_f`` holds plan radii, max speeds, max thrusts (n_act), position bounds and extra
+    velocity errors (n_err each), area normals (2 k) and offsets (k), polygon normals
+    (2 s), then the :data:`N_FIXED_SCALARS` scalars (``FF_*``); ``fixed_i`` the counts and
+    settings (``FI_*``). ``out_f`` = velocities (2 n) | max_violation (n); ``out_b`` =
+    fallback (n) | saturated (n) | ...; ``out_i`` = n_neighbors (n); ``out_dropped`` takes
+    the dropped pairs if they fit. The step's arrays are validated (NaN/inf, ellipses) when
+    ``fixed_i[FI_VALIDATE]``; the constants were, once.
+
+    Returns:
+        (code, index, n_dropped): the validator's code and index as :func:`_core_into`; the
+        number of dropped pairs, written to ``out_dropped`` only when they fit (otherwise the
+        caller grows it and calls again).
+    """
+    n = positions.shape[0]
+    k = fixed_i[FI_AREA]
+    n_act = fixed_i[FI_ACTUATORS]
+    sides = fixed_i[FI_SIDES]
+    n_err = fixed_i[FI_ERRORS]
+    at = 0
+    radii = fixed_f[at:at + n]
+    at += n
+    max_speeds = fixed_f[at:at + n]
+    at += n
+    act_l = fixed_f[at:at + n_act]
+    at += n_act
+    pos_err = fixed_f[at:at + n_err]
+    at += n_err
+    vel_err = fixed_f[at:at + n_err]
+    at += n_err
+    area_n = fixed_f[at:at + 2 * k].reshape((k, 2))
+    at += 2 * k
+    area_b = fixed_f[at:at + k]
+    at += k
+    poly_n = fixed_f[at:at + 2 * sides].reshape((sides, 2))
+    at += 2 * sides
+    if fixed_i[FI_VALIDATE]:
+        # One pass that any NaN or inf turns into NaN (x * 0 is NaN for both); the full
+        # validator names the first bad entry, and checks the ellipses, when there are any.
+        acc = 0.0
+        for i in range(n):
+            acc += (positions[i, 0] * 0.0 + positions[i, 1] * 0.0 + prefs[i, 0] * 0.0 + prefs[i, 1] * 0.0
+                    + others[i, 0] * 0.0 + others[i, 1] * 0.0)
+        for i in range(act_c.shape[0]):
+            acc += act_c[i, 0] * 0.0 + act_c[i, 1] * 0.0
+        if not acc == 0.0 or S.shape[0] > 0:
+            empty = fixed_f[:0]
+            code, bad = _validate_values(positions, empty, prefs, others, empty, S, area_n[:0], act_c, empty)
+            if code != _OK:
+                return code, bad, 0
+    dropped = _solve_scene(positions, radii, prefs, others, max_speeds, S, area_n, area_b, act_c, act_l, poly_n,
+                           fixed_f[at + FF_APOTHEM], fixed_f[at + FF_HORIZON], fixed_f[at + FF_STEP],
+                           fixed_f[at + FF_MARGIN], fixed_f[at + FF_CLEARANCE], fixed_i[FI_SEARCH],
+                           fixed_f[at + FF_NEIGHBOR_DIST], fixed_i[FI_MAX_NEIGHBORS], pos_err, vel_err,
+                           out_f[:2 * n].reshape((n, 2)), out_b[:n], out_b[n:2 * n], out_f[2 * n:3 * n], out_i)
+    n_dropped = dropped.shape[0]
+    if n_dropped <= out_dropped.shape[0]:
+        for p in range(n_dropped):
+            out_dropped[p, 0] = dropped[p, 0]
+            out_dropped[p, 1] = dropped[p, 1]
+    return _OK, -1, n_dropped
