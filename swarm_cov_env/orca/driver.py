@@ -15,7 +15,7 @@ from collections import namedtuple
 import numba
 import numpy as np
 
-from .lines import _fill_actuator_lines, _fill_area_lines, _pair_line, _sort_lines_by_other, _store_line
+from .lines import _fill_actuator_lines, _fill_area_lines, _pair_line, _pair_offset, _sort_lines_by_other, _store_line
 from .lp import _max_violation, _solve_agent
 from .neighbors import (
     ALL_PAIRS,
@@ -54,6 +54,30 @@ def _speeds_and_axes(prefs, others, S):
             lam = 0.5 * (a + d) + math.sqrt(0.25 * (a - d) ** 2 + b * b)
             a1[i] = math.sqrt(lam) if lam > 0.0 else 0.0
     return speeds, other_speeds, a1
+
+
+@numba.njit(cache=True)
+def _same_rows(a, b):
+    """a == b row for row (NaN differs from itself: such input takes the per-agent path)."""
+    for i in range(a.shape[0]):
+        if a[i, 0] != b[i, 0] or a[i, 1] != b[i, 1]:
+            return False
+    return True
+
+
+@numba.njit(cache=True)
+def _grown(pend, pend_j, pend_next, need):
+    """The pending-line arrays with room for at least ``need`` rows (doubled), rows kept."""
+    cap = max(2 * pend.shape[0], need)
+    new = np.empty((cap, 4))
+    new_j = np.empty(cap, dtype=np.int64)
+    new_next = np.empty(cap, dtype=np.int64)
+    for k in range(pend.shape[0]):
+        for col in range(4):
+            new[k, col] = pend[k, col]
+        new_j[k] = pend_j[k]
+        new_next[k] = pend_next[k]
+    return new, new_j, new_next
 
 
 @numba.njit(cache=True)
@@ -100,6 +124,17 @@ def _solve_all(positions, radii, prefs, others, max_speeds, S, speeds, other_spe
                               clearance, neighbor_dist)
         grid = _search_grid(positions, reach)
     starts, order = grid.starts, grid.order
+    # Exact grid search with v_B^pref = v_B's own row ("proposed" mode, the shield's): a pair's
+    # two lines come from one geometry call (_pair_offset is antisymmetric bit for bit), made
+    # at the lower index's turn; the higher index's line waits in a linked list (pushed in
+    # index order, so it arrives sorted). Same lines, same order, same LP: the same answer.
+    sym = search == EXACT_GRID and _same_rows(prefs, others)
+    pend = np.empty((8 * n if sym else 0, 4))
+    pend_j = np.empty(pend.shape[0], dtype=np.int64)
+    pend_next = np.empty(pend.shape[0], dtype=np.int64)
+    head = np.full(n if sym else 0, -1, dtype=np.int64)
+    tail = np.full(n if sym else 0, -1, dtype=np.int64)
+    n_pend = 0
     for i in range(n):
         # Agent i's hard lines: its area lines, then its actuator lines. (Area lines with
         # position bounds: (max(b - m . x_hat - rho, 0) - mu) / dt - h(m) - delta, mu the
@@ -114,11 +149,73 @@ def _solve_all(positions, radii, prefs, others, max_speeds, S, speeds, other_spe
         if n_act > 0:
             _fill_actuator_lines(lines, n_area, act_c[i, 0], act_c[i, 1], act_l[i] * apothem_factor, poly_n)
             n_hard += poly_n.shape[0]
-        if search == ALL_PAIRS:
+        xi = positions[i, 0]
+        yi = positions[i, 1]
+        vax = prefs[i, 0]
+        vay = prefs[i, 1]
+        vmax = max_speeds[i]
+        if sym:
+            # The lines the lower indices pushed for i, then i's own against j > i.
+            m = n_hard
+            k = head[i]
+            while k >= 0:
+                for col in range(4):
+                    lines[m, col] = pend[k, col]
+                line_j[m - n_hard] = pend_j[k]
+                m += 1
+                k = pend_next[k]
+            own = m
+            count = _grid_candidates(grid.xmin, grid.ymin, grid.cell, grid.nx, grid.ny, starts, order,
+                                     grid.k_cells, positions, i, cand, cand_d, False, i)
+            if n_pend + count > pend.shape[0]:
+                pend, pend_j, pend_next = _grown(pend, pend_j, pend_next, n_pend + count)
+            for idx in range(count):
+                j = cand[idx]
+                cx = positions[j, 0] - xi
+                cy = positions[j, 1] - yi
+                R_true = radii[i] + radii[j]
+                R_sep = R_true * infl
+                R_infl = R_sep + clearance
+                vx = vax - others[j, 0]
+                vy = vay - others[j, 1]
+                dist_sq = cx * cx + cy * cy
+                rel_speed = math.sqrt(vx * vx + vy * vy)
+                skip_i = _cannot_bind(dist_sq, R_infl, rel_speed, speeds[i], vmax, a1[i], a1[j], tau)
+                # j's own test: c and v_AB negated give the same squares and norm.
+                skip_j = _cannot_bind(dist_sq, R_infl, rel_speed, speeds[j], max_speeds[j], a1[j], a1[i], tau)
+                if skip_i and skip_j:
+                    continue
+                extra = vel_err[i] + vel_err[j] if vel_err.shape[0] > 0 else 0.0
+                wx, wy, nx, ny, _ = _pair_offset(cx, cy, vx, vy, R_true, R_sep, R_infl, inv_tau, inv_dt, -1.0, S,
+                                                 i, j, extra)
+                if not skip_i:
+                    px = vax + 0.5 * wx
+                    py = vay + 0.5 * wy
+                    if not px * nx + py * ny <= -vmax:  # (else its half-plane holds the speed disc)
+                        _store_line(lines, m, px, py, nx, ny)
+                        line_j[m - n_hard] = j
+                        m += 1
+                if not skip_j:
+                    # j's line: its point v_j^pref + (-w) / 2, its normal -n.
+                    px = prefs[j, 0] + 0.5 * -wx
+                    py = prefs[j, 1] + 0.5 * -wy
+                    if not px * -nx + py * -ny <= -max_speeds[j]:
+                        _store_line(pend, n_pend, px, py, -nx, -ny)
+                        pend_j[n_pend] = i
+                        pend_next[n_pend] = -1
+                        if tail[j] < 0:
+                            head[j] = n_pend
+                        else:
+                            pend_next[tail[j]] = n_pend
+                        tail[j] = n_pend
+                        n_pend += 1
+            _sort_lines_by_other(lines, own, m, line_j[own - n_hard:])  # j > i: index order after those
+            count = 0  # (the loop below has nothing left to do)
+        elif search == ALL_PAIRS:
             count = _all_candidates(i, n, cand)
         else:
             count = _grid_candidates(grid.xmin, grid.ymin, grid.cell, grid.nx, grid.ny, starts, order,
-                                     grid.k_cells, positions, i, cand, cand_d, limits)
+                                     grid.k_cells, positions, i, cand, cand_d, limits, -1)
         if limits:
             n_nb = _keep_neighbors(cand, cand_d, count, neighbor_dist * neighbor_dist, max_neighbors, nb_j, nb_d)
             for idx in range(n_nb):
@@ -134,12 +231,8 @@ def _solve_all(positions, radii, prefs, others, max_speeds, S, speeds, other_spe
         # proves harmless, or whose half-plane contains the whole speed disc, adds no line (it
         # cannot bind). line_j records each line's other agent. (Written out here, not in an
         # inlined helper: a helper's array arguments are reference-counted on every pass.)
-        m = n_hard
-        xi = positions[i, 0]
-        yi = positions[i, 1]
-        vax = prefs[i, 0]
-        vay = prefs[i, 1]
-        vmax = max_speeds[i]
+        if not sym:
+            m = n_hard
         for idx in range(count):
             j = cand[idx]
             cx = positions[j, 0] - xi
@@ -160,7 +253,7 @@ def _solve_all(positions, radii, prefs, others, max_speeds, S, speeds, other_spe
             _store_line(lines, m, px, py, nx, ny)
             line_j[m - n_hard] = j
             m += 1
-        if search == EXACT_GRID:
+        if search == EXACT_GRID and not sym:
             _sort_lines_by_other(lines, n_hard, m, line_j)  # index order, as all pairs: same LP
         if m == 0 and vax * vax + vay * vay <= vmax * vmax:
             # No line at all and v_pref in the speed disc: v_pref is the LP's answer (what

@@ -167,6 +167,28 @@ def _pair_geometry(cx, cy, vx, vy, R_true, R_sep, R_infl, inv_tau, inv_dt, tie):
 
 
 @numba.njit(cache=True, inline="always")
+def _pair_offset(cx, cy, vx, vy, R_true, R_sep, R_infl, inv_tau, inv_dt, tie, S, i, j, support_sum):
+    """w and n of A's ORCA line against B: w = d + (h_A(n) + h_B(n)) n (4.37)-(4.39).
+
+    Arguments as :func:`_pair_line`. Antisymmetric bit for bit: B's call, with c, v_AB and
+    ``tie`` negated, returns -w and -n exactly (every branch negates both operands of each
+    product and sum, and h(-n) = h(n)), which is what lets the driver build a pair's two
+    lines from one call.
+
+    Returns:
+        (wx, wy, nx, ny, branch).
+    """
+    dx, dy, nx, ny, branch = _pair_geometry(cx, cy, vx, vy, R_true, R_sep, R_infl, inv_tau, inv_dt, tie)
+    if S.shape[0] > 0 or support_sum != 0.0:
+        hsum = support_sum
+        if S.shape[0] > 0:
+            hsum += ellipse_support_at(S, i, nx, ny) + ellipse_support_at(S, j, nx, ny)  # (4.39)
+        dx += hsum * nx  # (4.37)
+        dy += hsum * ny
+    return dx, dy, nx, ny, branch
+
+
+@numba.njit(cache=True, inline="always")
 def _pair_line(cx, cy, vx, vy, own_x, own_y, R_true, R_sep, R_infl, inv_tau, inv_dt, tie, S, i, j, support_sum):
     """A's ORCA line against B: the point v_A^pref + w / 2 and the normal n (2.26), (4.40).
 
@@ -178,13 +200,8 @@ def _pair_line(cx, cy, vx, vy, own_x, own_y, R_true, R_sep, R_infl, inv_tau, inv
     Returns:
         (px, py, nx, ny, branch).
     """
-    dx, dy, nx, ny, branch = _pair_geometry(cx, cy, vx, vy, R_true, R_sep, R_infl, inv_tau, inv_dt, tie)
-    if S.shape[0] > 0 or support_sum != 0.0:
-        hsum = support_sum
-        if S.shape[0] > 0:
-            hsum += ellipse_support_at(S, i, nx, ny) + ellipse_support_at(S, j, nx, ny)  # (4.39)
-        dx += hsum * nx  # (4.37)
-        dy += hsum * ny
+    dx, dy, nx, ny, branch = _pair_offset(cx, cy, vx, vy, R_true, R_sep, R_infl, inv_tau, inv_dt, tie, S, i, j,
+                                          support_sum)
     return own_x + 0.5 * dx, own_y + 0.5 * dy, nx, ny, branch  # (2.26) / (4.40)
 
 
