@@ -117,12 +117,14 @@ def _solve_all(positions, radii, prefs, others, max_speeds, S, speeds, other_spe
     drop_buf = np.empty((min(64 * n, 1 << 21) if limits else 0, 2), dtype=np.int64)  # overflow: exact redo
     n_dropped = 0
     tau, inv_tau, inv_dt, infl, clearance = hz
+    reach_sq = 0.0
     if search == ALL_PAIRS:
         grid = _no_grid()
     else:
         reach = _search_reach(search, positions, radii, max_speeds, speeds, other_speeds, a1, tau, infl,
                               clearance, neighbor_dist)
         grid = _search_grid(positions, reach)
+        reach_sq = reach * reach
     starts, order = grid.starts, grid.order
     # Exact grid search with v_B^pref = v_B's own row ("proposed" mode, the shield's): a pair's
     # two lines come from one geometry call (_pair_offset is antisymmetric bit for bit), made
@@ -173,12 +175,14 @@ def _solve_all(positions, radii, prefs, others, max_speeds, S, speeds, other_spe
                 j = cand[idx]
                 cx = positions[j, 0] - xi
                 cy = positions[j, 1] - yi
+                dist_sq = cx * cx + cy * cy
+                if dist_sq >= reach_sq:
+                    continue  # beyond the grid's reach: both tests below would reject it
                 R_true = radii[i] + radii[j]
                 R_sep = R_true * infl
                 R_infl = R_sep + clearance
                 vx = vax - others[j, 0]
                 vy = vay - others[j, 1]
-                dist_sq = cx * cx + cy * cy
                 rel_speed = math.sqrt(vx * vx + vy * vy)
                 skip_i = _cannot_bind(dist_sq, R_infl, rel_speed, speeds[i], vmax, a1[i], a1[j], tau)
                 # j's own test: c and v_AB negated give the same squares and norm.

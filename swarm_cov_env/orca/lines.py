@@ -59,7 +59,7 @@ def _store_line(lines, m, px, py, nx, ny):
     lines[m, DY] = -nx
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, inline="always")
 def _vo_nearest(cx, cy, vx, vy, R, inv_tau):
     """Nearest point of the boundary of VO^tau (2.22) to v, for a non-overlapping pair.
 
@@ -100,7 +100,7 @@ def _vo_nearest(cx, cy, vx, vy, R, inv_tau):
     return dot2 * ex - vx, dot2 * ey - vy, -ey, ex, branch
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, inline="always")
 def _overlap_geometry(cx, cy, vx, vy, R_sep, inv_dt, tie):
     """d and n for a pair already in contact: the cut-off disc of horizon dt (RVO2's branch).
 
@@ -125,7 +125,7 @@ def _overlap_geometry(cx, cy, vx, vy, R_sep, inv_dt, tie):
     return s * nx, s * ny, nx, ny, _COLLISION
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, inline="always")
 def _pair_geometry(cx, cy, vx, vy, R_true, R_sep, R_infl, inv_tau, inv_dt, tie):
     """d and n for one pair, choosing the branch by the TRUE radius.
 
@@ -138,6 +138,10 @@ def _pair_geometry(cx, cy, vx, vy, R_true, R_sep, R_infl, inv_tau, inv_dt, tie):
 
     Returns:
         (dx, dy, nx, ny, branch).
+
+    (This and the two branches it calls are inlined where they are used: scalars only, so
+    nothing is reference-counted, and a call per pair cost about 10 ns of a 1000-agent step's
+    60 per pair.)
     """
     dist_sq = cx * cx + cy * cy
     if dist_sq <= R_true * R_true:
