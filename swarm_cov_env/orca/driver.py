@@ -167,8 +167,20 @@ def _solve_all(positions, radii, prefs, others, max_speeds, S, speeds, other_spe
                 m += 1
                 k = pend_next[k]
             own = m
-            count = _grid_candidates(grid.xmin, grid.ymin, grid.cell, grid.nx, grid.ny, starts, order,
-                                     grid.k_cells, positions, i, cand, cand_d, False, i)
+            # Candidates j > i within the grid's reach (both per-pair tests would reject the
+            # others), branch-free, from the block's columns of cells (contiguous in order).
+            count = 0
+            gx = min(int((xi - grid.xmin) / grid.cell), grid.nx - 1)
+            gy = min(int((yi - grid.ymin) / grid.cell), grid.ny - 1)
+            kc = grid.k_cells
+            gny = grid.ny
+            for ux in range(max(0, gx - kc), min(grid.nx, gx + kc + 1)):
+                for q in range(starts[ux * gny + max(0, gy - kc)], starts[ux * gny + min(gny, gy + kc + 1)]):
+                    j = order[q]
+                    cx = positions[j, 0] - xi
+                    cy = positions[j, 1] - yi
+                    cand[count] = j
+                    count += 1 if (j > i and cx * cx + cy * cy < reach_sq) else 0
             if n_pend + count > pend.shape[0]:
                 pend, pend_j, pend_next = _grown(pend, pend_j, pend_next, n_pend + count)
             for idx in range(count):
@@ -176,8 +188,6 @@ def _solve_all(positions, radii, prefs, others, max_speeds, S, speeds, other_spe
                 cx = positions[j, 0] - xi
                 cy = positions[j, 1] - yi
                 dist_sq = cx * cx + cy * cy
-                if dist_sq >= reach_sq:
-                    continue  # beyond the grid's reach: both tests below would reject it
                 R_true = radii[i] + radii[j]
                 R_sep = R_true * infl
                 R_infl = R_sep + clearance
@@ -219,7 +229,7 @@ def _solve_all(positions, radii, prefs, others, max_speeds, S, speeds, other_spe
             count = _all_candidates(i, n, cand)
         else:
             count = _grid_candidates(grid.xmin, grid.ymin, grid.cell, grid.nx, grid.ny, starts, order,
-                                     grid.k_cells, positions, i, cand, cand_d, limits, -1)
+                                     grid.k_cells, positions, i, cand, cand_d, limits)
         if limits:
             n_nb = _keep_neighbors(cand, cand_d, count, neighbor_dist * neighbor_dist, max_neighbors, nb_j, nb_d)
             for idx in range(n_nb):

@@ -180,9 +180,8 @@ def _all_candidates(i, n, cand):
 
 
 @numba.njit(cache=True, inline="always")
-def _grid_candidates(xmin, ymin, cell, gnx, gny, starts, order, k, positions, i, cand, cand_d, with_dist, above):
-    """The agents j > ``above`` in the grid cells within k of agent i's (i excluded), in grid
-    order (``above`` = -1: all of them; = i: each pair once, from its lower index).
+def _grid_candidates(xmin, ymin, cell, gnx, gny, starts, order, k, positions, i, cand, cand_d, with_dist):
+    """The agents in the grid cells within k of agent i's (i excluded), in grid order.
 
     The grid is the fields of a :data:`Grid`, passed one by one (a tuple would be
     reference-counted per call).
@@ -200,7 +199,7 @@ def _grid_candidates(xmin, ymin, cell, gnx, gny, starts, order, k, positions, i,
             c = ux * gny + uy
             for q in range(starts[c], starts[c + 1]):
                 j = order[q]
-                if j <= above or j == i:
+                if j == i:
                     continue
                 cand[n_cand] = j
                 if with_dist:
