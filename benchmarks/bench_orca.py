@@ -1,6 +1,6 @@
 """Speed of the ORCA shield ``swarm_cov_env.orca.safe_velocities`` (one core).
 
-    python benchmarks/bench_orca.py [--repeats 5] [--n 1000]
+    python benchmarks/bench_orca.py [--repeats 5] [--n 1000] [--rounds 5]
 
 Cases:
 
@@ -32,6 +32,7 @@ os.environ.setdefault("NUMBA_NUM_THREADS", "1")
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 
 import argparse  # noqa: E402
+import statistics  # noqa: E402
 import time  # noqa: E402
 
 import numpy as np  # noqa: E402
@@ -113,22 +114,26 @@ def bench_thesis(repeats):
     return rows
 
 
-def bench_crowd(n, repeats):
+def bench_crowd(n, repeats, rounds):
+    """The crowd's two modes and pyrvo, measured in ``rounds`` interleaved rounds (each mode
+    best of ``repeats`` within a round), so that a slower stretch of a shared machine hits all
+    three: per mode the rounds' times, and the result of the last call."""
     x, v, _ = crowd_layout(n)
     r = np.full(n, 0.5)
     vmax = np.ones(n)
     kw = dict(time_horizon=2.0, time_step=0.25)
-    out = {}
-    res = safe_velocities(x, r, v, vmax, neighbor_dist=2.5, max_neighbors=10, **kw)
-    t = seconds_per_call(
-        lambda: safe_velocities(x, r, v, vmax, neighbor_dist=2.5, max_neighbors=10, **kw),
-        repeats, min_time=0.5,
-    )
-    out["limits"] = (t, res)
-    res = safe_velocities(x, r, v, vmax, **kw)
-    t = seconds_per_call(lambda: safe_velocities(x, r, v, vmax, **kw), repeats, min_time=0.5)
-    out["exact"] = (t, res)
-    return x, v, out
+    calls = {
+        "limits": lambda: safe_velocities(x, r, v, vmax, neighbor_dist=2.5, max_neighbors=10, **kw),
+        "exact": lambda: safe_velocities(x, r, v, vmax, **kw),
+    }
+    times = {key: [] for key in (*calls, "pyrvo")}
+    for _ in range(rounds):
+        for key, call in calls.items():
+            times[key].append(seconds_per_call(call, repeats, min_time=0.2))
+        peer = bench_pyrvo(x, v, repeats)
+        if peer is not None:
+            times["pyrvo"].append(peer)
+    return {key: call() for key, call in calls.items()}, times
 
 
 def bench_pyrvo(x, v, repeats, steps=20, time_step=0.25, neighbor_dist=2.5, max_neighbors=10, time_horizon=2.0,
@@ -167,6 +172,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeats", type=int, default=5)
     ap.add_argument("--n", type=int, default=1000)
+    ap.add_argument("--rounds", type=int, default=5, help="interleaved rounds of the crowd's modes and pyrvo")
     args = ap.parse_args()
 
     print(f"machine: {describe_machine()}")
@@ -178,22 +184,29 @@ def main() -> None:
     print()
 
     n = args.n
-    x, v, out = bench_crowd(n, args.repeats)
-    peer = bench_pyrvo(x, v, args.repeats)
-    print(f"crowd: n = {n}, r = 0.5, packing 0.35, |v_pref| = v_max = 1, tau = 2, dt = 0.25")
-    print(f"{'mode':<44} {'ms/call':>8} {'us/agent':>9} {'vs 1.06':>8} {'vs pyrvo':>9}"
+    results, times = bench_crowd(n, args.repeats, args.rounds)
+    peer = times["pyrvo"]
+    print(f"crowd: n = {n}, r = 0.5, packing 0.35, |v_pref| = v_max = 1, tau = 2, dt = 0.25;"
+          f" medians of {args.rounds} interleaved rounds, the ratio to pyrvo taken within each round")
+    print(f"{'mode':<44} {'ms/call':>8} {'us/agent':>9} {'vs 1.06':>8} {'vs pyrvo':>9} {'(range)':>13}"
           f" {'fallback':>8} {'lines':>6} {'dropped':>8}")
     for key, label in (("limits", "neighbor_dist 2.5, max_neighbors 10"),
                        ("exact", "exact culling (= all pairs)")):
-        t, res = out[key]
+        t = statistics.median(times[key])
+        res = results[key]
         per = t / n * 1e6
-        vs_peer = f"{t / peer:>8.2f}x" if peer else f"{'-':>9}"
+        if peer:
+            ratios = [a / b for a, b in zip(times[key], peer)]
+            vs_peer = f"{statistics.median(ratios):>8.2f}x {min(ratios):>5.2f}-{max(ratios):.2f}x"
+        else:
+            vs_peer = f"{'-':>9} {'':>13}"
         print(f"{label:<44} {t * 1e3:>8.3f} {per:>9.3f} {per / RVO2_CPP_US_PER_AGENT:>7.2f}x"
               f" {vs_peer} {int(res.fallback.sum()):>8d} {res.n_neighbors.mean():>6.2f}"
               f" {len(res.dropped_pairs):>8d}")
     if peer:
-        per = peer / n * 1e6
-        print(f"{'pyrvo RVOSimulator.do_step (peer, C++)':<44} {peer * 1e3:>8.3f} {per:>9.3f}"
+        t = statistics.median(peer)
+        per = t / n * 1e6
+        print(f"{'pyrvo RVOSimulator.do_step (peer, C++)':<44} {t * 1e3:>8.3f} {per:>9.3f}"
               f" {per / RVO2_CPP_US_PER_AGENT:>7.2f}x {1.0:>8.2f}x")
     else:
         print("pyrvo not installed: peer measurement skipped (pip install -e '.[bench]', which pins pyrvo 0.4.3)")

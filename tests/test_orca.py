@@ -539,6 +539,24 @@ def test_exact_culling_is_bitwise_all_pairs(seed):
     assert grid.fallback.any()  # crowded enough to exercise LP3
 
 
+def test_exact_grid_beyond_its_work_arrays_is_still_all_pairs():
+    """More waiting lines per agent than the exact pass's work arrays hold (they grow), and the
+    per-thread scratch reused for a smaller and then a larger crowd: still all pairs, bit for
+    bit."""
+    from swarm_cov_env.orca.driver import WORK_ROWS
+
+    rng = np.random.default_rng(77)
+    for n, tau in ((160, 20.0), (90, 2.0), (240, 20.0)):
+        pos, radii, prefs, speeds = crowded(rng, n, packing=0.5)
+        kw = dict(time_horizon=tau, time_step=0.05)
+        grid = safe_velocities(pos, radii, prefs, speeds, candidate_search="grid", **kw)
+        allp = safe_velocities(pos, radii, prefs, speeds, candidate_search="all_pairs", **kw)
+        for a, b in zip(grid, allp):
+            np.testing.assert_array_equal(a, b)
+        if tau > 2.0:
+            assert grid.n_neighbors.mean() > 2 * WORK_ROWS  # half of them waited: the arrays grew
+
+
 def test_far_pairs_give_lines_containing_the_speed_disc():
     """The proof of exact_cull_radius, checked: gap > rho => half-plane ⊇ D(0, v_max)."""
     rng = np.random.default_rng(13)

@@ -32,6 +32,7 @@ Departures from the thesis and from RVO2 (each also marked in the code):
 
 from __future__ import annotations
 
+import threading
 import warnings
 from typing import NamedTuple
 
@@ -39,7 +40,7 @@ import numpy as np
 
 from swarm_cov_env.wind import ellipse_support
 
-from .driver import _core_into
+from .driver import WORK_ROWS, _core_into
 from .lines import (
     BRANCH_NAMES,
     DX,
@@ -66,6 +67,7 @@ from .neighbors import ALL_PAIRS, EXACT_GRID, RVO2_LIMITS, exact_cull_radius
 from .validate import (
     _EMPTY_1,
     _EMPTY_2,
+    _EMPTY_I,
     _agent_arrays,
     _area_normals,
     _as_array,
@@ -283,7 +285,7 @@ def safe_velocities(
     code, k, dropped = _core_into(
         positions, plan_radii, pref_velocities, others, max_speeds, S, area_n, area_b, act_c, act_l, poly_n,
         apothem, time_horizon, time_step, radius_margin, safety_buffer, search, nd, mn, bool(validate), rho, delta,
-        *outputs,
+        *outputs, *_scratch(n if search == EXACT_GRID else 0),
     )
     _raise_for(code, k)
     first = SafeVelocities(*outputs, dropped, np.zeros(n, bool))
@@ -308,6 +310,25 @@ def _repaired_jointly(first, positions, radii, pref_velocities, max_speeds, time
     )
     return first._replace(velocities=joint.velocities, fallback=first.fallback & ~joint.repaired, repaired=joint.repaired)
 
+
+
+_SCRATCH = threading.local()
+#: The largest scratch kept between calls, in 8-byte words (floats and integers), 8 MB.
+_SCRATCH_MAX = 1 << 20
+
+
+def _scratch(n):
+    """Work arrays for the exact pass's waiting lines of n agents, kept per thread between calls
+    (a fresh megabyte per call at 1000 agents was faulted in page by page, up to a third of the
+    step); empty for n = 0 or past :data:`_SCRATCH_MAX` (the kernel then allocates its own)."""
+    rows = WORK_ROWS * n
+    if rows == 0 or 6 * rows > _SCRATCH_MAX:
+        return _EMPTY_1, _EMPTY_I
+    work = getattr(_SCRATCH, "work", None)
+    if work is None or work[1].shape[0] < 2 * rows:
+        work = (np.empty(4 * rows), np.empty(2 * rows, dtype=np.int64))
+        _SCRATCH.work = work
+    return work
 
 
 def _actuator_inputs(actuator_centers, max_thrusts, actuator_sides, n):

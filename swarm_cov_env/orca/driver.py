@@ -83,11 +83,14 @@ def _grown(pend, pend_j, pend_next, need):
 @numba.njit(cache=True)
 def _solve_all(positions, radii, prefs, others, max_speeds, S, speeds, other_speeds, a1, pos_err, vel_err, area_n,
                area_b, act_c, act_l, poly_n, apothem_factor, hz, search, neighbor_dist, max_neighbors, velocities,
-               fallback, saturated, max_violation, n_neighbors):
+               fallback, saturated, max_violation, n_neighbors, work_f, work_i):
     """Every agent's new velocity; the loop of thesis Algorithm 1.
 
     Writes velocities (n, 2), fallback, saturated (n,) bool, max_violation (n,) and
     n_neighbors (n,) int64 (the caller owns them: a prepared solver reuses its buffers).
+    ``work_f`` (4 WORK_ROWS n) and ``work_i`` (2 WORK_ROWS n), when that large, hold the exact pass's waiting
+    lines (a caller that keeps them between calls spares the page faults of a fresh megabyte
+    at 1000 agents); smaller ones (empty) are replaced by fresh arrays.
 
     Returns:
         dropped: (p, 2) int64 rows (i, j), empty in exact mode.
@@ -131,9 +134,17 @@ def _solve_all(positions, radii, prefs, others, max_speeds, S, speeds, other_spe
     # at the lower index's turn; the higher index's line waits in a linked list (pushed in
     # index order, so it arrives sorted). Same lines, same order, same LP: the same answer.
     sym = search == EXACT_GRID and _same_rows(prefs, others)
-    pend = np.empty((8 * n if sym else 0, 4))
-    pend_j = np.empty(pend.shape[0], dtype=np.int64)
-    pend_next = np.empty(pend.shape[0], dtype=np.int64)
+    # Room for WORK_ROWS pushed lines per agent (a crowd at tau = 2 needs about 21); more
+    # grow it.
+    rows = WORK_ROWS * n if sym else 0
+    if work_f.shape[0] >= 4 * rows and work_i.shape[0] >= 2 * rows:
+        pend = work_f[:4 * rows].reshape((rows, 4))
+        pend_j = work_i[:rows]
+        pend_next = work_i[rows:2 * rows]
+    else:
+        pend = np.empty((rows, 4))
+        pend_j = np.empty(rows, dtype=np.int64)
+        pend_next = np.empty(rows, dtype=np.int64)
     head = np.full(n if sym else 0, -1, dtype=np.int64)
     tail = np.full(n if sym else 0, -1, dtype=np.int64)
     n_pend = 0
@@ -329,7 +340,7 @@ def _core_with_errors(positions, radii, prefs, others, max_speeds, S, area_n, ar
     code, k, dropped = _core_into(positions, radii, prefs, others, max_speeds, S, area_n, area_b, act_c, act_l,
                                   poly_n, apothem_factor, time_horizon, time_step, radius_margin, clearance, search,
                                   neighbor_dist, max_neighbors, validate, pos_err, vel_err, velocities, fallback,
-                                  saturated, max_violation, n_neighbors)
+                                  saturated, max_violation, n_neighbors, np.empty(0), np.empty(0, dtype=np.int64))
     if code != _OK:
         return (
             code, k, np.empty((0, 2)), np.empty(0, dtype=np.bool_), np.empty(0, dtype=np.bool_),
@@ -342,7 +353,7 @@ def _core_with_errors(positions, radii, prefs, others, max_speeds, S, area_n, ar
 def _core_into(positions, radii, prefs, others, max_speeds, S, area_n, area_b, act_c, act_l, poly_n,
                apothem_factor, time_horizon, time_step, radius_margin, clearance, search, neighbor_dist,
                max_neighbors, validate, pos_err, vel_err, velocities, fallback, saturated, max_violation,
-               n_neighbors):
+               n_neighbors, work_f, work_i):
     """:func:`_core_with_errors` into the caller's arrays (velocities (n, 2), fallback,
     saturated, max_violation, n_neighbors (n,)): one compiled call with nothing to box but the
     dropped pairs, which is what :func:`~swarm_cov_env.orca.safe_velocities` and
@@ -359,13 +370,14 @@ def _core_into(positions, radii, prefs, others, max_speeds, S, area_n, area_b, a
     return _OK, -1, _solve_scene(positions, radii, prefs, others, max_speeds, S, area_n, area_b, act_c, act_l,
                                  poly_n, apothem_factor, time_horizon, time_step, radius_margin, clearance, search,
                                  neighbor_dist, max_neighbors, pos_err, vel_err, velocities, fallback, saturated,
-                                 max_violation, n_neighbors)
+                                 max_violation, n_neighbors, work_f, work_i)
 
 
 @numba.njit(cache=True)
 def _solve_scene(positions, radii, prefs, others, max_speeds, S, area_n, area_b, act_c, act_l, poly_n,
                  apothem_factor, time_horizon, time_step, radius_margin, clearance, search, neighbor_dist,
-                 max_neighbors, pos_err, vel_err, velocities, fallback, saturated, max_violation, n_neighbors):
+                 max_neighbors, pos_err, vel_err, velocities, fallback, saturated, max_violation, n_neighbors,
+                 work_f, work_i):
     """The validated inputs as :func:`_solve_all`'s scene, then :func:`_solve_all`; returns
     the dropped pairs."""
     speeds, other_speeds, a1 = _speeds_and_axes(prefs, others, S)
@@ -376,8 +388,12 @@ def _solve_scene(positions, radii, prefs, others, max_speeds, S, area_n, area_b,
     hz = Horizon(time_horizon, 1.0 / time_horizon, 1.0 / time_step, 1.0 + radius_margin, clearance)
     return _solve_all(positions, radii, prefs, others, max_speeds, S, speeds, other_speeds, a1, pos_err, vel_err,
                       area_n, area_b, act_c, act_l, poly_n, apothem_factor, hz, search, neighbor_dist,
-                      max_neighbors, velocities, fallback, saturated, max_violation, n_neighbors)
+                      max_neighbors, velocities, fallback, saturated, max_violation, n_neighbors, work_f, work_i)
 
+
+#: Waiting lines per agent that a caller's work arrays for :func:`_solve_all` should hold:
+#: ``work_f`` of 4 * WORK_ROWS * n floats and ``work_i`` of 2 * WORK_ROWS * n integers.
+WORK_ROWS = 24
 
 #: Layout of :class:`~swarm_cov_env.orca.OrcaSolver`'s constants: the integer header of
 #: ``fixed_i`` (counts and search settings) and the scalar tail of ``fixed_f``.
@@ -387,7 +403,8 @@ N_FIXED_SCALARS = 6
 
 
 @numba.njit(cache=True)
-def _core_packed(fixed_f, fixed_i, positions, prefs, others, S, act_c, out_f, out_b, out_i, out_dropped):
+def _core_packed(fixed_f, fixed_i, positions, prefs, others, S, act_c, out_f, out_b, out_i, out_dropped, work_f,
+                 work_i):
     """:func:`_core_into` for a prepared solver: the constants packed in two flat arrays and
     the outputs in four, so that one call passes eleven arrays and returns two integers (the
     dispatch of each argument and the boxing of each returned array are fixed costs that
@@ -398,8 +415,9 @@ def _core_packed(fixed_f, fixed_i, positions, prefs, others, S, act_c, out_f, ou
     (2 s), then the :data:`N_FIXED_SCALARS` scalars (``FF_*``); ``fixed_i`` the counts and
     settings (``FI_*``). ``out_f`` = velocities (2 n) | max_violation (n); ``out_b`` =
     fallback (n) | saturated (n) | ...; ``out_i`` = n_neighbors (n); ``out_dropped`` takes
-    the dropped pairs if they fit. The step's arrays are validated (NaN/inf, ellipses) when
-    ``fixed_i[FI_VALIDATE]``; the constants were, once.
+    the dropped pairs if they fit; ``work_f``, ``work_i`` as in :func:`_solve_all`. The step's
+    arrays are validated (NaN/inf, ellipses) when ``fixed_i[FI_VALIDATE]``; the constants
+    were, once.
 
     Returns:
         (code, index, n_dropped): the validator's code and index as :func:`_core_into`; the
@@ -446,7 +464,8 @@ def _core_packed(fixed_f, fixed_i, positions, prefs, others, S, act_c, out_f, ou
                            fixed_f[at + FF_APOTHEM], fixed_f[at + FF_HORIZON], fixed_f[at + FF_STEP],
                            fixed_f[at + FF_MARGIN], fixed_f[at + FF_CLEARANCE], fixed_i[FI_SEARCH],
                            fixed_f[at + FF_NEIGHBOR_DIST], fixed_i[FI_MAX_NEIGHBORS], pos_err, vel_err,
-                           out_f[:2 * n].reshape((n, 2)), out_b[:n], out_b[n:2 * n], out_f[2 * n:3 * n], out_i)
+                           out_f[:2 * n].reshape((n, 2)), out_b[:n], out_b[n:2 * n], out_f[2 * n:3 * n], out_i,
+                           work_f, work_i)
     n_dropped = dropped.shape[0]
     if n_dropped <= out_dropped.shape[0]:
         for p in range(n_dropped):

@@ -28,10 +28,11 @@ from .driver import (
     FI_SIDES,
     FI_VALIDATE,
     N_FIXED_SCALARS,
+    WORK_ROWS,
     _core_packed,
 )
 from .lines import error_bounds
-from .neighbors import RVO2_LIMITS
+from .neighbors import EXACT_GRID, RVO2_LIMITS
 from .validate import (
     _EMPTY_1,
     _EMPTY_2,
@@ -151,6 +152,9 @@ class OrcaSolver:
         self._out_i = np.zeros(n, dtype=np.int64)
         # The dropped pairs' rows (limits mode only), grown when a step has more.
         self._out_dropped = np.zeros((64 * n if self._limits else 0, 2), dtype=np.int64)
+        # The exact pass's waiting lines (grid search only).
+        rows = WORK_ROWS * n if search == EXACT_GRID else 0
+        self._work = (np.empty(4 * rows), np.empty(2 * rows, dtype=np.int64))
         # Lazy import, as above: SafeVelocities lives in the package's __init__.
         from . import SafeVelocities
 
@@ -207,14 +211,14 @@ class OrcaSolver:
         if n == 0:
             return self._result
         code, k, n_dropped = _core_packed(self._fixed_f, self._fixed_i, positions, prefs, others, S, act_c,
-                                          self._out_f, self._out_b, self._out_i, self._out_dropped)
+                                          self._out_f, self._out_b, self._out_i, self._out_dropped, *self._work)
         _raise_for(code, k)
         result = self._result
         if self._limits:
             if n_dropped > self._out_dropped.shape[0]:
                 self._out_dropped = np.zeros((2 * n_dropped, 2), dtype=np.int64)
                 _core_packed(self._fixed_f, self._fixed_i, positions, prefs, others, S, act_c, self._out_f,
-                             self._out_b, self._out_i, self._out_dropped)  # the same answer, all rows kept
+                             self._out_b, self._out_i, self._out_dropped, *self._work)  # the same answer, all rows kept
             result = result._replace(dropped_pairs=_read_only(self._out_dropped[:n_dropped]))
         if self._joint_repair:
             if others_pref_velocities is not None:

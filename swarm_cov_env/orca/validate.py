@@ -20,6 +20,7 @@ from swarm_cov_env.wind import shape_matrix_defect
 _EMPTY_2 = np.zeros((0, 2), dtype=np.float64)
 _EMPTY_22 = np.zeros((0, 2, 2), dtype=np.float64)
 _EMPTY_1 = np.zeros(0, dtype=np.float64)
+_EMPTY_I = np.zeros(0, dtype=np.int64)
 
 # Status code 0: every value is fine.
 _OK = 0
