@@ -175,3 +175,52 @@ def test_safe_velocities_keep_every_feasible_pair_apart(seed, tau, with_unc):
                     shift = S[i] @ m / max(ellipse_support(S[i], m), 1e-300)
                     shift = shift + S[j] @ m / max(ellipse_support(S[j], m), 1e-300)
                     assert not collide_within(c, v - shift, R, tau)
+
+
+# --------------------------------------------------------------------------------------------
+# The antisymmetry the exact grid pass relies on: B's line is A's w and n negated, bit for bit
+# --------------------------------------------------------------------------------------------
+
+
+@st.composite
+def pair_in_any_branch(draw):
+    """c, v_AB and radii spread over every branch of the pair geometry: overlapping, in the
+    buffer, in the margin zone, apart (cut-off circle or a leg), coincident centres."""
+    R_true = draw(st.floats(0.05, 1.0, **finite))
+    margin = draw(st.sampled_from([0.0, 1e-8, 1e-7]))
+    buffer = draw(st.sampled_from([0.0, 0.01, 0.3]))
+    where = draw(st.sampled_from(["overlap", "buffer", "margin", "apart", "coincident", "far"]))
+    R_sep = R_true * (1 + margin)
+    R_infl = R_sep + buffer
+    angle = draw(st.floats(0, 2 * np.pi, **finite))
+    dist = {
+        "overlap": draw(st.floats(0, 1, **finite)) * R_true,
+        "buffer": R_sep + draw(st.floats(0, 1, **finite)) * buffer,
+        "margin": R_true + draw(st.floats(0, 1, **finite)) * (R_sep - R_true),
+        "apart": R_infl * (1 + draw(st.floats(1e-9, 3, **finite))),
+        "coincident": 0.0,
+        "far": R_infl + draw(st.floats(1, 1e4, **finite)),
+    }[where]
+    c = dist * np.array([np.cos(angle), np.sin(angle)])
+    v = draw(vec) * draw(st.sampled_from([0.0, 1e-6, 1.0, 100.0]))
+    return c, v, R_true, R_sep, R_infl
+
+
+@given(pair_in_any_branch(), taus, st.sampled_from([0.01, 0.1]), st.booleans(), st.floats(0, 0.5, **finite))
+@settings(max_examples=600, deadline=None)
+def test_pair_geometry_is_antisymmetric_bit_for_bit(p, tau, dt, with_ellipses, extra):
+    """_pair_offset from B's side (c, v_AB and the tie negated, the ellipses' rows swapped)
+    returns -w and -n exactly, so one call gives both agents' lines of a pair."""
+    from swarm_cov_env.orca.lines import _pair_offset
+
+    c, v, R_true, R_sep, R_infl = p
+    rng = np.random.default_rng(abs(hash((c.tobytes(), v.tobytes()))) % 2**32)
+    S = np.zeros((0, 2, 2))
+    if with_ellipses:
+        A = rng.normal(scale=0.1, size=(2, 2, 2))
+        S = np.einsum("nij,nkj->nik", A, A)
+    a = _pair_offset(c[0], c[1], v[0], v[1], R_true, R_sep, R_infl, 1.0 / tau, 1.0 / dt, -1.0, S, 0, 1, extra)
+    b = _pair_offset(-c[0], -c[1], -v[0], -v[1], R_true, R_sep, R_infl, 1.0 / tau, 1.0 / dt, 1.0, S, 1, 0, extra)
+    assert a[4] == b[4]  # the same branch
+    for x, y in zip(a[:4], b[:4]):
+        assert y == -x, (a, b)
