@@ -164,6 +164,24 @@ def test_bad_input_is_refused_with_the_argument_named(build, step, match):
         solver.solve(s.pop("positions"), s.pop("pref_velocities"), **s)
 
 
+def test_a_refused_step_leaves_the_last_answer_untouched():
+    """Bad input raises before anything is written: the previous result still holds."""
+    solver = OrcaSolver(GOOD["radii"], GOOD["max_speeds"], time_horizon=1.0, time_step=0.1, joint_repair=True)
+    first = solver.solve(STEP["positions"], STEP["pref_velocities"])
+    kept = [a.copy() for a in first]
+    bad = STEP["positions"].copy()
+    bad[1, 1] = np.inf
+    for call in (
+        lambda: solver.solve(bad, -STEP["pref_velocities"]),
+        lambda: solver.solve(STEP["positions"], -STEP["pref_velocities"], others_pref_velocities=np.zeros((2, 2))),
+        lambda: solver.solve(STEP["positions"], np.zeros((3, 2))),
+    ):
+        with pytest.raises(ValueError):
+            call()
+        for a, b in zip(kept, first):
+            np.testing.assert_array_equal(a, b)
+
+
 def test_validate_false_skips_the_step_checks_but_not_shapes():
     solver = OrcaSolver(GOOD["radii"], GOOD["max_speeds"], time_horizon=1.0, time_step=0.1, validate=False)
     bad = STEP["positions"].copy()

@@ -205,6 +205,11 @@ class OrcaSolver:
             raise ValueError("actuator_centers needs max_thrusts: give OrcaSolver(..., max_thrusts=...)")
         else:
             act_c = _EMPTY_2
+        if self._joint_repair and others_pref_velocities is not None:
+            raise ValueError(
+                "joint_repair needs every agent's own preferred velocity in v_AB ('proposed' mode); "
+                "with others_pref_velocities the choice is decentralised and cannot be made jointly"
+            )
         if self._repaired_set:
             self._buffers.repaired[:] = False
             self._repaired_set = False
@@ -221,11 +226,6 @@ class OrcaSolver:
                              self._out_b, self._out_i, self._out_dropped, *self._work)  # the same answer, all rows kept
             result = result._replace(dropped_pairs=_read_only(self._out_dropped[:n_dropped]))
         if self._joint_repair:
-            if others_pref_velocities is not None:
-                raise ValueError(
-                    "joint_repair needs every agent's own preferred velocity in v_AB ('proposed' mode); "
-                    "with others_pref_velocities the choice is decentralised and cannot be made jointly"
-                )
             buffers = self._buffers
             if buffers.fallback.any() or buffers.saturated.any():
                 self._repair(positions, prefs, S if uncertainty is not None else None,
