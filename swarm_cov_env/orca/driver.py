@@ -88,15 +88,12 @@ def _solve_all(positions, radii, prefs, others, max_speeds, S, speeds, other_spe
 
     Writes velocities (n, 2), fallback, saturated (n,) bool, max_violation (n,) and
     n_neighbors (n,) int64 (the caller owns them: a prepared solver reuses its buffers).
-    ``work_f`` (4 WORK_ROWS n) and ``work_i`` (2 WORK_ROWS n), when that large, hold the
-    exact pass's waiting lines (a caller that keeps them between calls spares the page faults
-    of a fresh megabyte at 1000 agents); smaller ones (empty) are replaced by fresh arrays.
+    ``work_f`` (4 WORK_ROWS n) and ``work_i`` (2 WORK_ROWS n), when that large, hold the exact pass's waiting
+    lines (a caller that keeps them between calls spares the page faults of a fresh megabyte
+    at 1000 agents); smaller ones (empty) are replaced by fresh arrays.
 
     Returns:
         dropped: (p, 2) int64 rows (i, j), empty in exact mode.
-
-    (numba's cache keys on a file's text: a change to a kernel of :mod:`.lines` that this loop
-    calls needs a change here too, or stale machine code is loaded.)
     """
     # Plain arrays, not tuples of them: building or unpacking a tuple reference-counts every
     # member, atomically, which cost more than the whole loop at n = 8.
@@ -235,52 +232,54 @@ def _solve_all(positions, radii, prefs, others, max_speeds, S, speeds, other_spe
                         tail[j] = n_pend
                         n_pend += 1
             _sort_lines_by_other(lines, own, m, line_j[own - n_hard:])  # j > i: index order after those
+            # Done with i's lines: the per-agent search and loop below get no candidate. (Kept as
+            # one flat sequence: the same code nested under an else ran the 8-agent call 0.25 us
+            # slower, measured interleaved; numba's code layout, not the work.)
+            count = 0
+        elif search == ALL_PAIRS:
+            count = _all_candidates(i, n, cand)
         else:
-            if search == ALL_PAIRS:
-                count = _all_candidates(i, n, cand)
-            else:
-                count = _grid_candidates(grid.xmin, grid.ymin, grid.cell, grid.nx, grid.ny, starts, order,
-                                         grid.k_cells, positions, i, cand, cand_d, limits)
-            if limits:
-                n_nb = _keep_neighbors(cand, cand_d, count, neighbor_dist * neighbor_dist, max_neighbors, nb_j,
-                                       nb_d)
-                for idx in range(n_nb):
-                    kept[i, idx] = nb_j[idx]
-                    stamp[nb_j[idx]] = i
-                kept_n[i] = n_nb
-                n_dropped = _report_dropped(i, cand, cand_d, count, stamp, radii, max_speeds, a1, tau, infl,
-                                            drop_buf, n_dropped)
-                for idx in range(n_nb):
-                    cand[idx] = nb_j[idx]  # (the kept neighbours, nearest first, as the candidates)
-                count = n_nb
-            # Agent i's ORCA lines against cand[:count], from row n_hard. A pair the exact
-            # rejection proves harmless, or whose half-plane contains the whole speed disc, adds
-            # no line (it cannot bind). line_j records each line's other agent. (Written out
-            # here, not in an inlined helper: a helper's array arguments are reference-counted
-            # on every pass.)
+            count = _grid_candidates(grid.xmin, grid.ymin, grid.cell, grid.nx, grid.ny, starts, order,
+                                     grid.k_cells, positions, i, cand, cand_d, limits)
+        if limits:
+            n_nb = _keep_neighbors(cand, cand_d, count, neighbor_dist * neighbor_dist, max_neighbors, nb_j, nb_d)
+            for idx in range(n_nb):
+                kept[i, idx] = nb_j[idx]
+                stamp[nb_j[idx]] = i
+            kept_n[i] = n_nb
+            n_dropped = _report_dropped(i, cand, cand_d, count, stamp, radii, max_speeds, a1, tau, infl,
+                                        drop_buf, n_dropped)
+            for idx in range(n_nb):
+                cand[idx] = nb_j[idx]  # (the kept neighbours, nearest first, as the candidates)
+            count = n_nb
+        # Agent i's ORCA lines against cand[:count], from row n_hard. A pair the exact rejection
+        # proves harmless, or whose half-plane contains the whole speed disc, adds no line (it
+        # cannot bind). line_j records each line's other agent. (Written out here, not in an
+        # inlined helper: a helper's array arguments are reference-counted on every pass.)
+        if not sym:
             m = n_hard
-            for idx in range(count):
-                j = cand[idx]
-                cx = positions[j, 0] - xi
-                cy = positions[j, 1] - yi
-                R_true = radii[i] + radii[j]
-                R_sep = R_true * infl
-                R_infl = R_sep + clearance
-                vx = vax - others[j, 0]
-                vy = vay - others[j, 1]
-                if _cannot_bind(cx * cx + cy * cy, R_infl, math.sqrt(vx * vx + vy * vy), speeds[i], vmax, a1[i],
-                                a1[j], tau):
-                    continue
-                extra = vel_err[i] + vel_err[j] if vel_err.shape[0] > 0 else 0.0
-                px, py, nx, ny, _ = _pair_line(cx, cy, vx, vy, vax, vay, R_true, R_sep, R_infl, inv_tau, inv_dt,
-                                               1.0 if i > j else -1.0, S, i, j, extra)
-                if px * nx + py * ny <= -vmax:
-                    continue  # the half-plane contains the whole speed disc
-                _store_line(lines, m, px, py, nx, ny)
-                line_j[m - n_hard] = j
-                m += 1
-            if search == EXACT_GRID:
-                _sort_lines_by_other(lines, n_hard, m, line_j)  # index order, as all pairs: same LP
+        for idx in range(count):
+            j = cand[idx]
+            cx = positions[j, 0] - xi
+            cy = positions[j, 1] - yi
+            R_true = radii[i] + radii[j]
+            R_sep = R_true * infl
+            R_infl = R_sep + clearance
+            vx = vax - others[j, 0]
+            vy = vay - others[j, 1]
+            if _cannot_bind(cx * cx + cy * cy, R_infl, math.sqrt(vx * vx + vy * vy), speeds[i], vmax, a1[i], a1[j],
+                            tau):
+                continue
+            extra = vel_err[i] + vel_err[j] if vel_err.shape[0] > 0 else 0.0
+            px, py, nx, ny, _ = _pair_line(cx, cy, vx, vy, vax, vay, R_true, R_sep, R_infl, inv_tau, inv_dt,
+                                           1.0 if i > j else -1.0, S, i, j, extra)
+            if px * nx + py * ny <= -vmax:
+                continue  # the half-plane contains the whole speed disc
+            _store_line(lines, m, px, py, nx, ny)
+            line_j[m - n_hard] = j
+            m += 1
+        if search == EXACT_GRID and not sym:
+            _sort_lines_by_other(lines, n_hard, m, line_j)  # index order, as all pairs: same LP
         if m == 0 and vax * vax + vay * vay <= vmax * vmax:
             # No line at all and v_pref in the speed disc: v_pref is the LP's answer (what
             # _solve_agent returns), without the call.
@@ -306,7 +305,7 @@ def _solve_all(positions, radii, prefs, others, max_speeds, S, speeds, other_spe
     if n_dropped <= drop_buf.shape[0]:
         return drop_buf[:n_dropped].copy()
     # The buffer overflowed: redo the report in two exact passes.
-    return _dropped_pairs(positions, radii, max_speeds, a1, hz.tau, infl, kept, kept_n, grid.xmin,
+    return _dropped_pairs(positions, radii, max_speeds, a1, tau, infl, kept, kept_n, grid.xmin,
                           grid.ymin, grid.cell, grid.nx, grid.ny, starts, order, grid.k_cells)
 
 

@@ -39,6 +39,7 @@ from .validate import (
     _EMPTY_22,
     _area_normals,
     _as_array,
+    _is_kernel_array,
     _positive,
     _radius_margin,
     _raise_for,
@@ -114,8 +115,8 @@ class OrcaSolver:
         self.n = n
         self._shape = (n, 2)
         self._with_actuators = max_thrusts is not None
-        self._dummy_centers = np.zeros((n, 2)) if self._with_actuators else None
-        _, act_l, poly_n, apothem = _actuator_inputs(self._dummy_centers, max_thrusts, actuator_sides, n)
+        centers = np.zeros((n, 2)) if self._with_actuators else None  # (the step's, in solve)
+        _, act_l, poly_n, apothem = _actuator_inputs(centers, max_thrusts, actuator_sides, n)
         area_n, area_b = (_EMPTY_2, _EMPTY_1) if area is None else _area_normals(area)
         code, k = _validate_values(np.zeros((n, 2)), radii, np.zeros((n, 2)), np.zeros((n, 2)), max_speeds,
                                    _EMPTY_22, _EMPTY_2, np.zeros((act_l.shape[0], 2)), act_l)
@@ -165,13 +166,6 @@ class OrcaSolver:
         self._result = SafeVelocities(*(_read_only(a) for a in self._buffers))
         self._repaired_set = False
 
-    def _takes(self, array):
-        """``array`` is an (n, 2) float64 C-contiguous writable ndarray (the every-step case)."""
-        if type(array) is not np.ndarray or array.shape != self._shape or array.dtype != np.float64:
-            return False
-        flags = array.flags
-        return flags.c_contiguous and flags.writeable
-
     def solve(self, positions, pref_velocities, *, uncertainty=None, others_pref_velocities=None,
               actuator_centers=None):
         """The new velocities of this step (``safe_velocities``' answer, bit for bit).
@@ -189,10 +183,11 @@ class OrcaSolver:
             next call.
         """
         n = self.n
-        if not self._takes(positions):
+        shape = self._shape
+        if not _is_kernel_array(positions, shape):
             positions = _as_array("positions", positions, (2,), n)
         prefs = pref_velocities
-        if not self._takes(prefs):
+        if not _is_kernel_array(prefs, shape):
             prefs = _as_array("pref_velocities", prefs, (2,), n)
         others = prefs if others_pref_velocities is None else _as_array(
             "others_pref_velocities", others_pref_velocities, (2,), n)

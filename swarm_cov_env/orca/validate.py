@@ -115,18 +115,23 @@ def _raise_for(code, k):
         raise ValueError(f"{name} {what.format(k=k)}")
 
 
+def _is_kernel_array(value, shape):
+    """``value`` is already what the kernels take with this exact shape: a float64, C-contiguous,
+    writable ndarray (the fast path of :func:`_as_array`; a caller that knows the shape, as
+    :class:`~swarm_cov_env.orca.OrcaSolver` does, asks directly and skips the call)."""
+    if type(value) is not np.ndarray or value.dtype != np.float64 or value.shape != shape:
+        return False
+    flags = value.flags
+    return flags.c_contiguous and flags.writeable
+
+
 def _as_array(name, value, shape_tail, n=None):
     """float64 C-contiguous array with shape (n, *shape_tail); ValueError naming ``name``."""
-    if (
-        type(value) is np.ndarray
-        and value.dtype == np.float64
-        and value.shape[1:] == shape_tail
-        and value.ndim == 1 + len(shape_tail)
-        and (n is None or value.shape[0] == n)
-        and value.flags.c_contiguous
-        and value.flags.writeable
-    ):
-        return value  # already what the kernels take (the shield's every-step case)
+    if type(value) is np.ndarray:
+        shape = value.shape
+        if (len(shape) == 1 + len(shape_tail) and shape[1:] == shape_tail and (n is None or shape[0] == n)
+                and _is_kernel_array(value, shape)):
+            return value  # already what the kernels take (every step's case)
     try:
         arr = np.ascontiguousarray(value, dtype=np.float64)
     except (TypeError, ValueError) as exc:
