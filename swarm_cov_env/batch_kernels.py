@@ -32,6 +32,7 @@ from swarm_cov_env.geometry.polygon import _project_unchecked
 from swarm_cov_env.geometry.voronoi import _moments_core
 from swarm_cov_env.observations import observation_rows
 from swarm_cov_env.orca.driver import _core, _core_with_errors
+from swarm_cov_env.orca.repair import COMPILED_MAX_VARIABLES, repair_clusters
 from swarm_cov_env.wind import (
     _adversarial_unchecked,
     _combine,
@@ -286,7 +287,7 @@ def shield_first_pass(active, actions, action_scales, normalized, positions, win
                       neighbor_dist, max_neighbors, joint_repair, position_bounds, plan_radii,
                       extra_velocity_errors,
                       u_prop, proposal_clipped, v_prop, v_pref, velocities, fallback, saturated, max_violation,
-                      n_neighbors, dropped, n_dropped, needs_repair):  # pragma: no cover - jitted
+                      n_neighbors, dropped, n_dropped, repaired, needs_repair):  # pragma: no cover - jitted
     """OrcaShield.step up to the ORCA first pass, for every active world b.
 
     Per world: the proposal's command (``a * u_max`` row by row when ``normalized``, else the
@@ -297,8 +298,15 @@ def shield_first_pass(active, actions, action_scales, normalized, positions, win
     bounds rho and the extra velocity errors delta, as ``safe_velocities`` calls it; all
     three empty without). Writes u_prop, v_prop,
     v_pref (B, n, 2), the LP's velocities, fallback, saturated, max_violation, n_neighbors,
-    dropped (per agent: pairs it ignored) and n_dropped (B,); ``needs_repair[b]`` is set where
-    joint repair is on and an agent's LP was infeasible or saturated.
+    dropped (per agent: pairs it ignored) and n_dropped (B,).
+
+    With ``joint_repair``, where an agent's LP was infeasible or saturated, the world's clusters
+    are repaired here too (:func:`swarm_cov_env.orca.repair.repair_clusters`, the compiled
+    solver): velocities, fallback (``fallback & ~repaired``) and ``repaired`` (B, n) are then
+    ``safe_velocities(..., joint_repair=True)``'s, bit for bit. ``needs_repair[b]`` is set where
+    a cluster was too large or uncertain for the compiled solver: world b's outputs are then the
+    first pass's, and the caller repairs it with :func:`swarm_cov_env.orca._repaired_jointly`
+    (Clarabel for that cluster).
     """
     n_worlds = actions.shape[0]
     n = actions.shape[1]
@@ -345,7 +353,48 @@ def shield_first_pass(active, actions, action_scales, normalized, positions, win
         for p in range(pairs.shape[0]):
             dropped[b, pairs[p, 0]] += 1  # row (i, j): agent i ignored j
         n_dropped[b] = pairs.shape[0]
-        needs_repair[b] = joint_repair and infeasible
+        for i in range(n):
+            repaired[b, i] = False
+        needs_repair[b] = False
+        if joint_repair and infeasible:
+            needs_repair[b] = not _repair_world(positions[b], plan_radii, pref, max_speeds, S, position_bounds,
+                                                extra_velocity_errors, tau, dt, radius_margin, safety_buffer, area_n,
+                                                area_b, wind_estimates[b], max_thrusts, v, fb, sat, velocities[b],
+                                                fallback[b], repaired[b])
+
+
+@njit(cache=True)
+def _repair_world(x, radii, prefs, vmax, S, rho, delta, tau, dt, margin, buffer, area_m, area_b, act_c, act_l, v, fb,
+                  sat, velocities, fallback, repaired):  # pragma: no cover - jitted
+    """:func:`shield_first_pass`'s joint repair of one world, as ``safe_velocities`` calls
+    :func:`~swarm_cov_env.orca.repair.repair_jointly` (seeds ``fallback | saturated``, the
+    saturated agents fixed, ``soft="hard_first"``, ``solver="auto"``): writes velocities,
+    fallback and repaired, and returns True; False where a cluster is deferred (the outputs
+    then stay the first pass's)."""
+    n = v.shape[0]
+    seeds = np.empty(n, dtype=np.bool_)
+    movable = np.empty(n, dtype=np.bool_)
+    any_seed = False
+    for i in range(n):
+        seeds[i] = fb[i] or sat[i]
+        movable[i] = not sat[i]
+        any_seed = any_seed or (seeds[i] and movable[i])
+    if not any_seed:  # nothing to repair: the first pass as it is
+        return True
+    out = v.copy()
+    joint_repaired = np.zeros(n, dtype=np.bool_)
+    joint_fallback = np.zeros(n, dtype=np.bool_)
+    cluster = np.full(n, -1, dtype=np.int64)
+    if not repair_clusters(x, radii, prefs, vmax, S, rho, delta, tau, dt, margin, buffer, seeds, movable, area_m,
+                           area_b, act_c, act_l, COMPILED_MAX_VARIABLES, out, joint_repaired, joint_fallback,
+                           cluster):
+        return False
+    for i in range(n):
+        velocities[i, 0] = out[i, 0]
+        velocities[i, 1] = out[i, 1]
+        fallback[i] = fb[i] and not joint_repaired[i]
+        repaired[i] = joint_repaired[i]
+    return True
 
 
 # ------------------------------------------------------------------------------ world

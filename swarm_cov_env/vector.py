@@ -566,9 +566,11 @@ class VectorMultiSwarmEnv:
             world.max_speeds, world.max_thrusts, calm, area_n, area_b, poly_n, apothem, tau, dt, margin, buffer,
             search, nd, mn, joint, rho, plan_radii, delta, self._u_prop, self._proposal_clipped, self._v_prop, self._v_pref, self._first,
             self._fallback, self._saturated, self._max_violation, self._n_neighbors, self._dropped, self._n_dropped,
-            self._needs_repair,
+            self._repaired, self._needs_repair,
         )
-        for b in np.flatnonzero(self._needs_repair & active):  # the joint repair, per affected world
+        # The joint repair is compiled into the first pass; a world whose cluster was too large
+        # or uncertain for the compiled solver is repaired here (Clarabel for that cluster).
+        for b in np.flatnonzero(self._needs_repair & active):
             first = SafeVelocities(self._first[b], self._fallback[b], self._saturated[b].copy(),
                                    self._max_violation[b], self._n_neighbors[b], _NO_PAIRS, self._repaired[b])
             # The call safe_velocities and OrcaShield make, with this world's rows.

@@ -376,3 +376,49 @@ def test_repair_rows_from_the_compiled_lines_equal_joint_pair_rows_of_orca_lines
             got = _pair_rows(x, radii, prefs, vmax, S, 0.05, DT, 1e-8, buffer, extra)
             for g, w in zip(got, want):
                 np.testing.assert_array_equal(g, w)
+
+
+@pytest.mark.parametrize("with_errors", [False, True])
+def test_repair_in_one_compiled_call_is_repair_jointly_bit_for_bit(with_errors):
+    """repair_clusters (the shield's first pass repairs with it) against repair_jointly with
+    solver="auto" on random jams of 2 to 40 agents: the same velocities, flags and clusters
+    wherever it decides every cluster, and a deferral (False) wherever a cluster is too large
+    for the compiled solver, which repair_jointly then gives to Clarabel."""
+    from swarm_cov_env.orca.repair import COMPILED_MAX_VARIABLES, repair_clusters
+    from swarm_cov_env.orca.validate import _area_normals
+
+    decided = deferred = repaired = 0
+    for seed in range(48):
+        n = (2, 3, 5, 8, 13, 40)[seed % 6]
+        x, radii, prefs, vmax, v_hat, umax, S, area, buffer = jam(seed, n, (0.0, 2.0)[seed % 2])
+        tau = (1.0, 3.0)[(seed // 2) % 2] * DT
+        extra = {}
+        rho = delta = np.zeros(0)
+        if with_errors:
+            rho, delta = np.full(n, 2e-3), np.full(n, 1e-3)
+            extra = dict(position_bounds=rho, extra_velocity_errors=delta)
+        kw = dict(time_horizon=tau, time_step=DT, uncertainty=S, area=area, safety_buffer=buffer, **extra)
+        first = first_pass(x, radii, prefs, vmax, v_hat=v_hat, umax=umax, **kw)
+        seeds = first.fallback | first.saturated
+        if not (seeds & ~first.saturated).any():
+            continue
+        rep = repair_jointly(x, radii, prefs, vmax, first.velocities, seeds, actuator_centers=v_hat,
+                             max_thrusts=umax, fixed=first.saturated, **kw)
+        out = first.velocities.copy()
+        flags = np.zeros(n, bool), np.zeros(n, bool)
+        cluster = np.full(n, -1, dtype=np.int64)
+        area_m, area_b = _area_normals(area)
+        done = repair_clusters(x, radii + rho if with_errors else radii, prefs, vmax, S, rho, delta, tau, DT, 1e-8,
+                               float(buffer), seeds, ~first.saturated, area_m, area_b, v_hat, umax,
+                               COMPILED_MAX_VARIABLES, out, *flags, cluster)
+        if not done:
+            deferred += 1
+            assert 2 * rep.cluster_sizes.max() > COMPILED_MAX_VARIABLES  # too large: Clarabel's
+            continue
+        decided += 1
+        repaired += int(rep.repaired.sum())
+        np.testing.assert_array_equal(out, rep.velocities)
+        np.testing.assert_array_equal(flags[0], rep.repaired)
+        np.testing.assert_array_equal(flags[1], rep.fallback)
+        np.testing.assert_array_equal(cluster, rep.cluster)
+    assert decided >= 20 and repaired > 0 and deferred > 0

@@ -484,3 +484,30 @@ def test_first_pass_stays_in_python_for_model_mode_and_neighbour_limits():
     assert OrcaShield(msc.parallel_env("thesis"), others="model")._compiled is None
     assert OrcaShield(msc.parallel_env("thesis"), ShieldConfig(neighbor_dist=2.0, max_neighbors=3))._compiled is None
     assert OrcaShield(msc.parallel_env("thesis"))._compiled is not None
+
+
+def test_compiled_first_pass_hands_a_cluster_too_large_for_it_to_the_python_repair(monkeypatch):
+    """40 agents driven into the middle of a 4 x 4 square jam into one cluster of more than
+    COMPILED_MAX_VARIABLES / 2 agents: the compiled first pass defers it, the shield repairs it
+    in Python (Clarabel), and every step is still the Python shield's bit for bit."""
+    import swarm_cov_env.wrappers.shield as shield_module
+
+    swarms = tuple(SwarmConfig(n_agents=20, radius=0.15, max_speed=1.0, max_thrust=1.0, name=f"S{j}") for j in range(2))
+    config = dataclasses.replace(scenarios.get("thesis_wind"), swarms=swarms, area=((0, 0), (4, 0), (4, 4), (0, 4)))
+    compiled = OrcaShield(msc.parallel_env(config=config))
+    python = OrcaShield(msc.parallel_env(config=config))
+    python._compiled = None
+    deferred = []
+    repair = shield_module._repaired_jointly
+    monkeypatch.setattr(shield_module, "_repaired_jointly", lambda *a: deferred.append(1) or repair(*a))
+    _assert_steps_equal(compiled.reset(seed=3), python.reset(seed=3))
+    agents = compiled.possible_agents
+    for _ in range(95):
+        d = np.array([2.0, 2.0]) - compiled.unwrapped.positions
+        u = d / np.maximum(np.linalg.norm(d, axis=1), 1e-9)[:, None]
+        actions = dict(zip(agents, u.astype(np.float32)))
+        _assert_steps_equal(compiled.step(actions), python.step(actions))
+        for x, y in zip(compiled.last_result, python.last_result):
+            np.testing.assert_array_equal(x, y)
+    assert compiled.shield_metrics == python.shield_metrics
+    assert len(deferred) >= 5 and compiled.shield_metrics["repaired_steps"] > 0

@@ -602,6 +602,34 @@ def _repair_cluster(lab, k_index, labels, cand, x, prefs, vmax_all, S, rho, delt
 
 
 @numba.njit(cache=True)
+def repair_clusters(x, radii, prefs, vmax, S, rho, delta, tau, dt, margin, buffer, seeds, movable, area_m, area_b,
+                    act_c, act_l, gate, out, repaired, fallback, cluster):  # pragma: no cover - jitted
+    """:func:`repair_jointly` with the compiled solver (``soft="hard_first"``) in one compiled
+    call, for callers that are compiled themselves (the shield's first pass): the candidate
+    graph (:func:`_cluster_graph`), then every cluster in order (:func:`_repair_cluster`).
+
+    Arguments as :func:`repair_jointly` prepares them: ``radii`` already ``r + rho`` with
+    position errors, S, rho, delta, area_m/area_b, act_c/act_l empty when absent, ``gate`` the
+    variables above which a program is deferred (:data:`COMPILED_MAX_VARIABLES`). Writes
+    ``out`` (the first-pass velocities on entry), ``repaired``, ``fallback``, ``cluster`` (zero,
+    zero, -1 on entry) and returns True; or returns False as soon as a cluster is deferred
+    (too large, or a tier the compiled solver cannot certify), the outputs then undecided: the
+    caller runs :func:`repair_jointly`, whose Python loop gives that cluster to Clarabel, from
+    the first pass again. Where it returns True the result is repair_jointly's, bit for bit."""
+    cand, sub, rows, labels = _cluster_graph(x, radii, prefs, vmax, S, delta, tau, dt, margin, buffer, seeds, movable)
+    n_clusters = 0
+    for c in range(labels.shape[0]):
+        n_clusters = max(n_clusters, labels[c] + 1)
+    for k in range(n_clusters):  # seed labels are 0, 1, ... in the order of their first seed
+        outcome, _, _ = _repair_cluster(k, k, labels, cand, x, prefs, vmax, S, rho, delta, sub, tau, dt, margin, rows,
+                                        area_m, area_b, act_c, act_l, False, gate, out, seeds, repaired, fallback,
+                                        cluster)
+        if outcome == _DEFERRED:
+            return False
+    return True
+
+
+@numba.njit(cache=True)
 def _decide(glob, v, k_index, out, repaired, cluster):  # pragma: no cover - jitted
     for i in range(glob.shape[0]):
         out[glob[i], 0] = v[i, 0]

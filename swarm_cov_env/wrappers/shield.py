@@ -269,17 +269,17 @@ class OrcaShield(BaseParallelWrapper):
         out = (np.empty((1, n, 2)), np.empty((1, n), dtype=bool), np.empty((1, n, 2)), np.empty((1, n, 2)),
                np.empty((1, n, 2)), np.empty((1, n), dtype=bool), np.empty((1, n), dtype=bool), np.empty((1, n)),
                np.empty((1, n), dtype=np.int64), np.empty((1, n), dtype=np.int64), np.empty(1, dtype=np.int64),
-               np.empty(1, dtype=bool))
+               np.empty((1, n), dtype=bool), np.empty(1, dtype=bool))
         positions = np.ascontiguousarray(world.position_estimates)
         bk.shield_first_pass(
             _ONE_WORLD, actions[None], scales, normalized, positions[None], world.wind_estimates[None],
             world.uncertainty[None], world.radii, world.max_speeds, world.max_thrusts, calm, area_n, area_b, poly_n,
             apothem, tau, dt, margin, buffer, search, nd, mn, joint, rho, plan_radii, delta, *out,
         )
-        u_prop, clipped, v_prop, v_pref, v, fallback, saturated, violation, neighbors, _, _, needs_repair = out
+        u_prop, clipped, v_prop, v_pref, v, fallback, saturated, violation, neighbors, _, _, repaired, deferred = out
         result = SafeVelocities(v[0], fallback[0], saturated[0], violation[0], neighbors[0],
-                                np.zeros((0, 2), dtype=np.int64), np.zeros(n, dtype=bool))
-        if needs_repair[0]:
+                                np.zeros((0, 2), dtype=np.int64), repaired[0])
+        if deferred[0]:  # a cluster too large or uncertain for the compiled solver: Clarabel's turn
             result = _repaired_jointly(
                 result, positions, world.radii, v_pref[0], world.max_speeds, tau, dt,
                 None if calm else world.uncertainty, world.area, world.wind_estimates, world.max_thrusts, buffer,
