@@ -60,6 +60,9 @@ __all__ = [
     "REWARD_COVERAGE_PROGRESS",
     "DOT_PLAIN",
     "advance_world",
+    "advance_and_measure",
+    "wind_arguments",
+    "density_arguments",
     "probe_dot_mode",
     "DOT_FMA_SECOND",
     "DOT_FMA_FIRST",
@@ -504,6 +507,111 @@ def advance_world(commands, max_thrusts, start, true_wind, dt, area, area_normal
         velocities[i, 0] = (end[i, 0] - start[i, 0]) / dt
         velocities[i, 1] = (end[i, 1] - start[i, 1]) / dt
     return u, clipped, outside, velocities, min_clear, touched, onsets, n_onsets, n_pairs
+
+
+def wind_arguments(wind) -> tuple | None:
+    """The compiled kernels' ``wind`` tuple for a :class:`~swarm_cov_env.config.WindConfig`:
+    (field code, velocity (2,), along, across, floor, error mode code, bias_mix); None for a
+    user callable field, which only Python can evaluate."""
+    if callable(wind.field):
+        return None
+    field = {"none": WIND_NONE, "uniform": WIND_UNIFORM, "thesis": WIND_THESIS}[wind.field]
+    error = {"uniform": ERROR_UNIFORM, "boundary": ERROR_BOUNDARY, "adversarial": ERROR_ADVERSARIAL}[wind.error]
+    return (field, np.array(wind.velocity, dtype=np.float64), float(wind.along), float(wind.across),
+            float(wind.uncertainty_floor), error, float(wind.bias_mix))
+
+
+def density_arguments(density) -> tuple:
+    """The compiled kernels' ``density`` tuple (kind, means, precisions, scales, base,
+    barycentric points, weights) for :func:`swarm_cov_env.geometry.voronoi._moments_core`, as
+    ``swarm_cell_moments`` builds it (a Gaussian mixture with the default quadrature order)."""
+    from swarm_cov_env.geometry import GaussianMixtureDensity
+    from swarm_cov_env.geometry.quadrature import composite_rule
+    from swarm_cov_env.geometry.voronoi import DEFAULT_QUADRATURE_ORDER
+
+    if isinstance(density, GaussianMixtureDensity):
+        bary, weights = (np.array(a, dtype=np.float64) for a in composite_rule(DEFAULT_QUADRATURE_ORDER))
+        # Writeable copies: the density's arrays are read-only, a separate compiled variant.
+        return (1, np.array(density.means, dtype=np.float64), np.array(density._precisions, dtype=np.float64),
+                np.array(density._scales, dtype=np.float64), float(density.base), bary, weights)
+    return 0, np.zeros((0, 2)), np.zeros((0, 3)), np.zeros(0), 0.0, np.zeros((0, 3)), np.zeros(0)
+
+
+@njit(cache=_CACHE)
+def advance_and_measure(commands, uniforms, physics, wind, start, true_wind, in_contact, bias_directions,
+                        out):  # pragma: no cover - jitted
+    """``SwarmWorld.step`` without position errors in one compiled call: the physics of
+    :func:`advance_world` (steps 1-4), each swarm's cells (2.5), (2.6), (2.3) (step 5) and the
+    wind at the new positions with its ellipses (4.71)-(4.72) and this step's estimate
+    (4.4)-(4.10) (step 6). The same arithmetic as the world's Python lines, bit for bit.
+
+    Args:
+        commands: (n, 2) float64, the commands before the actuator clip.
+        uniforms: (n, 2) the step's two uniform doubles per agent, drawn by the caller from its
+            generator as ``sample_measurement_errors`` draws them (unused, and may be empty, in
+            adversarial mode).
+        physics: (max_thrusts, dt, area, area_normals, area_offsets, dot_mode, radii,
+            swarm_ids, n_swarms, density (:func:`density_arguments`)).
+        wind: :func:`wind_arguments`.
+        start, true_wind, bias_directions: (n, 2) the world's state; ``in_contact`` (n, n)
+            updated in place.
+        out: fresh arrays written here: (end, u, clipped, outside, velocities, min_clearance,
+            touched, onsets, cell_masses, cell_centroids, coverage_costs (N,), true_wind,
+            uncertainty (n, 2, 2), measurement_errors, wind_estimates).
+
+    Returns (n_onsets, n_contact_pairs, smallest clearance (inf for n < 2), boundary contacts,
+    clipped commands).
+    """
+    max_thrusts, dt, area, area_normals, area_offsets, dot_mode, radii, swarm_ids, n_swarms, density = physics
+    d_kind, d_means, d_prec, d_scales, d_base, d_bary, d_w = density
+    field, wind_velocity, along, across, floor, error_mode, mix = wind
+    end, o_u, o_clipped, o_outside, o_velocities, o_min_clear, o_touched, o_onsets, masses_out, centroids_out, \
+        costs_out, wind_out, S_out, errors_out, estimates_out = out
+    n = start.shape[0]
+    u, clipped, outside, velocities, min_clear, touched, onsets, n_onsets, n_pairs = advance_world(
+        commands, max_thrusts, start, true_wind, dt, area, area_normals, area_offsets, dot_mode, radii, in_contact, end)
+    masses, centroids, costs = _moments_core(end, swarm_ids, area, d_kind, d_means, d_prec, d_scales, d_base, d_bary,
+                                             d_w)
+    for j in range(n_swarms):
+        costs_out[j] = 0.0
+    n_outside = 0
+    n_clipped = 0
+    smallest = np.inf
+    for i in range(n):
+        o_u[i, 0] = u[i, 0]
+        o_u[i, 1] = u[i, 1]
+        o_clipped[i] = clipped[i]
+        o_outside[i] = outside[i]
+        o_velocities[i, 0] = velocities[i, 0]
+        o_velocities[i, 1] = velocities[i, 1]
+        o_min_clear[i] = min_clear[i]
+        o_touched[i] = touched[i]
+        o_onsets[i] = onsets[i]
+        masses_out[i] = masses[i]
+        centroids_out[i, 0] = centroids[i, 0]
+        centroids_out[i, 1] = centroids[i, 1]
+        costs_out[swarm_ids[i]] += costs[i]  # np.bincount's order
+        n_outside += outside[i]
+        n_clipped += clipped[i]
+        if min_clear[i] < smallest:
+            smallest = min_clear[i]
+    v_d = _wind_at(end, field, wind_velocity)
+    S = _uncertainty_ellipses_unchecked(v_d, along, across, floor)
+    if error_mode == ERROR_ADVERSARIAL:
+        xi = _adversarial_unchecked(S, _nearest_other_unchecked(end))
+    else:
+        xi = _combine(S, bias_directions, uniforms, mix, error_mode == ERROR_BOUNDARY)
+    for i in range(n):
+        wind_out[i, 0] = v_d[i, 0]
+        wind_out[i, 1] = v_d[i, 1]
+        for r in range(2):
+            for c in range(2):
+                S_out[i, r, c] = S[i, r, c]
+        errors_out[i, 0] = xi[i, 0]
+        errors_out[i, 1] = xi[i, 1]
+        estimates_out[i, 0] = v_d[i, 0] + xi[i, 0]  # (4.10)
+        estimates_out[i, 1] = v_d[i, 1] + xi[i, 1]
+    return n_onsets, n_pairs, smallest if n > 1 else np.inf, n_outside, n_clipped
 
 
 @njit(cache=_CACHE)

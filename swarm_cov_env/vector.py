@@ -35,9 +35,6 @@ from swarm_cov_env import multiswarm_coverage_v0 as msc
 from swarm_cov_env import scenarios
 from swarm_cov_env.config import EnvConfig, ShieldConfig
 from swarm_cov_env.factory import resolve_shield
-from swarm_cov_env.geometry import GaussianMixtureDensity
-from swarm_cov_env.geometry.quadrature import composite_rule
-from swarm_cov_env.geometry.voronoi import DEFAULT_QUADRATURE_ORDER
 from swarm_cov_env.orca import SafeVelocities, _repaired_jointly, _search_mode
 from swarm_cov_env.orca.lines import _apothem_factor, _polygon_normals
 from swarm_cov_env.orca.validate import _area_normals, _positive, _radius_margin, _safety_buffer
@@ -205,20 +202,8 @@ class VectorMultiSwarmEnv:
     def _build_constants(self) -> None:
         world, cfg = self._world, self.config
         env = self._template
-        wind = cfg.wind
-        field = {"none": bk.WIND_NONE, "uniform": bk.WIND_UNIFORM, "thesis": bk.WIND_THESIS}[wind.field]
-        error = {"uniform": bk.ERROR_UNIFORM, "boundary": bk.ERROR_BOUNDARY, "adversarial": bk.ERROR_ADVERSARIAL}[
-            wind.error]
-        self._wind = (field, np.array(wind.velocity, dtype=np.float64), float(wind.along), float(wind.across),
-                      float(wind.uncertainty_floor), error, float(wind.bias_mix))
-        if isinstance(world.density, GaussianMixtureDensity):
-            bary, weights = (np.array(a, dtype=np.float64) for a in composite_rule(DEFAULT_QUADRATURE_ORDER))
-            d = world.density
-            # Writeable copies: the density's arrays are read-only, a separate compiled variant.
-            density = (1, np.array(d.means, dtype=np.float64), np.array(d._precisions, dtype=np.float64),
-                       np.array(d._scales, dtype=np.float64), float(d.base), bary, weights)
-        else:
-            density = (0, np.zeros((0, 2)), np.zeros((0, 3)), np.zeros(0), 0.0, np.zeros((0, 3)), np.zeros(0))
+        self._wind = bk.wind_arguments(cfg.wind)
+        density = bk.density_arguments(world.density)
         scales = getattr(env, "action_scales", None)  # normalised actions: u = a * u_max
         self._normalized = scales is not None
         self._action_scales = np.ones(world.n_agents) if scales is None else np.ascontiguousarray(scales, np.float64)

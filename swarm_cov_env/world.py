@@ -33,7 +33,14 @@ from typing import NamedTuple
 
 import numpy as np
 
-from swarm_cov_env.batch_kernels import advance_world, probe_dot_mode
+from swarm_cov_env.batch_kernels import (
+    ERROR_ADVERSARIAL,
+    advance_and_measure,
+    advance_world,
+    density_arguments,
+    probe_dot_mode,
+    wind_arguments,
+)
 from swarm_cov_env.collisions import contact_state, update_contacts
 from swarm_cov_env.config import EnvConfig
 from swarm_cov_env.coverage import clip_to_disc
@@ -124,12 +131,27 @@ class SwarmWorld:
         self.wind_lipschitz = 0.0 if pe is None else wind_lipschitz(self.wind, pe.wind_lipschitz)
         self._no_position_errors = np.zeros((self.n_agents, 2))
         self._dot_mode = self._probe_blas()
+        self._compiled = self._compiled_step_arguments()
 
     def _probe_blas(self):
         """How this machine's BLAS rounds the wall test ``normals @ points.T``, so that the
         compiled step (:func:`swarm_cov_env.batch_kernels.advance_world`) is the numpy step bit
         for bit; None (no rounding mode reproduces it): :meth:`step` runs the numpy lines."""
         return probe_dot_mode(self.area_normals, self.n_agents, self.area.min(axis=0), self.area.max(axis=0))
+
+    def _compiled_step_arguments(self):
+        """The constant arguments of :meth:`step` in one compiled call
+        (:func:`swarm_cov_env.batch_kernels.advance_and_measure`): (physics, wind, draws), or
+        None where :meth:`step` runs its Python lines (a position error, a wind callable, or a
+        BLAS whose rounding of the wall test no mode reproduces). ``draws``: whether the step
+        draws the wind error's uniforms (every mode but ``"adversarial"``)."""
+        wind = wind_arguments(self.wind)
+        if self.position_error is not None or wind is None or self._dot_mode is None:
+            return None
+        physics = (self.max_thrusts, float(self.dt), self.area, np.ascontiguousarray(self.area_normals),
+                   np.ascontiguousarray(self.area_offsets), self._dot_mode, self.radii, self.swarm_ids,
+                   int(self.n_swarms), density_arguments(self.density))
+        return physics, wind, wind[5] != ERROR_ADVERSARIAL
 
     def _wind_function(self):
         """v_d(points, t), from the one dispatcher (:func:`swarm_cov_env.wind.wind_field`)."""
@@ -142,12 +164,14 @@ class SwarmWorld:
         state = self.__dict__.copy()
         del state["wind_at"]
         del state["_dot_mode"]
+        del state["_compiled"]
         return state
 
     def __setstate__(self, state: dict) -> None:
         self.__dict__.update(state)
         self.wind_at = self._wind_function()
         self._dot_mode = self._probe_blas()  # again: the machine unpickling may have another BLAS
+        self._compiled = self._compiled_step_arguments()
 
     # ------------------------------------------------------------------ derived constants
 
@@ -265,6 +289,8 @@ class SwarmWorld:
 
     def step(self, commands: np.ndarray, rng: np.random.Generator) -> StepResult:
         """Advance one step ``dt`` under ``commands`` ((n, 2) float64, finite, checked by the caller)."""
+        if self._compiled is not None:  # every line below in one compiled call
+            return self._step_compiled(commands, rng)
         start = self.positions
         if self._dot_mode is not None:  # the same four lines below, compiled into one call
             end = np.empty_like(start)
@@ -295,6 +321,48 @@ class SwarmWorld:
             m["min_separation"] = min(m["min_separation"], float(min_clear.min()))
         m["boundary_contacts"] += int(outside.sum())
         m["clipped_actions"] += int(clipped.sum())
+        return StepResult(u, clipped, outside, touched, onsets, min_clear)
+
+    def _step_compiled(self, commands: np.ndarray, rng: np.random.Generator) -> StepResult:
+        """:meth:`step` in one compiled call (:func:`~swarm_cov_env.batch_kernels.advance_and_measure`),
+        the same arrays bit for bit and the same draws from ``rng``; the state arrays are new
+        arrays, as the Python lines make them."""
+        physics, wind, draws = self._compiled
+        n = self.n_agents
+        # The only draws of a step without position error: the wind error's eta_t (4.9), as
+        # sample_measurement_errors draws them.
+        uniforms = rng.random((n, 2)) if draws else self._no_position_errors
+        out = (
+            np.empty((n, 2)), np.empty((n, 2)), np.empty(n, dtype=bool), np.empty(n, dtype=bool), np.empty((n, 2)),
+            np.empty(n), np.empty(n, dtype=bool), np.empty(n, dtype=np.int64), np.empty(n), np.empty((n, 2)),
+            np.empty(self.n_swarms), np.empty((n, 2)), np.empty((n, 2, 2)), np.empty((n, 2)), np.empty((n, 2)),
+        )
+        n_onsets, n_pairs, smallest, n_outside, n_clipped = advance_and_measure(
+            np.ascontiguousarray(commands, dtype=np.float64), uniforms, physics, wind, self.positions, self.true_wind,
+            self.in_contact, self.bias_directions, out,
+        )
+        end, u, clipped, outside, velocities, min_clear, touched, onsets, masses, centroids, costs, v_d, S, xi, v_hat = out
+        self.positions = self.position_estimates = end
+        self.velocities = velocities
+        self.commands = u
+        self.num_steps += 1
+        self.time = self.num_steps * self.dt
+        self.cell_masses = self.estimate_cell_masses = masses
+        self.cell_centroids = self.estimate_cell_centroids = centroids
+        self.coverage_costs = costs
+        self.position_errors = self._no_position_errors
+        self.true_wind = self.wind_at_estimates = v_d
+        self.uncertainty = S
+        self.measurement_errors = xi
+        self.wind_estimates = v_hat
+        m = self.metrics
+        m["steps"] = self.num_steps
+        m["collisions"] += n_onsets
+        m["contact_steps"] += n_pairs
+        if n > 1 and smallest < m["min_separation"]:
+            m["min_separation"] = smallest
+        m["boundary_contacts"] += n_outside
+        m["clipped_actions"] += n_clipped
         return StepResult(u, clipped, outside, touched, onsets, min_clear)
 
     # ------------------------------------------------------------------ derived quantities

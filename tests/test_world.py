@@ -81,15 +81,41 @@ def test_non_finite_reset_positions_name_the_agent_and_a_crowded_region_is_a_val
         msc.parallel_env(config=dataclasses.replace(crowded))
 
 
-@pytest.mark.parametrize("scenario", ["thesis", "thesis_wind", "thesis_montecarlo"])
-def test_compiled_physics_step_is_the_numpy_step_bit_for_bit(scenario):
-    """SwarmWorld.step's compiled path (batch_kernels.advance_world, with the probed BLAS
-    rounding of the wall test) against its numpy lines, on walls pressed hard (straight runs
-    at 3 u_max and more, clipped, so that centres are carried out and projected back)."""
-    config = scenarios.get(scenario)
+def _variant(scenario):
+    """A scenario, or one with another wind error mode, field or density."""
+    import dataclasses
+
+    from swarm_cov_env.geometry import GaussianMixtureDensity
+
+    name, _, change = scenario.partition(":")
+    config = scenarios.get(name)
+    if change in ("boundary", "adversarial"):
+        return dataclasses.replace(config, wind=dataclasses.replace(config.wind, error=change))
+    if change == "uniform_field":
+        return dataclasses.replace(config, wind=dataclasses.replace(config.wind, field="uniform", velocity=(0.3, -0.2)))
+    if change == "gaussian":
+        density = GaussianMixtureDensity(means=[[1.0, 1.0], [3.0, 2.5]], covariances=[np.eye(2) * 0.4, np.eye(2) * 0.8],
+                                         weights=[1.0, 2.0])
+        return dataclasses.replace(config, density=density)
+    return config
+
+
+@pytest.mark.parametrize("path", ["whole step compiled", "physics compiled"])
+@pytest.mark.parametrize("scenario", ["thesis", "thesis_wind", "thesis_montecarlo", "thesis_wind:boundary",
+                                      "thesis_wind:adversarial", "thesis:uniform_field", "thesis_wind:gaussian"])
+def test_compiled_step_is_the_numpy_step_bit_for_bit(scenario, path):
+    """SwarmWorld.step's compiled paths against its numpy lines: the whole step in one call
+    (batch_kernels.advance_and_measure: physics, cells, wind, ellipses, errors) and the physics
+    alone (batch_kernels.advance_world, with the probed BLAS rounding of the wall test), on
+    walls pressed hard (straight runs at 3 u_max and more, clipped, so that centres are carried
+    out and projected back), in every wind error mode and field and with a non-uniform density.
+    Every state array, result, counter and the generator's state."""
+    config = _variant(scenario)
     compiled, numpy_path = SwarmWorld(config), SwarmWorld(config)
-    assert compiled._dot_mode is not None  # this machine's BLAS is reproduced
-    numpy_path._dot_mode = None
+    assert compiled._dot_mode is not None and compiled._compiled is not None  # this machine's BLAS is reproduced
+    if path == "physics compiled":
+        compiled._compiled = None
+    numpy_path._dot_mode = numpy_path._compiled = None
     rng_a, rng_b = np.random.default_rng(5), np.random.default_rng(5)
     starts = compiled.sample_starts(np.random.default_rng(4))
     compiled.reset(starts.copy(), rng_a)
@@ -106,8 +132,18 @@ def test_compiled_physics_step_is_the_numpy_step_bit_for_bit(scenario):
         np.testing.assert_array_equal(compiled.positions, numpy_path.positions)
         np.testing.assert_array_equal(compiled.velocities, numpy_path.velocities)
         np.testing.assert_array_equal(compiled.in_contact, numpy_path.in_contact)
+        for name in ("commands", "cell_masses", "cell_centroids", "coverage_costs", "true_wind", "uncertainty",
+                     "measurement_errors", "wind_estimates", "position_estimates", "position_errors",
+                     "estimate_cell_masses", "estimate_cell_centroids", "wind_at_estimates"):
+            x, y = getattr(compiled, name), getattr(numpy_path, name)
+            assert x.dtype == y.dtype and x.shape == y.shape, name
+            np.testing.assert_array_equal(x, y, err_msg=name)
+        for x, y in zip(a, b):
+            assert x.dtype == y.dtype, x
+        assert (compiled.num_steps, compiled.time) == (numpy_path.num_steps, numpy_path.time)
         walls += int(a.boundary_contact.sum())
     assert compiled.metrics == numpy_path.metrics
+    assert rng_a.bit_generator.state == rng_b.bit_generator.state  # the same draws
     assert walls > 0  # the wall branch ran
 
 
