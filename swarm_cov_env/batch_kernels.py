@@ -47,6 +47,7 @@ __all__ = [
     "pcg64_unpack",
     "halfplane_values",
     "shield_first_pass",
+    "shield_step",
     "world_step",
     "observe",
     "WIND_NONE",
@@ -311,62 +312,108 @@ def shield_first_pass(active, actions, action_scales, normalized, positions, win
     first pass's, and the caller repairs it with :func:`swarm_cov_env.orca._repaired_jointly`
     (Clarabel for that cluster).
     """
-    n_worlds = actions.shape[0]
-    n = actions.shape[1]
     no_ellipses = np.zeros((0, 2, 2))
-    for b in range(n_worlds):
+    for b in range(actions.shape[0]):
         if not active[b]:
             continue
-        proposal = _commands_from_actions(actions[b], action_scales, normalized)
-        up, clipped = _clip_to_disc(proposal, max_thrusts)  # assumption 7
-        vp = np.empty((n, 2))
-        for i in range(n):
-            vp[i, 0] = up[i, 0] + wind_estimates[b, i, 0]  # inverse of (4.12)
-            vp[i, 1] = up[i, 1] + wind_estimates[b, i, 1]
-        pref, _ = _clip_to_disc(vp, max_speeds)
         S = no_ellipses if calm else uncertainty[b]
-        if position_bounds.shape[0] == 0:
-            _, _, v, fb, sat, viol, nn, pairs = _core(
-                positions[b], radii, pref, pref, max_speeds, S, area_n, area_b, wind_estimates[b], max_thrusts,
-                poly_n, apothem, tau, dt, radius_margin, safety_buffer, search, neighbor_dist, max_neighbors, False,
-            )
-        else:
-            _, _, v, fb, sat, viol, nn, pairs = _core_with_errors(
-                positions[b], plan_radii, pref, pref, max_speeds, S, area_n, area_b, wind_estimates[b],
-                max_thrusts, poly_n, apothem, tau, dt, radius_margin, safety_buffer, search, neighbor_dist,
-                max_neighbors, False, position_bounds, extra_velocity_errors,
-            )
-        infeasible = False
-        for i in range(n):
-            u_prop[b, i, 0] = up[i, 0]
-            u_prop[b, i, 1] = up[i, 1]
-            proposal_clipped[b, i] = clipped[i]
-            v_prop[b, i, 0] = vp[i, 0]
-            v_prop[b, i, 1] = vp[i, 1]
-            v_pref[b, i, 0] = pref[i, 0]
-            v_pref[b, i, 1] = pref[i, 1]
-            velocities[b, i, 0] = v[i, 0]
-            velocities[b, i, 1] = v[i, 1]
-            fallback[b, i] = fb[i]
-            saturated[b, i] = sat[i]
-            max_violation[b, i] = viol[i]
-            n_neighbors[b, i] = nn[i]
-            dropped[b, i] = 0
-            infeasible = infeasible or fb[i] or sat[i]
-        for p in range(pairs.shape[0]):
-            dropped[b, pairs[p, 0]] += 1  # row (i, j): agent i ignored j
-        n_dropped[b] = pairs.shape[0]
-        for i in range(n):
-            repaired[b, i] = False
-        needs_repair[b] = False
-        if joint_repair and infeasible:
-            needs_repair[b] = not _repair_world(positions[b], plan_radii, pref, max_speeds, S, position_bounds,
-                                                extra_velocity_errors, tau, dt, radius_margin, safety_buffer, area_n,
-                                                area_b, wind_estimates[b], max_thrusts, v, fb, sat, velocities[b],
-                                                fallback[b], repaired[b])
+        n_dropped[b], needs_repair[b] = _first_pass_world(
+            actions[b], action_scales, normalized, positions[b], wind_estimates[b], S,
+            radii, max_speeds, max_thrusts, area_n, area_b, poly_n, apothem, tau, dt, radius_margin, safety_buffer,
+            search, neighbor_dist, max_neighbors, joint_repair, position_bounds, plan_radii, extra_velocity_errors,
+            u_prop[b], proposal_clipped[b], v_prop[b], v_pref[b], velocities[b], fallback[b], saturated[b],
+            max_violation[b], n_neighbors[b], dropped[b], repaired[b])
 
 
-@njit(cache=True)
+@njit(cache=_CACHE)
+def shield_step(actions, action_scales, normalized, positions, wind_estimates, S, radii, max_speeds, max_thrusts,
+                area_n, area_b, poly_n, apothem, tau, dt, radius_margin, safety_buffer, search, neighbor_dist,
+                max_neighbors, joint_repair, position_bounds, plan_radii, extra_velocity_errors, u_prop,
+                proposal_clipped, v_prop, v_pref, velocities, fallback, saturated, max_violation, n_neighbors, dropped,
+                repaired, u_new, changed, correction):  # pragma: no cover - jitted
+    """OrcaShield's step for one world, up to the commands it hands the env: the first pass with
+    the joint repair (:func:`shield_first_pass`'s, for (n, ...) arrays; S empty in a calm
+    world), then Algorithm 2, line 23 (:func:`~swarm_cov_env.coverage.shielded_commands_into`):
+    ``u_new``, ``changed`` and ``correction`` (n,).
+
+    Returns (deferred, n_dropped, and the counts of changed, proposal_clipped, fallback,
+    saturated and repaired agents). Where ``deferred`` (a cluster too large or uncertain for the
+    compiled solver) the outputs are the first pass's and ``u_new``, ``changed``,
+    ``correction`` and the counts are unwritten: the caller repairs and finishes in Python.
+    """
+    n_dropped, deferred = _first_pass_world(
+        actions, action_scales, normalized, positions, wind_estimates, S, radii, max_speeds, max_thrusts, area_n,
+        area_b, poly_n, apothem, tau, dt, radius_margin, safety_buffer, search, neighbor_dist, max_neighbors,
+        joint_repair, position_bounds, plan_radii, extra_velocity_errors, u_prop, proposal_clipped, v_prop, v_pref,
+        velocities, fallback, saturated, max_violation, n_neighbors, dropped, repaired)
+    if deferred:
+        return True, n_dropped, 0, 0, 0, 0, 0
+    shielded_commands_into(u_prop, v_prop, velocities, wind_estimates, u_new, changed, correction)
+    n_changed = n_clipped = n_fallback = n_saturated = n_repaired = 0
+    for i in range(actions.shape[0]):
+        n_changed += changed[i]
+        n_clipped += proposal_clipped[i]
+        n_fallback += fallback[i]
+        n_saturated += saturated[i]
+        n_repaired += repaired[i]
+    return False, n_dropped, n_changed, n_clipped, n_fallback, n_saturated, n_repaired
+
+
+@njit(cache=_CACHE)
+def _first_pass_world(actions, action_scales, normalized, positions, wind_estimates, S, radii, max_speeds,
+                      max_thrusts, area_n, area_b, poly_n, apothem, tau, dt, radius_margin, safety_buffer, search,
+                      neighbor_dist, max_neighbors, joint_repair, position_bounds, plan_radii, extra_velocity_errors,
+                      u_prop, proposal_clipped, v_prop, v_pref, velocities, fallback, saturated, max_violation,
+                      n_neighbors, dropped, repaired):  # pragma: no cover - jitted
+    """:func:`shield_first_pass` for one world's (n, ...) arrays. Returns (n_dropped, deferred)."""
+    n = actions.shape[0]
+    proposal = _commands_from_actions(actions, action_scales, normalized)
+    up, clipped = _clip_to_disc(proposal, max_thrusts)  # assumption 7
+    vp = np.empty((n, 2))
+    for i in range(n):
+        vp[i, 0] = up[i, 0] + wind_estimates[i, 0]  # inverse of (4.12)
+        vp[i, 1] = up[i, 1] + wind_estimates[i, 1]
+    pref, _ = _clip_to_disc(vp, max_speeds)
+    if position_bounds.shape[0] == 0:
+        _, _, v, fb, sat, viol, nn, pairs = _core(
+            positions, radii, pref, pref, max_speeds, S, area_n, area_b, wind_estimates, max_thrusts,
+            poly_n, apothem, tau, dt, radius_margin, safety_buffer, search, neighbor_dist, max_neighbors, False,
+        )
+    else:
+        _, _, v, fb, sat, viol, nn, pairs = _core_with_errors(
+            positions, plan_radii, pref, pref, max_speeds, S, area_n, area_b, wind_estimates,
+            max_thrusts, poly_n, apothem, tau, dt, radius_margin, safety_buffer, search, neighbor_dist,
+            max_neighbors, False, position_bounds, extra_velocity_errors,
+        )
+    infeasible = False
+    for i in range(n):
+        u_prop[i, 0] = up[i, 0]
+        u_prop[i, 1] = up[i, 1]
+        proposal_clipped[i] = clipped[i]
+        v_prop[i, 0] = vp[i, 0]
+        v_prop[i, 1] = vp[i, 1]
+        v_pref[i, 0] = pref[i, 0]
+        v_pref[i, 1] = pref[i, 1]
+        velocities[i, 0] = v[i, 0]
+        velocities[i, 1] = v[i, 1]
+        fallback[i] = fb[i]
+        saturated[i] = sat[i]
+        max_violation[i] = viol[i]
+        n_neighbors[i] = nn[i]
+        dropped[i] = 0
+        repaired[i] = False
+        infeasible = infeasible or fb[i] or sat[i]
+    for p in range(pairs.shape[0]):
+        dropped[pairs[p, 0]] += 1  # row (i, j): agent i ignored j
+    deferred = False
+    if joint_repair and infeasible:
+        deferred = not _repair_world(positions, plan_radii, pref, max_speeds, S, position_bounds,
+                                     extra_velocity_errors, tau, dt, radius_margin, safety_buffer, area_n, area_b,
+                                     wind_estimates, max_thrusts, v, fb, sat, velocities, fallback, repaired)
+    return pairs.shape[0], deferred
+
+
+@njit(cache=_CACHE)
 def _repair_world(x, radii, prefs, vmax, S, rho, delta, tau, dt, margin, buffer, area_m, area_b, act_c, act_l, v, fb,
                   sat, velocities, fallback, repaired):  # pragma: no cover - jitted
     """:func:`shield_first_pass`'s joint repair of one world, as ``safe_velocities`` calls

@@ -33,7 +33,10 @@ __all__ = ["OrcaShield", "SHIELD_REPORT_AT_RESET", "known_apart"]
 #: of the inscribed actuator polygon and the relative inflation of R.
 _ACTUATOR_SIDES = 16
 _RADIUS_MARGIN = 1e-8
-_ONE_WORLD = np.ones(1, dtype=bool)
+_NO_ELLIPSES = np.zeros((0, 2, 2))  # a calm world's S: the kernels skip the support terms
+#: The compiled path's dropped pairs: none in exact mode (read-only, shared by every step).
+_NO_PAIRS = np.zeros((0, 2), dtype=np.int64)
+_NO_PAIRS.flags.writeable = False
 
 _UNSET = object()
 
@@ -218,9 +221,9 @@ class OrcaShield(BaseParallelWrapper):
         self._compiled = self._compiled_first_pass_constants()
 
     def _compiled_first_pass_constants(self):
-        """The constant arguments of the compiled first pass
-        (:func:`swarm_cov_env.batch_kernels.shield_first_pass`, the batched worlds' kernel, here
-        for one world), or None where the step calls :func:`safe_velocities` instead: ``"model"``
+        """The constant arguments of the compiled step (:func:`swarm_cov_env.batch_kernels.shield_step`,
+        one world of the batched worlds' first pass, with the joint repair and the commands), or
+        None where the step calls :func:`safe_velocities` instead: ``"model"``
         mode (each agent's own model of the others) and the RVO2-style neighbour limits (whose
         dropped pairs the compiled pass only counts). Both give the same velocities and
         reports, bit for bit (tests/test_wrappers.py compares them)."""
@@ -244,21 +247,28 @@ class OrcaShield(BaseParallelWrapper):
         )
 
     def _first_pass(self, actions):
-        """Algorithm 2 up to the ORCA velocities, for the stacked ``actions``: (u_prop,
-        proposal clipped, v_prop, v_pref, the others' modelled preferences (None in
-        ``"proposed"`` mode), SafeVelocities)."""
+        """Algorithm 2 up to the ORCA velocities through :func:`safe_velocities` (``"model"``
+        mode and the neighbour limits; :meth:`_compiled_pass` otherwise), for the stacked
+        ``actions``: (u_prop, proposal clipped, v_prop, v_pref, the others' modelled
+        preferences (None in ``"proposed"`` mode), SafeVelocities)."""
         world, base = self._world, self._base
-        if self._compiled is None:
-            u_prop, clipped = world.clip_commands(base.commands_from_actions(actions))  # assumption 7
-            v_hat = world.wind_estimates
-            v_prop = u_prop + v_hat  # the proposal's ground velocity, inverse of (4.12)
-            # A ground velocity beyond the speed disc cannot be flown: scale it onto D(0, v_max)
-            # first, as RVO2 builds its lines from velocities inside the disc. Lines through a point
-            # outside the disc can exclude the whole disc and force a needless fallback.
-            v_pref, _ = clip_to_disc(v_prop, world.max_speeds)
-            others_pref = self._modelled_preferences(v_hat)
-            return u_prop, clipped, v_prop, v_pref, others_pref, self._safe_velocities(v_pref, others_pref, v_hat)
-        # The same steps in one compiled call (the batched worlds' kernel, B = 1).
+        u_prop, clipped = world.clip_commands(base.commands_from_actions(actions))  # assumption 7
+        v_hat = world.wind_estimates
+        v_prop = u_prop + v_hat  # the proposal's ground velocity, inverse of (4.12)
+        # A ground velocity beyond the speed disc cannot be flown: scale it onto D(0, v_max)
+        # first, as RVO2 builds its lines from velocities inside the disc. Lines through a point
+        # outside the disc can exclude the whole disc and force a needless fallback.
+        v_pref, _ = clip_to_disc(v_prop, world.max_speeds)
+        others_pref = self._modelled_preferences(v_hat)
+        return u_prop, clipped, v_prop, v_pref, others_pref, self._safe_velocities(v_pref, others_pref, v_hat)
+
+    def _compiled_pass(self, actions):
+        """Algorithm 2 up to the commands for the env, for the stacked ``actions``, in one
+        compiled call (:func:`swarm_cov_env.batch_kernels.shield_step`: the first pass, the
+        joint repair, line 23). Returns (u_prop, proposal clipped, v_prop, v_pref,
+        SafeVelocities, u, changed, correction, counts), counts = (changed, proposal clipped,
+        fallback, saturated, repaired) agents."""
+        world = self._world
         scales, normalized, calm, area_n, area_b, poly_n, apothem, tau, dt, margin, buffer, search, nd, mn, joint, \
             rho, plan_radii, delta = self._compiled
         n = world.n_agents
@@ -266,26 +276,30 @@ class OrcaShield(BaseParallelWrapper):
             self._known_apart = self._position_ignored or known_apart(
                 world.position_estimates, world.radii + world.position_radii
             )
-        out = (np.empty((1, n, 2)), np.empty((1, n), dtype=bool), np.empty((1, n, 2)), np.empty((1, n, 2)),
-               np.empty((1, n, 2)), np.empty((1, n), dtype=bool), np.empty((1, n), dtype=bool), np.empty((1, n)),
-               np.empty((1, n), dtype=np.int64), np.empty((1, n), dtype=np.int64), np.empty(1, dtype=np.int64),
-               np.empty((1, n), dtype=bool), np.empty(1, dtype=bool))
+        u_prop, v_prop, v_pref, velocities, u_new = (np.empty((n, 2)), np.empty((n, 2)), np.empty((n, 2)),
+                                                     np.empty((n, 2)), np.empty((n, 2)))
+        clipped, fallback, saturated, repaired, changed = (np.empty(n, dtype=bool), np.empty(n, dtype=bool),
+                                                           np.empty(n, dtype=bool), np.empty(n, dtype=bool),
+                                                           np.empty(n, dtype=bool))
+        violation, correction, neighbors, dropped = np.empty(n), np.empty(n), np.empty(n, dtype=np.int64), \
+            np.empty(n, dtype=np.int64)
         positions = np.ascontiguousarray(world.position_estimates)
-        bk.shield_first_pass(
-            _ONE_WORLD, actions[None], scales, normalized, positions[None], world.wind_estimates[None],
-            world.uncertainty[None], world.radii, world.max_speeds, world.max_thrusts, calm, area_n, area_b, poly_n,
-            apothem, tau, dt, margin, buffer, search, nd, mn, joint, rho, plan_radii, delta, *out,
+        deferred, _, *counts = bk.shield_step(
+            actions, scales, normalized, positions, world.wind_estimates, _NO_ELLIPSES if calm else world.uncertainty,
+            world.radii, world.max_speeds, world.max_thrusts, area_n, area_b, poly_n, apothem, tau, dt, margin, buffer,
+            search, nd, mn, joint, rho, plan_radii, delta, u_prop, clipped, v_prop, v_pref, velocities, fallback,
+            saturated, violation, neighbors, dropped, repaired, u_new, changed, correction,
         )
-        u_prop, clipped, v_prop, v_pref, v, fallback, saturated, violation, neighbors, _, _, repaired, deferred = out
-        result = SafeVelocities(v[0], fallback[0], saturated[0], violation[0], neighbors[0],
-                                np.zeros((0, 2), dtype=np.int64), repaired[0])
-        if deferred[0]:  # a cluster too large or uncertain for the compiled solver: Clarabel's turn
+        result = SafeVelocities(velocities, fallback, saturated, violation, neighbors, _NO_PAIRS, repaired)
+        if deferred:  # a cluster too large or uncertain for the compiled solver: Clarabel's turn
             result = _repaired_jointly(
-                result, positions, world.radii, v_pref[0], world.max_speeds, tau, dt,
+                result, positions, world.radii, v_pref, world.max_speeds, tau, dt,
                 None if calm else world.uncertainty, world.area, world.wind_estimates, world.max_thrusts, buffer,
                 margin, rho, delta,
             )
-        return u_prop[0], clipped[0], v_prop[0], v_pref[0], None, result
+            u_new, changed, correction = shielded_commands(u_prop, v_prop, result.velocities, world.wind_estimates)
+            counts = None
+        return u_prop, clipped, v_prop, v_pref, result, u_new, changed, correction, counts
 
     @staticmethod
     def _zero_metrics() -> dict:
@@ -308,10 +322,15 @@ class OrcaShield(BaseParallelWrapper):
 
     def step(self, actions):
         world, base = self._world, self._base
-        u_prop, clipped, v_prop, v_pref, others_pref, result = self._first_pass(base.actions_to_array(actions))
-        v_hat = world.wind_estimates
+        stacked = base.actions_to_array(actions)
+        if self._compiled is not None:
+            u_prop, clipped, v_prop, v_pref, result, u_new, changed, correction, counts = self._compiled_pass(stacked)
+            others_pref = None
+        else:
+            u_prop, clipped, v_prop, v_pref, others_pref, result = self._first_pass(stacked)
+            u_new, changed, correction = shielded_commands(u_prop, v_prop, result.velocities, world.wind_estimates)  # Algorithm 2, line 23
+            counts = None
         self.last_result = result
-        u_new, changed, correction = shielded_commands(u_prop, v_prop, result.velocities, v_hat)  # Algorithm 2, line 23
         agents = base.possible_agents
         applied = base.actions_from_commands(u_new)
         if len(actions) != len(agents):
@@ -325,20 +344,25 @@ class OrcaShield(BaseParallelWrapper):
 
         n = world.n_agents
         pairs = result.dropped_pairs
+        # The report's columns as Python lists, one call each; the counts come from them too.
         # Row (i, j) of the dropped pairs: agent i ignored j.
         # Per agent: the pairs it ignored, and whether the others' modelled preferences were its own.
         dropped = np.bincount(pairs[:, 0], minlength=n).tolist() if len(pairs) else [0] * n
         consistent = [True] * n if others_pref is None else np.all(others_pref == v_pref, axis=1).tolist()
+        proposal_clipped, intervened = clipped.tolist(), changed.tolist()
+        fallback, saturated, repaired = result.fallback.tolist(), result.saturated.tolist(), result.repaired.tolist()
+        if counts is None:
+            counts = (sum(intervened), sum(proposal_clipped), sum(fallback), sum(saturated), sum(repaired))
         holds = (
             self.time_horizon >= world.dt
-            and not result.fallback.any()
-            and not result.saturated.any()
+            and not counts[2]  # fallback
+            and not counts[3]  # saturated
             and not len(pairs)
             and all(consistent)
         )
         if world.position_error is not None:  # docs/safety.md, section 8: conditions 8 and 9
             holds = holds and self._position_aware and self._wind_shift_known and self._known_apart
-        self._count(clipped, changed, result, len(pairs), holds)
+        self._count(counts, len(pairs), holds)
         # One dict display per agent over columns made Python lists in one call each: the
         # per-agent reports are most of the wrapper's own time at a thousand agents.
         reports = [
@@ -348,9 +372,8 @@ class OrcaShield(BaseParallelWrapper):
                 "model_consistent": mc, "guarantee_holds": holds,
             }  # the keys of SHIELD_REPORT_AT_RESET
             for pc, iv, co, fb, sa, rp, nn, mv, dp, mc in zip(
-                clipped.tolist(), changed.tolist(), correction.tolist(), result.fallback.tolist(),
-                result.saturated.tolist(), result.repaired.tolist(), result.n_neighbors.tolist(),
-                result.max_violation.tolist(), dropped, consistent,
+                proposal_clipped, intervened, correction.tolist(), fallback, saturated, repaired,
+                result.n_neighbors.tolist(), result.max_violation.tolist(), dropped, consistent,
             )
         ]
         if self._hands_rows:  # the env's own infos: every agent, in possible_agents order
@@ -404,13 +427,15 @@ class OrcaShield(BaseParallelWrapper):
             extra_velocity_errors=self._extra_velocity_errors,
         )
 
-    def _count(self, clipped, changed, result, n_dropped_pairs: int, holds: bool) -> None:
+    def _count(self, counts, n_dropped_pairs: int, holds: bool) -> None:
+        """Add one step to :attr:`shield_metrics`; ``counts``: the step's (changed, proposal
+        clipped, fallback, saturated, repaired) agents."""
         m = self.shield_metrics
         m["steps"] += 1
-        m["interventions"] += int(np.count_nonzero(changed))
-        m["clipped_proposals"] += int(np.count_nonzero(clipped))
-        m["fallback_steps"] += int(np.count_nonzero(result.fallback))
-        m["saturated_steps"] += int(np.count_nonzero(result.saturated))
-        m["repaired_steps"] += int(np.count_nonzero(result.repaired))
+        m["interventions"] += counts[0]
+        m["clipped_proposals"] += counts[1]
+        m["fallback_steps"] += counts[2]
+        m["saturated_steps"] += counts[3]
+        m["repaired_steps"] += counts[4]
         m["dropped_pairs"] += n_dropped_pairs
         m["guarantee_violated_steps"] += int(not holds)
