@@ -237,6 +237,7 @@ class MultiSwarmCoverageEnv(ParallelEnv, EzPickle):
         self.max_cycles = config.max_cycles
         self._n_neighbors = config.observation.neighbor_count(self.world.n_agents)
         self._index = {a: i for i, a in enumerate(self.possible_agents)}
+        self._swarm_list = self.world.swarm_ids.tolist()  # the swarm of each agent, Python ints
 
         self.reward_scale, self.reward_collision_penalty = config.reward.resolve(self.world.area_spread())
         self._build_spaces()
@@ -337,7 +338,7 @@ class MultiSwarmCoverageEnv(ParallelEnv, EzPickle):
         ``possible_agents`` order (as :meth:`actions_to_array` returns them); no further checks."""
         if not self.agents:
             raise RuntimeError(self._not_running())
-        previous_costs = self.world.coverage_costs.copy()
+        previous_costs = self.world.coverage_costs  # the world replaces its arrays, it never writes them
         result = self.world.step(self.commands_from_actions(actions), self.np_random)
         if self.render_mode is not None:
             self.trajectory.append(self.world.positions.copy())
@@ -421,16 +422,21 @@ class MultiSwarmCoverageEnv(ParallelEnv, EzPickle):
     def _rewards(self, u: np.ndarray, touched: np.ndarray, previous_costs: np.ndarray) -> dict:
         r = self.config.reward
         w = self.world
+        scale, penalty = self.reward_scale, self.reward_collision_penalty
         if r.kind == "coverage_progress":
-            values = (previous_costs - w.coverage_costs)[w.swarm_ids]  # H_j(t) - H_j(t + dt)
-        elif r.kind == "energy":
+            # H_j(t) - H_j(t + dt) per swarm, then per agent: the numpy expression of the other
+            # kinds below in Python floats (the same IEEE operations), faster for a few agents.
+            progress = [before - after for before, after in zip(previous_costs.tolist(), w.coverage_costs.tolist())]
+            return dict(zip(self.possible_agents, [
+                scale * (progress[j] - penalty * hit) for j, hit in zip(self._swarm_list, touched.tolist())
+            ]))
+        if r.kind == "energy":
             rates = energy_criterion_rates(
                 w.cell_masses, w.positions, w.cell_centroids, u, w.coverage_weights, w.energy_weights
             )
             values = -w.dt * rates  # (2.10) over one step
         else:
             values = -w.dt * w.coverage_costs[w.swarm_ids]  # (2.3)
-        scale, penalty = self.reward_scale, self.reward_collision_penalty
         values = scale * (values - penalty * touched)
         return dict(zip(self.possible_agents, values.tolist()))
 
@@ -438,9 +444,10 @@ class MultiSwarmCoverageEnv(ParallelEnv, EzPickle):
         w = self.world
         # One dict display per agent over columns made Python lists (or row views) in one
         # call each; the positions and velocities are copies, so an info outlives the step.
+        costs = w.coverage_costs.tolist()
         columns = zip(
             self.possible_agents, list(w.positions.copy()), list(w.velocities.copy()), touched.tolist(),
-            onsets.tolist(), min_clear.tolist(), w.coverage_costs[w.swarm_ids].tolist(), clipped.tolist(),
+            onsets.tolist(), min_clear.tolist(), [costs[j] for j in self._swarm_list], clipped.tolist(),
             boundary.tolist(),
         )
         infos = {

@@ -541,3 +541,40 @@ def test_normalized_actions_are_exact_for_the_thesis_limits():
         assert np.array_equal(envs[0].unwrapped.positions, envs[1].unwrapped.positions)
     with pytest.raises(ValueError, match="normalized_actions"):
         dataclasses.replace(cfg, normalized_actions="yes")
+
+
+def test_coverage_progress_reward_is_the_numpy_expression_bit_for_bit():
+    """The default reward, computed in Python floats, against
+    ``scale * ((H(t) - H(t + dt))[swarm_ids] - penalty * touched)`` in numpy, over steps with
+    and without contact."""
+    env = msc.parallel_env("thesis")
+    env.reset(seed=2)
+    agents = env.possible_agents
+    rng = np.random.default_rng(3)
+    touching = 0
+    for _ in range(300):
+        before = env.world.coverage_costs.copy()
+        actions = dict(zip(agents, rng.uniform(-1, 1, (len(agents), 2)).astype(np.float32)))
+        _, rewards, _, _, infos = env.step(actions)
+        touched = np.array([infos[a]["collision"] for a in agents])
+        expected = env.reward_scale * ((before - env.world.coverage_costs)[env.world.swarm_ids]
+                                       - env.reward_collision_penalty * touched)
+        got = [rewards[a] for a in agents]
+        assert all(type(r) is float for r in got)
+        np.testing.assert_array_equal(np.array(got), expected)
+        touching += int(touched.any())
+    assert touching > 0  # the penalty term ran
+
+
+def test_huge_finite_actions_are_accepted_and_clipped():
+    """The largest finite actions step, clipped onto the actuator disc and reported; a NaN
+    among them is refused."""
+    env = msc.parallel_env("thesis")
+    env.reset(seed=0)
+    big = np.finfo(np.float64).max
+    actions = {a: np.array([big, big]) for a in env.possible_agents}
+    _, _, _, _, infos = env.step(actions)
+    assert all(info["action_clipped"] for info in infos.values())
+    assert np.isfinite(env.world.positions).all()
+    with pytest.raises(ValueError, match="must be finite"):
+        env.step({**actions, env.possible_agents[3]: np.array([np.nan, 0.0])})
