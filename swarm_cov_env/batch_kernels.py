@@ -48,6 +48,7 @@ __all__ = [
     "halfplane_values",
     "shield_first_pass",
     "shield_step",
+    "shielded_world_step",
     "world_step",
     "observe",
     "WIND_NONE",
@@ -357,6 +358,57 @@ def shield_step(actions, action_scales, normalized, positions, wind_estimates, S
         n_saturated += saturated[i]
         n_repaired += repaired[i]
     return False, n_dropped, n_changed, n_clipped, n_fallback, n_saturated, n_repaired
+
+
+@njit(cache=_CACHE)
+def shielded_world_step(actions, action_scales, normalized, wind_estimates, S, max_speeds, area_n, area_b, poly_n,
+                        apothem, tau, radius_margin, safety_buffer, search, neighbor_dist, max_neighbors, joint_repair,
+                        u_prop, proposal_clipped, v_prop, v_pref, velocities, fallback, saturated, max_violation,
+                        n_neighbors, dropped, repaired, u_new, changed, correction, uniforms, physics, wind, start,
+                        true_wind, in_contact, bias_directions, out, observe_args, observations):  # pragma: no cover
+    """OrcaShield over the bare env, a whole step in one compiled call for a world without
+    position errors: :func:`shield_step` (the first pass, the joint repair, the commands),
+    the env's round trip of the commands through its actions (``(u / u_max) u_max`` with
+    normalised actions), :func:`advance_and_measure` (the world's step, ``uniforms`` drawn
+    by the caller) and the observation rows (``observe_args`` = (swarm_ids, K, offsets, low,
+    high) of :func:`~swarm_cov_env.observations.observation_rows`, into ``observations``
+    (n, d) float32).
+
+    Returns (deferred, n_dropped, the five counts of :func:`shield_step`, and the five returns
+    of :func:`advance_and_measure`). Where ``deferred`` only the first pass is written (as
+    :func:`shield_step` leaves it): the caller repairs in Python and steps the world itself,
+    with the same ``uniforms``.
+    """
+    radii, dt = physics[6], physics[1]
+    max_thrusts = physics[0]
+    no_bounds = np.zeros(0)
+    deferred, n_dropped, n_changed, n_clipped, n_fallback, n_saturated, n_repaired = shield_step(
+        actions, action_scales, normalized, start, wind_estimates, S, radii, max_speeds, max_thrusts, area_n, area_b,
+        poly_n, apothem, tau, dt, radius_margin, safety_buffer, search, neighbor_dist, max_neighbors, joint_repair,
+        no_bounds, radii, no_bounds, u_prop, proposal_clipped, v_prop, v_pref, velocities, fallback, saturated,
+        max_violation, n_neighbors, dropped, repaired, u_new, changed, correction)
+    if deferred:
+        return True, n_dropped, 0, 0, 0, 0, 0, 0, 0, np.inf, 0, 0
+    n = actions.shape[0]
+    commands = np.empty((n, 2))
+    for i in range(n):
+        if normalized:  # the shield hands the env actions u / u_max, the env multiplies back
+            commands[i, 0] = (u_new[i, 0] / action_scales[i]) * action_scales[i]
+            commands[i, 1] = (u_new[i, 1] / action_scales[i]) * action_scales[i]
+        else:
+            commands[i, 0] = u_new[i, 0]
+            commands[i, 1] = u_new[i, 1]
+    n_onsets, n_pairs, smallest, n_outside, n_cmd_clipped = advance_and_measure(
+        commands, uniforms, physics, wind, start, true_wind, in_contact, bias_directions, out)
+    end, _, _, _, step_velocities, _, _, _, masses, centroids, _, _, _, _, estimates = out
+    swarm_ids, n_obs_neighbors, offsets, low, high = observe_args
+    rows = observation_rows(end, step_velocities, swarm_ids, estimates, centroids, masses, n_obs_neighbors, offsets,
+                            low, high)
+    for i in range(n):
+        for c in range(rows.shape[1]):
+            observations[i, c] = rows[i, c]
+    return (False, n_dropped, n_changed, n_clipped, n_fallback, n_saturated, n_repaired, n_onsets, n_pairs, smallest,
+            n_outside, n_cmd_clipped)
 
 
 @njit(cache=_CACHE)

@@ -340,11 +340,17 @@ class MultiSwarmCoverageEnv(ParallelEnv, EzPickle):
             raise RuntimeError(self._not_running())
         previous_costs = self.world.coverage_costs  # the world replaces its arrays, it never writes them
         result = self.world.step(self.commands_from_actions(actions), self.np_random)
+        return self._step_returns(result, previous_costs)
+
+    def _step_returns(self, result, previous_costs: np.ndarray, rows=None):
+        """The five dicts of :meth:`step` for the world's step just taken (its
+        :class:`~swarm_cov_env.world.StepResult`; ``previous_costs`` the H_j before it;
+        ``rows`` the (n, d) observations when the caller computed them already)."""
         if self.render_mode is not None:
             self.trajectory.append(self.world.positions.copy())
         rewards = self._rewards(result.commands, result.collision, previous_costs)
         truncated = self.world.num_steps >= self.max_cycles
-        observations = self._observations()
+        observations = self._observations() if rows is None else dict(zip(self.possible_agents, rows))
         infos = self._infos(
             result.collision, result.collision_onsets, result.min_separation, result.clipped, result.boundary_contact
         )

@@ -327,20 +327,33 @@ class SwarmWorld:
         """:meth:`step` in one compiled call (:func:`~swarm_cov_env.batch_kernels.advance_and_measure`),
         the same arrays bit for bit and the same draws from ``rng``; the state arrays are new
         arrays, as the Python lines make them."""
-        physics, wind, draws = self._compiled
+        uniforms, out = self._step_buffers(rng)
+        physics, wind, _ = self._compiled
+        counts = advance_and_measure(
+            np.ascontiguousarray(commands, dtype=np.float64), uniforms, physics, wind, self.positions, self.true_wind,
+            self.in_contact, self.bias_directions, out,
+        )
+        return self._adopt_step(out, counts)
+
+    def _step_buffers(self, rng: np.random.Generator):
+        """The compiled step's inputs drawn from ``rng`` and its fresh output arrays: (uniforms,
+        out) for :func:`~swarm_cov_env.batch_kernels.advance_and_measure`. The only draws of a
+        step without position error are the wind error's eta_t (4.9), as
+        ``sample_measurement_errors`` draws them (none in adversarial mode)."""
         n = self.n_agents
-        # The only draws of a step without position error: the wind error's eta_t (4.9), as
-        # sample_measurement_errors draws them.
-        uniforms = rng.random((n, 2)) if draws else self._no_position_errors
+        uniforms = rng.random((n, 2)) if self._compiled[2] else self._no_position_errors
         out = (
             np.empty((n, 2)), np.empty((n, 2)), np.empty(n, dtype=bool), np.empty(n, dtype=bool), np.empty((n, 2)),
             np.empty(n), np.empty(n, dtype=bool), np.empty(n, dtype=np.int64), np.empty(n), np.empty((n, 2)),
             np.empty(self.n_swarms), np.empty((n, 2)), np.empty((n, 2, 2)), np.empty((n, 2)), np.empty((n, 2)),
         )
-        n_onsets, n_pairs, smallest, n_outside, n_clipped = advance_and_measure(
-            np.ascontiguousarray(commands, dtype=np.float64), uniforms, physics, wind, self.positions, self.true_wind,
-            self.in_contact, self.bias_directions, out,
-        )
+        return uniforms, out
+
+    def _adopt_step(self, out, counts) -> StepResult:
+        """Make the compiled step's outputs the world's state (``in_contact`` was updated in
+        place) and add its ``counts`` (onsets, contact pairs, smallest clearance, boundary
+        contacts, clipped commands) to the metrics."""
+        n_onsets, n_pairs, smallest, n_outside, n_clipped = counts
         end, u, clipped, outside, velocities, min_clear, touched, onsets, masses, centroids, costs, v_d, S, xi, v_hat = out
         self.positions = self.position_estimates = end
         self.velocities = velocities
@@ -359,7 +372,7 @@ class SwarmWorld:
         m["steps"] = self.num_steps
         m["collisions"] += n_onsets
         m["contact_steps"] += n_pairs
-        if n > 1 and smallest < m["min_separation"]:
+        if self.n_agents > 1 and smallest < m["min_separation"]:
             m["min_separation"] = smallest
         m["boundary_contacts"] += n_outside
         m["clipped_actions"] += n_clipped

@@ -450,6 +450,7 @@ def _assert_steps_equal(one, other):
         ("thesis_wind_gnss", ShieldConfig(), {}),  # position errors
         ("thesis_wind_gnss", ShieldConfig(), {"account_position_error": False}),
         ("thesis_wind", ShieldConfig(safety_buffer=0.0), {"normalized": True}),
+        ("thesis", ShieldConfig(), {}),  # calm: no ellipses
     ],
 )
 def test_compiled_first_pass_gives_the_python_first_pass_bit_for_bit(scenario, shield, options):
@@ -461,21 +462,28 @@ def test_compiled_first_pass_gives_the_python_first_pass_bit_for_bit(scenario, s
     if options.pop("normalized", False):
         config = dataclasses.replace(config, normalized_actions=True)
     compiled = OrcaShield(msc.parallel_env(config=config), shield, **options)
+    unfused = OrcaShield(msc.parallel_env(config=config), shield, **options)
     python = OrcaShield(msc.parallel_env(config=config), shield, **options)
     assert compiled._compiled is not None
-    python._compiled = None
+    assert (compiled._fused is not None) == (config.position_error is None)  # the whole step in one call
+    unfused._fused = None  # the shield's compiled call, then the env's step_commands
+    python._compiled = python._fused = None
     _assert_steps_equal(compiled.reset(seed=11), python.reset(seed=11))
+    _assert_steps_equal(unfused.reset(seed=11), python.reset(seed=11))
     rng = np.random.default_rng(12)
     agents = compiled.possible_agents
     high = compiled.action_space(agents[0]).high
     repaired = 0
     for _ in range(250):
         actions = dict(zip(agents, (rng.uniform(-1.2, 1.2, (len(agents), 2)) * high).astype(np.float32)))
-        _assert_steps_equal(compiled.step(actions), python.step(actions))
-        for x, y in zip(compiled.last_result, python.last_result):
-            np.testing.assert_array_equal(x, y)
+        expected = python.step(actions)
+        for env in (compiled, unfused):
+            _assert_steps_equal(env.step(actions), expected)
+            for x, y in zip(env.last_result, python.last_result):
+                np.testing.assert_array_equal(x, y)
         repaired += int(compiled.last_result.repaired.sum())
-    assert compiled.shield_metrics == python.shield_metrics
+    assert compiled.shield_metrics == unfused.shield_metrics == python.shield_metrics
+    assert compiled.unwrapped.metrics == unfused.unwrapped.metrics == python.unwrapped.metrics
     if shield.repairs_jointly and scenario == "thesis_wind" and not options:
         assert repaired > 0  # the repair branch ran
 
@@ -496,7 +504,8 @@ def test_compiled_first_pass_hands_a_cluster_too_large_for_it_to_the_python_repa
     config = dataclasses.replace(scenarios.get("thesis_wind"), swarms=swarms, area=((0, 0), (4, 0), (4, 4), (0, 4)))
     compiled = OrcaShield(msc.parallel_env(config=config))
     python = OrcaShield(msc.parallel_env(config=config))
-    python._compiled = None
+    assert compiled._fused is not None
+    python._compiled = python._fused = None
     deferred = []
     repair = shield_module._repaired_jointly
     monkeypatch.setattr(shield_module, "_repaired_jointly", lambda *a: deferred.append(1) or repair(*a))

@@ -219,6 +219,11 @@ class OrcaShield(BaseParallelWrapper):
         self.last_result = None
         self.shield_metrics = self._zero_metrics()
         self._compiled = self._compiled_first_pass_constants()
+        # The whole step in one compiled call (the shield, the world, the observations) where
+        # the shield wraps the bare env of a world that steps in one compiled call itself.
+        self._fused = None
+        if self._compiled is not None and self._hands_rows and world._compiled is not None:
+            self._fused = (world.swarm_ids, base._n_neighbors, base._obs_offsets, base._obs_low, base._obs_high)
 
     def _compiled_first_pass_constants(self):
         """The constant arguments of the compiled step (:func:`swarm_cov_env.batch_kernels.shield_step`,
@@ -301,6 +306,54 @@ class OrcaShield(BaseParallelWrapper):
             counts = None
         return u_prop, clipped, v_prop, v_pref, result, u_new, changed, correction, counts
 
+    def _fused_step(self, actions):
+        """:meth:`_compiled_pass` and the env's step in one compiled call
+        (:func:`swarm_cov_env.batch_kernels.shielded_world_step`): the shield, the env's
+        commands from the actions it is handed, the world's step and the observations, with
+        the same draws from the env's generator and the same arrays bit for bit as the shield
+        calling ``step_commands``. Returns :meth:`_compiled_pass`'s tuple and the env's step."""
+        world, base = self._world, self._base
+        if not base.agents:
+            raise RuntimeError(base._not_running())
+        scales, normalized, calm, area_n, area_b, poly_n, apothem, tau, _, margin, buffer, search, nd, mn, joint, \
+            rho, _, delta = self._compiled
+        physics, wind, _ = world._compiled
+        n = world.n_agents
+        previous_costs = world.coverage_costs
+        uniforms, out = world._step_buffers(base.np_random)
+        u_prop, v_prop, v_pref, velocities, u_new = (np.empty((n, 2)), np.empty((n, 2)), np.empty((n, 2)),
+                                                     np.empty((n, 2)), np.empty((n, 2)))
+        clipped, fallback, saturated, repaired, changed = (np.empty(n, dtype=bool), np.empty(n, dtype=bool),
+                                                           np.empty(n, dtype=bool), np.empty(n, dtype=bool),
+                                                           np.empty(n, dtype=bool))
+        violation, correction, neighbors, dropped = np.empty(n), np.empty(n), np.empty(n, dtype=np.int64), \
+            np.empty(n, dtype=np.int64)
+        rows = np.empty((n, base._obs_low.shape[0]), dtype=np.float32)
+        done = bk.shielded_world_step(
+            actions, scales, normalized, world.wind_estimates, _NO_ELLIPSES if calm else world.uncertainty,
+            world.max_speeds, area_n, area_b, poly_n, apothem, tau, margin, buffer, search, nd, mn, joint, u_prop,
+            clipped, v_prop, v_pref, velocities, fallback, saturated, violation, neighbors, dropped, repaired, u_new,
+            changed, correction, uniforms, physics, wind, world.positions, world.true_wind, world.in_contact,
+            world.bias_directions, out, self._fused, rows,
+        )
+        result = SafeVelocities(velocities, fallback, saturated, violation, neighbors, _NO_PAIRS, repaired)
+        counts, world_counts = done[2:7], done[7:]
+        if done[0]:  # deferred: Clarabel repairs the cluster, then the world steps with the same draws
+            result = _repaired_jointly(
+                result, world.positions, world.radii, v_pref, world.max_speeds, tau, world.dt,
+                None if calm else world.uncertainty, world.area, world.wind_estimates, world.max_thrusts, buffer,
+                margin, rho, delta,
+            )
+            u_new, changed, correction = shielded_commands(u_prop, v_prop, result.velocities, world.wind_estimates)
+            commands = base.commands_from_actions(base.actions_from_commands(u_new))
+            world_counts = bk.advance_and_measure(
+                np.ascontiguousarray(commands, dtype=np.float64), uniforms, physics, wind, world.positions,
+                world.true_wind, world.in_contact, world.bias_directions, out,
+            )
+            counts, rows = None, None
+        step = base._step_returns(world._adopt_step(out, world_counts), previous_costs, rows)
+        return u_prop, clipped, v_prop, v_pref, result, u_new, changed, correction, counts, step
+
     @staticmethod
     def _zero_metrics() -> dict:
         return {
@@ -322,8 +375,13 @@ class OrcaShield(BaseParallelWrapper):
 
     def step(self, actions):
         world, base = self._world, self._base
+        agents = base.possible_agents
         stacked = base.actions_to_array(actions)
-        if self._compiled is not None:
+        step = None
+        if self._fused is not None and len(actions) == len(agents):
+            u_prop, clipped, v_prop, v_pref, result, u_new, changed, correction, counts, step = self._fused_step(stacked)
+            others_pref = None
+        elif self._compiled is not None:
             u_prop, clipped, v_prop, v_pref, result, u_new, changed, correction, counts = self._compiled_pass(stacked)
             others_pref = None
         else:
@@ -331,14 +389,14 @@ class OrcaShield(BaseParallelWrapper):
             u_new, changed, correction = shielded_commands(u_prop, v_prop, result.velocities, world.wind_estimates)  # Algorithm 2, line 23
             counts = None
         self.last_result = result
-        agents = base.possible_agents
-        applied = base.actions_from_commands(u_new)
-        if len(actions) != len(agents):
-            step = self.env.step({a: applied[i] for i, a in enumerate(agents) if a in actions})
-        elif self._hands_rows:
-            step = base.step_commands(applied)
-        else:
-            step = self.env.step(dict(zip(agents, applied)))
+        if step is None:
+            applied = base.actions_from_commands(u_new)
+            if len(actions) != len(agents):
+                step = self.env.step({a: applied[i] for i, a in enumerate(agents) if a in actions})
+            elif self._hands_rows:
+                step = base.step_commands(applied)
+            else:
+                step = self.env.step(dict(zip(agents, applied)))
         observations, rewards, terminations, truncations, infos = step
         self._last_observations = observations
 
