@@ -342,17 +342,19 @@ class MultiSwarmCoverageEnv(ParallelEnv, EzPickle):
         result = self.world.step(self.commands_from_actions(actions), self.np_random)
         return self._step_returns(result, previous_costs)
 
-    def _step_returns(self, result, previous_costs: np.ndarray, rows=None):
+    def _step_returns(self, result, previous_costs: np.ndarray, rows=None, reports=None):
         """The five dicts of :meth:`step` for the world's step just taken (its
         :class:`~swarm_cov_env.world.StepResult`; ``previous_costs`` the H_j before it;
-        ``rows`` the (n, d) observations when the caller computed them already)."""
+        ``rows`` the (n, d) observations when the caller computed them already; ``reports``
+        a list of per-agent dicts for ``infos[a]["shield"]``, the shield's)."""
         if self.render_mode is not None:
             self.trajectory.append(self.world.positions.copy())
         rewards = self._rewards(result.commands, result.collision, previous_costs)
         truncated = self.world.num_steps >= self.max_cycles
         observations = self._observations() if rows is None else dict(zip(self.possible_agents, rows))
         infos = self._infos(
-            result.collision, result.collision_onsets, result.min_separation, result.clipped, result.boundary_contact
+            result.collision, result.collision_onsets, result.min_separation, result.clipped, result.boundary_contact,
+            reports,
         )
         agents = self.possible_agents
         terminations = dict.fromkeys(agents, False)
@@ -446,7 +448,7 @@ class MultiSwarmCoverageEnv(ParallelEnv, EzPickle):
         values = scale * (values - penalty * touched)
         return dict(zip(self.possible_agents, values.tolist()))
 
-    def _infos(self, touched, onsets, min_clear, clipped, boundary) -> dict:
+    def _infos(self, touched, onsets, min_clear, clipped, boundary, reports=None) -> dict:
         w = self.world
         # One dict display per agent over columns made Python lists (or row views) in one
         # call each; the positions and velocities are copies, so an info outlives the step.
@@ -456,6 +458,14 @@ class MultiSwarmCoverageEnv(ParallelEnv, EzPickle):
             onsets.tolist(), min_clear.tolist(), [costs[j] for j in self._swarm_list], clipped.tolist(),
             boundary.tolist(),
         )
+        if reports is not None and w.position_error is None:  # the shield's reports in the same pass
+            return {
+                a: {
+                    "position": x, "velocity": v, "collision": hit, "collision_onsets": k, "min_separation": gap,
+                    "coverage_cost": cost, "action_clipped": clip, "boundary_contact": wall, "shield": report,
+                }
+                for (a, x, v, hit, k, gap, cost, clip, wall), report in zip(columns, reports)
+            }
         infos = {
             a: {
                 "position": x, "velocity": v, "collision": hit, "collision_onsets": k, "min_separation": gap,
@@ -467,6 +477,9 @@ class MultiSwarmCoverageEnv(ParallelEnv, EzPickle):
             estimates = w.position_estimates.copy()
             for i, a in enumerate(self.possible_agents):
                 infos[a]["position_estimate"] = estimates[i]
+        if reports is not None:
+            for info, report in zip(infos.values(), reports):
+                info["shield"] = report
         return infos
 
     def state(self) -> np.ndarray:

@@ -224,6 +224,10 @@ class OrcaShield(BaseParallelWrapper):
         self._fused = None
         if self._compiled is not None and self._hands_rows and world._compiled is not None:
             self._fused = (world.swarm_ids, base._n_neighbors, base._obs_offsets, base._obs_low, base._obs_high)
+            n = world.n_agents
+            # Its work arrays: u_prop, v_prop, v_pref, u and the dropped-pair counts.
+            self._scratch = (np.empty((n, 2)), np.empty((n, 2)), np.empty((n, 2)), np.empty((n, 2)),
+                             np.empty(n, dtype=np.int64))
 
     def _compiled_first_pass_constants(self):
         """The constant arguments of the compiled step (:func:`swarm_cov_env.batch_kernels.shield_step`,
@@ -307,27 +311,26 @@ class OrcaShield(BaseParallelWrapper):
         return u_prop, clipped, v_prop, v_pref, result, u_new, changed, correction, counts
 
     def _fused_step(self, actions):
-        """:meth:`_compiled_pass` and the env's step in one compiled call
+        """:meth:`step` over the bare env in one compiled call
         (:func:`swarm_cov_env.batch_kernels.shielded_world_step`): the shield, the env's
         commands from the actions it is handed, the world's step and the observations, with
         the same draws from the env's generator and the same arrays bit for bit as the shield
-        calling ``step_commands``. Returns :meth:`_compiled_pass`'s tuple and the env's step."""
+        calling ``step_commands``."""
         world, base = self._world, self._base
         if not base.agents:
             raise RuntimeError(base._not_running())
         scales, normalized, calm, area_n, area_b, poly_n, apothem, tau, _, margin, buffer, search, nd, mn, joint, \
             rho, _, delta = self._compiled
         physics, wind, _ = world._compiled
+        u_prop, v_prop, v_pref, u_new, dropped = self._scratch  # never handed out
         n = world.n_agents
         previous_costs = world.coverage_costs
         uniforms, out = world._step_buffers(base.np_random)
-        u_prop, v_prop, v_pref, velocities, u_new = (np.empty((n, 2)), np.empty((n, 2)), np.empty((n, 2)),
-                                                     np.empty((n, 2)), np.empty((n, 2)))
+        velocities = np.empty((n, 2))
         clipped, fallback, saturated, repaired, changed = (np.empty(n, dtype=bool), np.empty(n, dtype=bool),
                                                            np.empty(n, dtype=bool), np.empty(n, dtype=bool),
                                                            np.empty(n, dtype=bool))
-        violation, correction, neighbors, dropped = np.empty(n), np.empty(n), np.empty(n, dtype=np.int64), \
-            np.empty(n, dtype=np.int64)
+        violation, correction, neighbors = np.empty(n), np.empty(n), np.empty(n, dtype=np.int64)
         rows = np.empty((n, base._obs_low.shape[0]), dtype=np.float32)
         done = bk.shielded_world_step(
             actions, scales, normalized, world.wind_estimates, _NO_ELLIPSES if calm else world.uncertainty,
@@ -344,15 +347,19 @@ class OrcaShield(BaseParallelWrapper):
                 None if calm else world.uncertainty, world.area, world.wind_estimates, world.max_thrusts, buffer,
                 margin, rho, delta,
             )
-            u_new, changed, correction = shielded_commands(u_prop, v_prop, result.velocities, world.wind_estimates)
-            commands = base.commands_from_actions(base.actions_from_commands(u_new))
+            u, changed, correction = shielded_commands(u_prop, v_prop, result.velocities, world.wind_estimates)
+            commands = base.commands_from_actions(base.actions_from_commands(u))
             world_counts = bk.advance_and_measure(
                 np.ascontiguousarray(commands, dtype=np.float64), uniforms, physics, wind, world.positions,
                 world.true_wind, world.in_contact, world.bias_directions, out,
             )
             counts, rows = None, None
-        step = base._step_returns(world._adopt_step(out, world_counts), previous_costs, rows)
-        return u_prop, clipped, v_prop, v_pref, result, u_new, changed, correction, counts, step
+        self.last_result = result
+        reports = self._reports(clipped, changed, correction, result, counts, None, None)
+        step = base._step_returns(world._adopt_step(out, world_counts), previous_costs, rows, reports)
+        self._last_observations = step[0]
+        apply_correction_penalty(step[1], step[4], self._correction_penalty)
+        return step
 
     @staticmethod
     def _zero_metrics() -> dict:
@@ -377,11 +384,9 @@ class OrcaShield(BaseParallelWrapper):
         world, base = self._world, self._base
         agents = base.possible_agents
         stacked = base.actions_to_array(actions)
-        step = None
         if self._fused is not None and len(actions) == len(agents):
-            u_prop, clipped, v_prop, v_pref, result, u_new, changed, correction, counts, step = self._fused_step(stacked)
-            others_pref = None
-        elif self._compiled is not None:
+            return self._fused_step(stacked)
+        if self._compiled is not None:
             u_prop, clipped, v_prop, v_pref, result, u_new, changed, correction, counts = self._compiled_pass(stacked)
             others_pref = None
         else:
@@ -389,17 +394,32 @@ class OrcaShield(BaseParallelWrapper):
             u_new, changed, correction = shielded_commands(u_prop, v_prop, result.velocities, world.wind_estimates)  # Algorithm 2, line 23
             counts = None
         self.last_result = result
-        if step is None:
-            applied = base.actions_from_commands(u_new)
-            if len(actions) != len(agents):
-                step = self.env.step({a: applied[i] for i, a in enumerate(agents) if a in actions})
-            elif self._hands_rows:
-                step = base.step_commands(applied)
-            else:
-                step = self.env.step(dict(zip(agents, applied)))
+        applied = base.actions_from_commands(u_new)
+        if len(actions) != len(agents):
+            step = self.env.step({a: applied[i] for i, a in enumerate(agents) if a in actions})
+        elif self._hands_rows:
+            step = base.step_commands(applied)
+        else:
+            step = self.env.step(dict(zip(agents, applied)))
         observations, rewards, terminations, truncations, infos = step
         self._last_observations = observations
+        reports = self._reports(clipped, changed, correction, result, counts, others_pref, v_pref)
+        if self._hands_rows:  # the env's own infos: every agent, in possible_agents order
+            for info, report in zip(infos.values(), reports):
+                info["shield"] = report
+        else:
+            for a, report in zip(agents, reports):
+                info = infos.get(a)
+                if info is not None:
+                    info["shield"] = report
+        apply_correction_penalty(rewards, infos, self._correction_penalty)
+        return observations, rewards, terminations, truncations, infos
 
+    def _reports(self, clipped, changed, correction, result, counts, others_pref, v_pref) -> list:
+        """The step's ``infos[a]["shield"]`` reports, in ``possible_agents`` order, with
+        :attr:`shield_metrics` counted; ``counts`` (changed, proposal clipped, fallback,
+        saturated, repaired agents) or None to count them here."""
+        world = self._world
         n = world.n_agents
         pairs = result.dropped_pairs
         # The report's columns as Python lists, one call each; the counts come from them too.
@@ -423,7 +443,7 @@ class OrcaShield(BaseParallelWrapper):
         self._count(counts, len(pairs), holds)
         # One dict display per agent over columns made Python lists in one call each: the
         # per-agent reports are most of the wrapper's own time at a thousand agents.
-        reports = [
+        return [
             {
                 "proposal_clipped": pc, "intervened": iv, "correction": co, "fallback": fb, "saturated": sa,
                 "repaired": rp, "n_neighbors": nn, "max_violation": mv, "dropped_pairs": dp,
@@ -434,16 +454,6 @@ class OrcaShield(BaseParallelWrapper):
                 result.n_neighbors.tolist(), result.max_violation.tolist(), dropped, consistent,
             )
         ]
-        if self._hands_rows:  # the env's own infos: every agent, in possible_agents order
-            for info, report in zip(infos.values(), reports):
-                info["shield"] = report
-        else:
-            for a, report in zip(agents, reports):
-                info = infos.get(a)
-                if info is not None:
-                    info["shield"] = report
-        apply_correction_penalty(rewards, infos, self._correction_penalty)
-        return observations, rewards, terminations, truncations, infos
 
     def _modelled_preferences(self, v_hat):
         """``"model"`` mode: what each agent assumes the others prefer (their swarm's controller
