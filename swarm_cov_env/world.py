@@ -132,6 +132,8 @@ class SwarmWorld:
         self._no_position_errors = np.zeros((self.n_agents, 2))
         self._dot_mode = self._probe_blas()
         self._compiled = self._compiled_step_arguments()
+        n = self.n_agents
+        self._shapes = (n, (n, 2), (n, 2, 2), np.empty, np.bool_, np.int64)
 
     def _probe_blas(self):
         """How this machine's BLAS rounds the wall test ``normals @ points.T``, so that the
@@ -340,12 +342,11 @@ class SwarmWorld:
         out) for :func:`~swarm_cov_env.batch_kernels.advance_and_measure`. The only draws of a
         step without position error are the wind error's eta_t (4.9), as
         ``sample_measurement_errors`` draws them (none in adversarial mode)."""
-        n = self.n_agents
-        uniforms = rng.random((n, 2)) if self._compiled[2] else self._no_position_errors
+        n, n2, n22, empty, b, i = self._shapes  # shapes made once: they are a third of an allocation here
+        uniforms = rng.random(n2) if self._compiled[2] else self._no_position_errors
         out = (
-            np.empty((n, 2)), np.empty((n, 2)), np.empty(n, dtype=bool), np.empty(n, dtype=bool), np.empty((n, 2)),
-            np.empty(n), np.empty(n, dtype=bool), np.empty(n, dtype=np.int64), np.empty(n), np.empty((n, 2)),
-            np.empty(self.n_swarms), np.empty((n, 2)), np.empty((n, 2, 2)), np.empty((n, 2)), np.empty((n, 2)),
+            empty(n2), empty(n2), empty(n, b), empty(n, b), empty(n2), empty(n), empty(n, b), empty(n, i), empty(n),
+            empty(n2), empty(self.n_swarms), empty(n2), empty(n22), empty(n2), empty(n2),
         )
         return uniforms, out
 

@@ -225,6 +225,7 @@ class OrcaShield(BaseParallelWrapper):
         if self._compiled is not None and self._hands_rows and world._compiled is not None:
             self._fused = (world.swarm_ids, base._n_neighbors, base._obs_offsets, base._obs_low, base._obs_high)
             n = world.n_agents
+            self._rows_shape = (n, base._obs_low.shape[0])
             # Its work arrays: u_prop, v_prop, v_pref, u and the dropped-pair counts.
             self._scratch = (np.empty((n, 2)), np.empty((n, 2)), np.empty((n, 2)), np.empty((n, 2)),
                              np.empty(n, dtype=np.int64))
@@ -323,15 +324,13 @@ class OrcaShield(BaseParallelWrapper):
             rho, _, delta = self._compiled
         physics, wind, _ = world._compiled
         u_prop, v_prop, v_pref, u_new, dropped = self._scratch  # never handed out
-        n = world.n_agents
+        n, n2, _, empty, b, i = world._shapes
         previous_costs = world.coverage_costs
         uniforms, out = world._step_buffers(base.np_random)
-        velocities = np.empty((n, 2))
-        clipped, fallback, saturated, repaired, changed = (np.empty(n, dtype=bool), np.empty(n, dtype=bool),
-                                                           np.empty(n, dtype=bool), np.empty(n, dtype=bool),
-                                                           np.empty(n, dtype=bool))
-        violation, correction, neighbors = np.empty(n), np.empty(n), np.empty(n, dtype=np.int64)
-        rows = np.empty((n, base._obs_low.shape[0]), dtype=np.float32)
+        velocities = empty(n2)
+        clipped, fallback, saturated, repaired, changed = empty(n, b), empty(n, b), empty(n, b), empty(n, b), empty(n, b)
+        violation, correction, neighbors = empty(n), empty(n), empty(n, i)
+        rows = empty(self._rows_shape, np.float32)
         done = bk.shielded_world_step(
             actions, scales, normalized, world.wind_estimates, _NO_ELLIPSES if calm else world.uncertainty,
             world.max_speeds, area_n, area_b, poly_n, apothem, tau, margin, buffer, search, nd, mn, joint, u_prop,
