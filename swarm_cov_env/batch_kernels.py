@@ -49,6 +49,7 @@ __all__ = [
     "shield_first_pass",
     "shield_step",
     "shielded_world_step",
+    "pack_shielded_step",
     "world_step",
     "observe",
     "WIND_NONE",
@@ -360,27 +361,109 @@ def shield_step(actions, action_scales, normalized, positions, wind_estimates, S
     return False, n_dropped, n_changed, n_clipped, n_fallback, n_saturated, n_repaired
 
 
+def pack_shielded_step(action_scales, normalized, max_speeds, area_n, area_b, poly_n, apothem, tau, radius_margin,
+                       safety_buffer, search, neighbor_dist, max_neighbors, joint_repair, physics, wind, n_neighbors,
+                       obs_offsets) -> tuple[np.ndarray, np.ndarray]:
+    """The constants of :func:`shielded_world_step` packed into one float64 and one int64
+    array (fixed_f, fixed_i): a call's cost at 8 agents is mostly its arguments' checks, about
+    0.1 us each, and these are forty. The shield's (``OrcaShield._compiled``'s), the world's
+    ``physics`` and ``wind`` (:func:`advance_and_measure`) and the observation layout; the
+    kernel takes the arrays back out as views, in the layout of :func:`_unpack_shielded_step`."""
+    max_thrusts, dt, area, area_normals, area_offsets, dot_mode, radii, swarm_ids, n_swarms, density = physics
+    d_kind, d_means, d_prec, d_scales, d_base, d_bary, d_w = density
+    field, wind_velocity, along, across, floor, error_mode, mix = wind
+    n = radii.shape[0]
+    parts = [action_scales, max_speeds, max_thrusts, radii, area_n, area_b, poly_n, area, area_normals, area_offsets,
+             wind_velocity, d_means, d_prec, d_scales, d_bary, d_w,
+             [apothem, tau, radius_margin, safety_buffer, neighbor_dist, dt, along, across, floor, mix, d_base]]
+    fixed_f = np.concatenate([np.asarray(a, dtype=np.float64).ravel() for a in parts])
+    counts = [n, area_n.shape[0], poly_n.shape[0], area.shape[0], area_normals.shape[0], d_means.shape[0],
+              d_bary.shape[0], int(normalized), int(search), int(max_neighbors), int(joint_repair), int(dot_mode),
+              int(n_swarms), int(d_kind), int(field), int(error_mode), int(n_neighbors)]
+    fixed_i = np.concatenate([np.array(counts, dtype=np.int64), np.asarray(obs_offsets, dtype=np.int64),
+                              np.asarray(swarm_ids, dtype=np.int64)])
+    return fixed_f, fixed_i
+
+
 @njit(cache=_CACHE)
-def shielded_world_step(actions, action_scales, normalized, wind_estimates, S, max_speeds, area_n, area_b, poly_n,
-                        apothem, tau, radius_margin, safety_buffer, search, neighbor_dist, max_neighbors, joint_repair,
-                        u_prop, proposal_clipped, v_prop, v_pref, velocities, fallback, saturated, max_violation,
-                        n_neighbors, dropped, repaired, u_new, changed, correction, uniforms, physics, wind, start,
-                        true_wind, in_contact, bias_directions, out, observe_args, observations):  # pragma: no cover
+def _unpack_shielded_step(fixed_f, fixed_i):  # pragma: no cover - jitted
+    """:func:`pack_shielded_step`'s arrays as views: (action_scales, normalized, max_speeds,
+    area_n, area_b, poly_n, apothem, tau, radius_margin, safety_buffer, search, neighbor_dist,
+    max_neighbors, joint_repair, physics, wind, n_neighbors, obs_offsets, swarm_ids)."""
+    n, ka, kp, kq, kw, c, qb = fixed_i[0], fixed_i[1], fixed_i[2], fixed_i[3], fixed_i[4], fixed_i[5], fixed_i[6]
+    o = 0
+    action_scales = fixed_f[o:o + n]
+    o += n
+    max_speeds = fixed_f[o:o + n]
+    o += n
+    max_thrusts = fixed_f[o:o + n]
+    o += n
+    radii = fixed_f[o:o + n]
+    o += n
+    area_n = fixed_f[o:o + 2 * ka].reshape((ka, 2))
+    o += 2 * ka
+    area_b = fixed_f[o:o + ka]
+    o += ka
+    poly_n = fixed_f[o:o + 2 * kp].reshape((kp, 2))
+    o += 2 * kp
+    area = fixed_f[o:o + 2 * kq].reshape((kq, 2))
+    o += 2 * kq
+    area_normals = fixed_f[o:o + 2 * kw].reshape((kw, 2))
+    o += 2 * kw
+    area_offsets = fixed_f[o:o + kw]
+    o += kw
+    wind_velocity = fixed_f[o:o + 2]
+    o += 2
+    d_means = fixed_f[o:o + 2 * c].reshape((c, 2))
+    o += 2 * c
+    d_prec = fixed_f[o:o + 3 * c].reshape((c, 3))
+    o += 3 * c
+    d_scales = fixed_f[o:o + c]
+    o += c
+    d_bary = fixed_f[o:o + 3 * qb].reshape((qb, 3))
+    o += 3 * qb
+    d_w = fixed_f[o:o + qb]
+    o += qb
+    apothem, tau, radius_margin, safety_buffer, neighbor_dist, dt, along, across, floor, mix, d_base = (
+        fixed_f[o], fixed_f[o + 1], fixed_f[o + 2], fixed_f[o + 3], fixed_f[o + 4], fixed_f[o + 5], fixed_f[o + 6],
+        fixed_f[o + 7], fixed_f[o + 8], fixed_f[o + 9], fixed_f[o + 10])
+    normalized, search, max_neighbors, joint_repair = fixed_i[7] != 0, fixed_i[8], fixed_i[9], fixed_i[10] != 0
+    dot_mode, n_swarms, d_kind, field, error_mode, n_neighbors = (fixed_i[11], fixed_i[12], fixed_i[13], fixed_i[14],
+                                                                  fixed_i[15], fixed_i[16])
+    obs_offsets = fixed_i[17:23]
+    swarm_ids = fixed_i[23:23 + n]
+    density = (d_kind, d_means, d_prec, d_scales, d_base, d_bary, d_w)
+    physics = (max_thrusts, dt, area, area_normals, area_offsets, dot_mode, radii, swarm_ids, n_swarms, density)
+    wind = (field, wind_velocity, along, across, floor, error_mode, mix)
+    return (action_scales, normalized, max_speeds, area_n, area_b, poly_n, apothem, tau, radius_margin, safety_buffer,
+            search, neighbor_dist, max_neighbors, joint_repair, physics, wind, n_neighbors, obs_offsets, swarm_ids)
+
+
+@njit(cache=_CACHE)
+def shielded_world_step(actions, wind_estimates, S, start, true_wind, in_contact, bias_directions, uniforms, fixed_f,
+                        fixed_i, obs_low, obs_high, velocities, proposal_clipped, fallback, saturated, max_violation,
+                        n_neighbors, repaired, changed, correction, work, dropped, out,
+                        observations):  # pragma: no cover - jitted
     """OrcaShield over the bare env, a whole step in one compiled call for a world without
     position errors: :func:`shield_step` (the first pass, the joint repair, the commands),
     the env's round trip of the commands through its actions (``(u / u_max) u_max`` with
     normalised actions), :func:`advance_and_measure` (the world's step, ``uniforms`` drawn
-    by the caller) and the observation rows (``observe_args`` = (swarm_ids, K, offsets, low,
-    high) of :func:`~swarm_cov_env.observations.observation_rows`, into ``observations``
-    (n, d) float32).
+    by the caller) and the observation rows
+    (:func:`~swarm_cov_env.observations.observation_rows`, bounds ``obs_low``/``obs_high``)
+    into ``observations`` (n, d) float32.
 
-    Returns (deferred, n_dropped, the five counts of :func:`shield_step`, and the five returns
-    of :func:`advance_and_measure`). Where ``deferred`` only the first pass is written (as
-    :func:`shield_step` leaves it): the caller repairs in Python and steps the world itself,
-    with the same ``uniforms``.
+    ``fixed_f``, ``fixed_i``: the constants (:func:`pack_shielded_step`). ``work`` (4, n, 2):
+    u_prop, v_prop, v_pref and the shield's commands u, and ``dropped`` (n,), the caller's
+    work arrays. Returns (deferred, n_dropped, the five counts of :func:`shield_step`, and the
+    five returns of :func:`advance_and_measure`). Where ``deferred`` only the first pass is
+    written (as :func:`shield_step` leaves it): the caller repairs in Python and steps the
+    world itself, with the same ``uniforms``.
     """
-    radii, dt = physics[6], physics[1]
-    max_thrusts = physics[0]
+    action_scales, normalized, max_speeds, area_n, area_b, poly_n, apothem, tau, radius_margin, safety_buffer, \
+        search, neighbor_dist, max_neighbors, joint_repair, physics, wind, n_obs_neighbors, obs_offsets, \
+        swarm_ids = _unpack_shielded_step(fixed_f, fixed_i)
+    radii, dt, max_thrusts = physics[6], physics[1], physics[0]
+    u_prop, v_prop, v_pref, u_new = work[0], work[1], work[2], work[3]
     no_bounds = np.zeros(0)
     deferred, n_dropped, n_changed, n_clipped, n_fallback, n_saturated, n_repaired = shield_step(
         actions, action_scales, normalized, start, wind_estimates, S, radii, max_speeds, max_thrusts, area_n, area_b,
@@ -401,9 +484,8 @@ def shielded_world_step(actions, action_scales, normalized, wind_estimates, S, m
     n_onsets, n_pairs, smallest, n_outside, n_cmd_clipped = advance_and_measure(
         commands, uniforms, physics, wind, start, true_wind, in_contact, bias_directions, out)
     end, _, _, _, step_velocities, _, _, _, masses, centroids, _, _, _, _, estimates = out
-    swarm_ids, n_obs_neighbors, offsets, low, high = observe_args
-    rows = observation_rows(end, step_velocities, swarm_ids, estimates, centroids, masses, n_obs_neighbors, offsets,
-                            low, high)
+    rows = observation_rows(end, step_velocities, swarm_ids, estimates, centroids, masses, n_obs_neighbors,
+                            obs_offsets, obs_low, obs_high)
     for i in range(n):
         for c in range(rows.shape[1]):
             observations[i, c] = rows[i, c]

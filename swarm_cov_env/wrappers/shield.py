@@ -223,12 +223,17 @@ class OrcaShield(BaseParallelWrapper):
         # the shield wraps the bare env of a world that steps in one compiled call itself.
         self._fused = None
         if self._compiled is not None and self._hands_rows and world._compiled is not None:
-            self._fused = (world.swarm_ids, base._n_neighbors, base._obs_offsets, base._obs_low, base._obs_high)
+            scales, normalized, calm, area_n, area_b, poly_n, apothem, tau, _, margin, buffer, search, nd, mn, \
+                joint, _, _, _ = self._compiled
+            physics, wind, _ = world._compiled
+            self._fused = bk.pack_shielded_step(
+                scales, normalized, world.max_speeds, area_n, area_b, poly_n, apothem, tau, margin, buffer, search, nd,
+                mn, joint, physics, wind, base._n_neighbors, base._obs_offsets,
+            ) + (base._obs_low, base._obs_high)
             n = world.n_agents
             self._rows_shape = (n, base._obs_low.shape[0])
-            # Its work arrays: u_prop, v_prop, v_pref, u and the dropped-pair counts.
-            self._scratch = (np.empty((n, 2)), np.empty((n, 2)), np.empty((n, 2)), np.empty((n, 2)),
-                             np.empty(n, dtype=np.int64))
+            # Its work arrays: u_prop, v_prop, v_pref and u (4, n, 2), the dropped-pair counts.
+            self._scratch = (np.empty((4, n, 2)), np.empty(n, dtype=np.int64))
 
     def _compiled_first_pass_constants(self):
         """The constant arguments of the compiled step (:func:`swarm_cov_env.batch_kernels.shield_step`,
@@ -320,10 +325,8 @@ class OrcaShield(BaseParallelWrapper):
         world, base = self._world, self._base
         if not base.agents:
             raise RuntimeError(base._not_running())
-        scales, normalized, calm, area_n, area_b, poly_n, apothem, tau, _, margin, buffer, search, nd, mn, joint, \
-            rho, _, delta = self._compiled
-        physics, wind, _ = world._compiled
-        u_prop, v_prop, v_pref, u_new, dropped = self._scratch  # never handed out
+        calm = self._compiled[2]
+        work, dropped = self._scratch  # never handed out
         n, n2, _, empty, b, i = world._shapes
         previous_costs = world.coverage_costs
         uniforms, out = world._step_buffers(base.np_random)
@@ -332,15 +335,16 @@ class OrcaShield(BaseParallelWrapper):
         violation, correction, neighbors = empty(n), empty(n), empty(n, i)
         rows = empty(self._rows_shape, np.float32)
         done = bk.shielded_world_step(
-            actions, scales, normalized, world.wind_estimates, _NO_ELLIPSES if calm else world.uncertainty,
-            world.max_speeds, area_n, area_b, poly_n, apothem, tau, margin, buffer, search, nd, mn, joint, u_prop,
-            clipped, v_prop, v_pref, velocities, fallback, saturated, violation, neighbors, dropped, repaired, u_new,
-            changed, correction, uniforms, physics, wind, world.positions, world.true_wind, world.in_contact,
-            world.bias_directions, out, self._fused, rows,
+            actions, world.wind_estimates, _NO_ELLIPSES if calm else world.uncertainty, world.positions,
+            world.true_wind, world.in_contact, world.bias_directions, uniforms, *self._fused, velocities, clipped,
+            fallback, saturated, violation, neighbors, repaired, changed, correction, work, dropped, out, rows,
         )
         result = SafeVelocities(velocities, fallback, saturated, violation, neighbors, _NO_PAIRS, repaired)
         counts, world_counts = done[2:7], done[7:]
         if done[0]:  # deferred: Clarabel repairs the cluster, then the world steps with the same draws
+            _, _, calm, _, _, _, _, tau, _, margin, buffer, _, _, _, _, rho, _, delta = self._compiled
+            physics, wind, _ = world._compiled
+            u_prop, v_prop, v_pref = work[0], work[1], work[2]
             result = _repaired_jointly(
                 result, world.positions, world.radii, v_pref, world.max_speeds, tau, world.dt,
                 None if calm else world.uncertainty, world.area, world.wind_estimates, world.max_thrusts, buffer,
