@@ -31,7 +31,7 @@ from swarm_cov_env.coverage import _clip_to_disc, energy_criterion_rates, shield
 from swarm_cov_env.geometry.polygon import _project_unchecked
 from swarm_cov_env.geometry.voronoi import _moments_core
 from swarm_cov_env.observations import observation_rows
-from swarm_cov_env.orca.driver import _core, _core_with_errors
+from swarm_cov_env.orca.driver import _core_with_errors
 from swarm_cov_env.orca.repair import COMPILED_MAX_VARIABLES, repair_clusters
 from swarm_cov_env.wind import (
     _adversarial_unchecked,
@@ -350,15 +350,27 @@ def shield_step(actions, action_scales, normalized, positions, wind_estimates, S
         velocities, fallback, saturated, max_violation, n_neighbors, dropped, repaired)
     if deferred:
         return True, n_dropped, 0, 0, 0, 0, 0
+    n_changed, n_clipped, n_fallback, n_saturated, n_repaired = _commands_and_counts(
+        u_prop, v_prop, velocities, wind_estimates, u_new, changed, correction, proposal_clipped, fallback, saturated,
+        repaired)
+    return False, n_dropped, n_changed, n_clipped, n_fallback, n_saturated, n_repaired
+
+
+@njit(cache=_CACHE, inline="always")
+def _commands_and_counts(u_prop, v_prop, velocities, wind_estimates, u_new, changed, correction, proposal_clipped,
+                         fallback, saturated, repaired):  # pragma: no cover - jitted
+    """Algorithm 2, line 23 (:func:`~swarm_cov_env.coverage.shielded_commands_into`) and the
+    step's counts of changed, proposal_clipped, fallback, saturated and repaired agents.
+    Inlined into its callers: each call level of compiled code costs the cold start seconds."""
     shielded_commands_into(u_prop, v_prop, velocities, wind_estimates, u_new, changed, correction)
     n_changed = n_clipped = n_fallback = n_saturated = n_repaired = 0
-    for i in range(actions.shape[0]):
+    for i in range(u_prop.shape[0]):
         n_changed += changed[i]
         n_clipped += proposal_clipped[i]
         n_fallback += fallback[i]
         n_saturated += saturated[i]
         n_repaired += repaired[i]
-    return False, n_dropped, n_changed, n_clipped, n_fallback, n_saturated, n_repaired
+    return n_changed, n_clipped, n_fallback, n_saturated, n_repaired
 
 
 def pack_shielded_step(action_scales, normalized, max_speeds, area_n, area_b, poly_n, apothem, tau, radius_margin,
@@ -465,13 +477,17 @@ def shielded_world_step(actions, wind_estimates, S, start, true_wind, in_contact
     radii, dt, max_thrusts = physics[6], physics[1], physics[0]
     u_prop, v_prop, v_pref, u_new = work[0], work[1], work[2], work[3]
     no_bounds = np.zeros(0)
-    deferred, n_dropped, n_changed, n_clipped, n_fallback, n_saturated, n_repaired = shield_step(
+    # shield_step's lines, written here: one call level less to compile.
+    n_dropped, deferred = _first_pass_world(
         actions, action_scales, normalized, start, wind_estimates, S, radii, max_speeds, max_thrusts, area_n, area_b,
         poly_n, apothem, tau, dt, radius_margin, safety_buffer, search, neighbor_dist, max_neighbors, joint_repair,
         no_bounds, radii, no_bounds, u_prop, proposal_clipped, v_prop, v_pref, velocities, fallback, saturated,
-        max_violation, n_neighbors, dropped, repaired, u_new, changed, correction)
+        max_violation, n_neighbors, dropped, repaired)
     if deferred:
         return True, n_dropped, 0, 0, 0, 0, 0, 0, 0, np.inf, 0, 0
+    n_changed, n_clipped, n_fallback, n_saturated, n_repaired = _commands_and_counts(
+        u_prop, v_prop, velocities, wind_estimates, u_new, changed, correction, proposal_clipped, fallback, saturated,
+        repaired)
     n = actions.shape[0]
     commands = np.empty((n, 2))
     for i in range(n):
@@ -508,17 +524,14 @@ def _first_pass_world(actions, action_scales, normalized, positions, wind_estima
         vp[i, 0] = up[i, 0] + wind_estimates[i, 0]  # inverse of (4.12)
         vp[i, 1] = up[i, 1] + wind_estimates[i, 1]
     pref, _ = _clip_to_disc(vp, max_speeds)
-    if position_bounds.shape[0] == 0:
-        _, _, v, fb, sat, viol, nn, pairs = _core(
-            positions, radii, pref, pref, max_speeds, S, area_n, area_b, wind_estimates, max_thrusts,
-            poly_n, apothem, tau, dt, radius_margin, safety_buffer, search, neighbor_dist, max_neighbors, False,
-        )
-    else:
-        _, _, v, fb, sat, viol, nn, pairs = _core_with_errors(
-            positions, plan_radii, pref, pref, max_speeds, S, area_n, area_b, wind_estimates,
-            max_thrusts, poly_n, apothem, tau, dt, radius_margin, safety_buffer, search, neighbor_dist,
-            max_neighbors, False, position_bounds, extra_velocity_errors,
-        )
+    # One call for both cases (``_core`` is this call with empty bounds and plan_radii = radii),
+    # and ``validate`` False as a run-time value: a literal would compile the callee again.
+    validate = position_bounds.shape[0] < 0
+    _, _, v, fb, sat, viol, nn, pairs = _core_with_errors(
+        positions, plan_radii, pref, pref, max_speeds, S, area_n, area_b, wind_estimates, max_thrusts, poly_n,
+        apothem, tau, dt, radius_margin, safety_buffer, search, neighbor_dist, max_neighbors, validate,
+        position_bounds, extra_velocity_errors,
+    )
     infeasible = False
     for i in range(n):
         u_prop[i, 0] = up[i, 0]
@@ -547,7 +560,7 @@ def _first_pass_world(actions, action_scales, normalized, positions, wind_estima
     return pairs.shape[0], deferred
 
 
-@njit(cache=_CACHE)
+@njit(cache=_CACHE, inline="always")
 def _repair_world(x, radii, prefs, vmax, S, rho, delta, tau, dt, margin, buffer, area_m, area_b, act_c, act_l, v, fb,
                   sat, velocities, fallback, repaired):  # pragma: no cover - jitted
     """:func:`shield_first_pass`'s joint repair of one world, as ``safe_velocities`` calls
