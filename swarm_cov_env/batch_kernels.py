@@ -397,45 +397,41 @@ def pack_shielded_step(action_scales, normalized, max_speeds, area_n, area_b, po
     return fixed_f, fixed_i
 
 
+@njit(cache=_CACHE, inline="always")
+def _take(buf, at, k):  # pragma: no cover - jitted
+    """The next ``k`` entries of ``buf`` from ``at`` as a view, and the offset after them."""
+    return buf[at:at + k], at + k
+
+
+@njit(cache=_CACHE, inline="always")
+def _take_rows(buf, at, rows, cols):  # pragma: no cover - jitted
+    """The next ``rows`` rows of ``cols`` entries of ``buf`` from ``at`` as a (rows, cols) view,
+    and the offset after them."""
+    return buf[at:at + rows * cols].reshape((rows, cols)), at + rows * cols
+
+
 @njit(cache=_CACHE)
 def _unpack_shielded_step(fixed_f, fixed_i):  # pragma: no cover - jitted
     """:func:`pack_shielded_step`'s arrays as views: (action_scales, normalized, max_speeds,
     area_n, area_b, poly_n, apothem, tau, radius_margin, safety_buffer, search, neighbor_dist,
     max_neighbors, joint_repair, physics, wind, n_neighbors, obs_offsets, swarm_ids)."""
     n, ka, kp, kq, kw, c, qb = fixed_i[0], fixed_i[1], fixed_i[2], fixed_i[3], fixed_i[4], fixed_i[5], fixed_i[6]
-    o = 0
-    action_scales = fixed_f[o:o + n]
-    o += n
-    max_speeds = fixed_f[o:o + n]
-    o += n
-    max_thrusts = fixed_f[o:o + n]
-    o += n
-    radii = fixed_f[o:o + n]
-    o += n
-    area_n = fixed_f[o:o + 2 * ka].reshape((ka, 2))
-    o += 2 * ka
-    area_b = fixed_f[o:o + ka]
-    o += ka
-    poly_n = fixed_f[o:o + 2 * kp].reshape((kp, 2))
-    o += 2 * kp
-    area = fixed_f[o:o + 2 * kq].reshape((kq, 2))
-    o += 2 * kq
-    area_normals = fixed_f[o:o + 2 * kw].reshape((kw, 2))
-    o += 2 * kw
-    area_offsets = fixed_f[o:o + kw]
-    o += kw
-    wind_velocity = fixed_f[o:o + 2]
-    o += 2
-    d_means = fixed_f[o:o + 2 * c].reshape((c, 2))
-    o += 2 * c
-    d_prec = fixed_f[o:o + 3 * c].reshape((c, 3))
-    o += 3 * c
-    d_scales = fixed_f[o:o + c]
-    o += c
-    d_bary = fixed_f[o:o + 3 * qb].reshape((qb, 3))
-    o += 3 * qb
-    d_w = fixed_f[o:o + qb]
-    o += qb
+    action_scales, o = _take(fixed_f, 0, n)
+    max_speeds, o = _take(fixed_f, o, n)
+    max_thrusts, o = _take(fixed_f, o, n)
+    radii, o = _take(fixed_f, o, n)
+    area_n, o = _take_rows(fixed_f, o, ka, 2)
+    area_b, o = _take(fixed_f, o, ka)
+    poly_n, o = _take_rows(fixed_f, o, kp, 2)
+    area, o = _take_rows(fixed_f, o, kq, 2)
+    area_normals, o = _take_rows(fixed_f, o, kw, 2)
+    area_offsets, o = _take(fixed_f, o, kw)
+    wind_velocity, o = _take(fixed_f, o, 2)
+    d_means, o = _take_rows(fixed_f, o, c, 2)
+    d_prec, o = _take_rows(fixed_f, o, c, 3)
+    d_scales, o = _take(fixed_f, o, c)
+    d_bary, o = _take_rows(fixed_f, o, qb, 3)
+    d_w, o = _take(fixed_f, o, qb)
     apothem, tau, radius_margin, safety_buffer, neighbor_dist, dt, along, across, floor, mix, d_base = (
         fixed_f[o], fixed_f[o + 1], fixed_f[o + 2], fixed_f[o + 3], fixed_f[o + 4], fixed_f[o + 5], fixed_f[o + 6],
         fixed_f[o + 7], fixed_f[o + 8], fixed_f[o + 9], fixed_f[o + 10])
