@@ -451,16 +451,30 @@ def _assert_steps_equal(one, other):
         ("thesis_wind_gnss", ShieldConfig(), {"account_position_error": False}),
         ("thesis_wind", ShieldConfig(safety_buffer=0.0), {"normalized": True}),
         ("thesis", ShieldConfig(), {}),  # calm: no ellipses
+        # The fused step's packed constants with every part in use: a Gaussian density, a
+        # uniform field with boundary errors, adversarial errors.
+        ("thesis_wind", ShieldConfig(), {"density": True, "wind": {"field": "uniform", "velocity": (0.3, -0.2),
+                                                                    "error": "boundary"}}),
+        ("thesis_wind", ShieldConfig(), {"wind": {"error": "adversarial"}}),
     ],
 )
 def test_compiled_first_pass_gives_the_python_first_pass_bit_for_bit(scenario, shield, options):
     """OrcaShield's first pass in one compiled call (the batched worlds' kernel for one world)
     against the Python calls of safe_velocities it replaces: every output, report, last_result
     and counter, over 250 steps of large random actions."""
+    jams = scenario == "thesis_wind" and not options  # random actions jam the thesis's wind world
     options = dict(options)
     config = scenarios.get(scenario)
     if options.pop("normalized", False):
         config = dataclasses.replace(config, normalized_actions=True)
+    if options.pop("density", False):
+        from swarm_cov_env.geometry import GaussianMixtureDensity
+
+        density = GaussianMixtureDensity(means=[[2.0, 2.0], [5.0, 5.0]],
+                                         covariances=[np.eye(2) * 0.5, np.eye(2) * 1.5], weights=[1.0, 3.0])
+        config = dataclasses.replace(config, density=density)
+    if "wind" in options:
+        config = dataclasses.replace(config, wind=dataclasses.replace(config.wind, **options.pop("wind")))
     compiled = OrcaShield(msc.parallel_env(config=config), shield, **options)
     unfused = OrcaShield(msc.parallel_env(config=config), shield, **options)
     python = OrcaShield(msc.parallel_env(config=config), shield, **options)
@@ -484,7 +498,7 @@ def test_compiled_first_pass_gives_the_python_first_pass_bit_for_bit(scenario, s
         repaired += int(compiled.last_result.repaired.sum())
     assert compiled.shield_metrics == unfused.shield_metrics == python.shield_metrics
     assert compiled.unwrapped.metrics == unfused.unwrapped.metrics == python.unwrapped.metrics
-    if shield.repairs_jointly and scenario == "thesis_wind" and not options:
+    if shield.repairs_jointly and jams:
         assert repaired > 0  # the repair branch ran
 
 
