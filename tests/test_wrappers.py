@@ -534,3 +534,31 @@ def test_compiled_first_pass_hands_a_cluster_too_large_for_it_to_the_python_repa
             np.testing.assert_array_equal(x, y)
     assert compiled.shield_metrics == python.shield_metrics
     assert len(deferred) >= 5 and compiled.shield_metrics["repaired_steps"] > 0
+
+
+def test_unpickled_shield_follows_the_blas_probe_of_the_machine_that_loads_it(monkeypatch):
+    """The fused step packs the world's BLAS probe: unpickled where no rounding mode reproduces
+    the BLAS, the shield steps through the world's numpy lines (the same episode here, where
+    the compiled step is numpy's bit for bit); where another mode does, it packs that one."""
+    import pickle
+
+    import swarm_cov_env.batch_kernels as bk
+    import swarm_cov_env.world as world_module
+
+    env = OrcaShield(msc.parallel_env("thesis_wind"))
+    env.reset(seed=0)
+    assert env._fused is not None
+    data = pickle.dumps(env)
+    monkeypatch.setattr(world_module, "probe_dot_mode", lambda *args: None)
+    elsewhere = pickle.loads(data)
+    assert elsewhere.unwrapped.world._compiled is None and elsewhere._fused is None
+    rng = np.random.default_rng(1)
+    agents = env.possible_agents
+    for _ in range(30):
+        actions = dict(zip(agents, rng.uniform(-1, 1, (len(agents), 2)).astype(np.float32)))
+        _assert_steps_equal(elsewhere.step(actions), env.step(actions))
+    other = next(m for m in (bk.DOT_PLAIN, bk.DOT_FMA_SECOND, bk.DOT_FMA_FIRST) if m != env.unwrapped.world._dot_mode)
+    monkeypatch.setattr(world_module, "probe_dot_mode", lambda *args: other)
+    moved = pickle.loads(data)
+    assert moved.unwrapped.world._dot_mode == other
+    assert moved._fused[1][11] == other  # fixed_i's dot mode (batch_kernels.pack_shielded_step)

@@ -219,21 +219,32 @@ class OrcaShield(BaseParallelWrapper):
         self.last_result = None
         self.shield_metrics = self._zero_metrics()
         self._compiled = self._compiled_first_pass_constants()
-        # The whole step in one compiled call (the shield, the world, the observations) where
-        # the shield wraps the bare env of a world that steps in one compiled call itself.
-        self._fused = None
-        if self._compiled is not None and self._hands_rows and world._compiled is not None:
-            scales, normalized, calm, area_n, area_b, poly_n, apothem, tau, _, margin, buffer, search, nd, mn, \
-                joint, _, _, _ = self._compiled
-            physics, wind, _ = world._compiled
-            self._fused = bk.pack_shielded_step(
-                scales, normalized, world.max_speeds, area_n, area_b, poly_n, apothem, tau, margin, buffer, search, nd,
-                mn, joint, physics, wind, base._n_neighbors, base._obs_offsets,
-            ) + (base._obs_low, base._obs_high)
-            n = world.n_agents
-            self._rows_shape = (n, base._obs_low.shape[0])
-            # Its work arrays: u_prop, v_prop, v_pref and u (4, n, 2), the dropped-pair counts.
-            self._scratch = (np.empty((4, n, 2)), np.empty(n, dtype=np.int64))
+        self._fused = self._fused_step_constants()
+
+    def __setstate__(self, state: dict) -> None:
+        self.__dict__.update(state)
+        # The world probes the unpickling machine's BLAS again (SwarmWorld.__setstate__); the
+        # fused step's packed constants hold that probe, so they follow it.
+        self._fused = self._fused_step_constants()
+
+    def _fused_step_constants(self):
+        """The packed constants of the whole step in one compiled call (the shield, the world,
+        the observations: :meth:`_fused_step`), or None where the shield does not wrap the
+        bare env directly, or its world does not step in one compiled call itself."""
+        world, base = self._world, self._base
+        if self._compiled is None or not self._hands_rows or world._compiled is None:
+            return None
+        scales, normalized, calm, area_n, area_b, poly_n, apothem, tau, _, margin, buffer, search, nd, mn, \
+            joint, _, _, _ = self._compiled
+        physics, wind, _ = world._compiled
+        n = world.n_agents
+        self._rows_shape = (n, base._obs_low.shape[0])
+        # Its work arrays: u_prop, v_prop, v_pref and u (4, n, 2), the dropped-pair counts.
+        self._scratch = (np.empty((4, n, 2)), np.empty(n, dtype=np.int64))
+        return bk.pack_shielded_step(
+            scales, normalized, world.max_speeds, area_n, area_b, poly_n, apothem, tau, margin, buffer, search, nd,
+            mn, joint, physics, wind, base._n_neighbors, base._obs_offsets,
+        ) + (base._obs_low, base._obs_high)
 
     def _compiled_first_pass_constants(self):
         """The constant arguments of the compiled step (:func:`swarm_cov_env.batch_kernels.shield_step`,
