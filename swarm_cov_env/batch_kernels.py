@@ -3,7 +3,7 @@ and of :class:`~swarm_cov_env.wrappers.OrcaShield`, world by world in one call (
 sections 2.1-2.6, 4.1-4.3).
 
 Each loop calls the package's own kernels on each world's rows (the actuator clip, the ORCA
-first pass :func:`swarm_cov_env.orca.driver._core`, the contact check, the Voronoi moments,
+first pass :func:`swarm_cov_env.orca.driver._core_with_errors`, the contact check, the Voronoi moments,
 the wind and its measurement error, the observation rows), in the order ``SwarmWorld.step``
 and ``OrcaShield.step`` call them, so that world b of a batch computes bit for bit what one
 world computes. Pure functions on arrays: the state comes in as (B, ...) arrays and is
@@ -275,6 +275,15 @@ def probe_dot_mode(normals: np.ndarray, n: int, low: np.ndarray, high: np.ndarra
 # ------------------------------------------------------------------------------ shield
 
 
+@njit(cache=True, inline="always")
+def _through_actions(commands, action_scales):  # pragma: no cover - jitted
+    """The shield's commands through the env's normalised actions, in place: the shield hands
+    the env ``u / u_max``, the env multiplies back, ``(u / u_max) u_max`` (not always u)."""
+    for i in range(commands.shape[0]):
+        commands[i, 0] = (commands[i, 0] / action_scales[i]) * action_scales[i]
+        commands[i, 1] = (commands[i, 1] / action_scales[i]) * action_scales[i]
+
+
 @njit(cache=True)
 def _commands_from_actions(actions, action_scales, normalized):  # pragma: no cover - jitted
     """The env's ``commands_from_actions``: ``a * u_max`` row by row, or the actions (a copy)."""
@@ -299,10 +308,10 @@ def shield_first_pass(active, actions, action_scales, normalized, positions, win
     Per world: the proposal's command (``a * u_max`` row by row when ``normalized``, else the
     action itself), clipped onto the actuator disc (proposal_clipped), v_prop = u_prop +
     v_hat, v_pref = v_prop scaled onto the speed disc, then the per-agent LP
-    (:func:`swarm_cov_env.orca.driver._core`, ``"proposed"`` mode; with position errors
-    ``_core_with_errors`` on the estimates ``positions``, with ``plan_radii = r + rho``, the
-    bounds rho and the extra velocity errors delta, as ``safe_velocities`` calls it; all
-    three empty without). Writes u_prop, v_prop,
+    (:func:`swarm_cov_env.orca.driver._core_with_errors`, ``"proposed"`` mode; with position
+    errors on the estimates ``positions``, with ``plan_radii = r + rho``, the bounds rho and the
+    extra velocity errors delta, as ``safe_velocities`` calls it; plan_radii = r and the other
+    two empty without). Writes u_prop, v_prop,
     v_pref (B, n, 2), the LP's velocities, fallback, saturated, max_violation, n_neighbors,
     dropped (per agent: pairs it ignored) and n_dropped (B,).
 
@@ -485,14 +494,9 @@ def shielded_world_step(actions, wind_estimates, S, start, true_wind, in_contact
         u_prop, v_prop, velocities, wind_estimates, u_new, changed, correction, proposal_clipped, fallback, saturated,
         repaired)
     n = actions.shape[0]
-    commands = np.empty((n, 2))
-    for i in range(n):
-        if normalized:  # the shield hands the env actions u / u_max, the env multiplies back
-            commands[i, 0] = (u_new[i, 0] / action_scales[i]) * action_scales[i]
-            commands[i, 1] = (u_new[i, 1] / action_scales[i]) * action_scales[i]
-        else:
-            commands[i, 0] = u_new[i, 0]
-            commands[i, 1] = u_new[i, 1]
+    commands = u_new.copy()
+    if normalized:
+        _through_actions(commands, action_scales)
     n_onsets, n_pairs, smallest, n_outside, n_cmd_clipped = advance_and_measure(
         commands, uniforms, physics, wind, start, true_wind, in_contact, bias_directions, out)
     end, _, _, _, step_velocities, _, _, _, masses, centroids, _, _, _, _, estimates = out
@@ -520,7 +524,7 @@ def _first_pass_world(actions, action_scales, normalized, positions, wind_estima
         vp[i, 0] = up[i, 0] + wind_estimates[i, 0]  # inverse of (4.12)
         vp[i, 1] = up[i, 1] + wind_estimates[i, 1]
     pref, _ = _clip_to_disc(vp, max_speeds)
-    # One call for both cases (``_core`` is this call with empty bounds and plan_radii = radii),
+    # One call for both cases (empty bounds and plan_radii = radii without position errors),
     # and ``validate`` False as a run-time value: a literal would compile the callee again.
     validate = position_bounds.shape[0] < 0
     _, _, v, fb, sat, viol, nn, pairs = _core_with_errors(
@@ -872,10 +876,8 @@ def world_step(active, commands, shielded, physics, wind, reward, shield_in, sta
             u_cmd = shield_u  # scratch: _clip_to_disc below copies it
             shielded_commands_into(u_prop[b], v_prop[b], first_velocities[b], wind_estimates[b], u_cmd,
                                    o_intervened[b], o_correction[b])
-            if normalized:  # the shield hands the env actions u / u_max, the env multiplies back
-                for i in range(n):
-                    u_cmd[i, 0] = (u_cmd[i, 0] / action_scales[i]) * action_scales[i]
-                    u_cmd[i, 1] = (u_cmd[i, 1] / action_scales[i]) * action_scales[i]
+            if normalized:
+                _through_actions(u_cmd, action_scales)
         else:
             u_cmd = _commands_from_actions(commands[b], action_scales, normalized)
         # 1-4. the actuator disc, forward Euler, the wall, the contacts (SwarmWorld.step's kernel)

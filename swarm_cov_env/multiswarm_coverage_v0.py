@@ -458,28 +458,26 @@ class MultiSwarmCoverageEnv(ParallelEnv, EzPickle):
             onsets.tolist(), min_clear.tolist(), [costs[j] for j in self._swarm_list], clipped.tolist(),
             boundary.tolist(),
         )
-        if reports is not None and w.position_error is None:  # the shield's reports in the same pass
-            return {
+        if reports is not None:  # the shield's reports in the same dict displays
+            infos = {
                 a: {
                     "position": x, "velocity": v, "collision": hit, "collision_onsets": k, "min_separation": gap,
                     "coverage_cost": cost, "action_clipped": clip, "boundary_contact": wall, "shield": report,
                 }
                 for (a, x, v, hit, k, gap, cost, clip, wall), report in zip(columns, reports)
             }
-        infos = {
-            a: {
-                "position": x, "velocity": v, "collision": hit, "collision_onsets": k, "min_separation": gap,
-                "coverage_cost": cost, "action_clipped": clip, "boundary_contact": wall,
+        else:
+            infos = {
+                a: {
+                    "position": x, "velocity": v, "collision": hit, "collision_onsets": k, "min_separation": gap,
+                    "coverage_cost": cost, "action_clipped": clip, "boundary_contact": wall,
+                }
+                for a, x, v, hit, k, gap, cost, clip, wall in columns
             }
-            for a, x, v, hit, k, gap, cost, clip, wall in columns
-        }
         if w.position_error is not None:  # only then: without it the infos are unchanged
             estimates = w.position_estimates.copy()
             for i, a in enumerate(self.possible_agents):
                 infos[a]["position_estimate"] = estimates[i]
-        if reports is not None:
-            for info, report in zip(infos.values(), reports):
-                info["shield"] = report
         return infos
 
     def state(self) -> np.ndarray:

@@ -39,7 +39,7 @@ from swarm_cov_env.orca import SafeVelocities, _repaired_jointly, _search_mode
 from swarm_cov_env.orca.lines import _apothem_factor, _polygon_normals
 from swarm_cov_env.orca.validate import _area_normals, _positive, _radius_margin, _safety_buffer
 from swarm_cov_env.position import disc_shape_matrices
-from swarm_cov_env.wrappers.shield import _ACTUATOR_SIDES, _RADIUS_MARGIN, SHIELD_REPORT_AT_RESET
+from swarm_cov_env.wrappers.shield import _ACTUATOR_SIDES, _NO_PAIRS, _RADIUS_MARGIN, SHIELD_REPORT_AT_RESET
 
 __all__ = ["VectorMultiSwarmEnv", "AGENT_INFO_KEYS", "SHIELD_INFO_KEYS"]
 
@@ -51,7 +51,6 @@ AGENT_INFO_KEYS = (
 )
 #: The shield report's arrays, ``infos["shield"][key]`` (B, n), as ``infos[a]["shield"][key]``.
 SHIELD_INFO_KEYS = tuple(SHIELD_REPORT_AT_RESET)
-_NO_PAIRS = np.zeros((0, 2), dtype=np.int64)  # the batch's first pass counts dropped pairs, it lists none
 
 
 def _probe_dot_mode(normals: np.ndarray, n: int, low: np.ndarray, high: np.ndarray) -> int:

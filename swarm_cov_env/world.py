@@ -330,6 +330,10 @@ class SwarmWorld:
         the same arrays bit for bit and the same draws from ``rng``; the state arrays are new
         arrays, as the Python lines make them."""
         uniforms, out = self._step_buffers(rng)
+        return self._advance_compiled(commands, uniforms, out)
+
+    def _advance_compiled(self, commands: np.ndarray, uniforms: np.ndarray, out) -> StepResult:
+        """The compiled step on the draws and fresh arrays of :meth:`_step_buffers`, adopted."""
         physics, wind, _ = self._compiled
         counts = advance_and_measure(
             np.ascontiguousarray(commands, dtype=np.float64), uniforms, physics, wind, self.positions, self.true_wind,

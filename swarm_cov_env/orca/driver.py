@@ -310,21 +310,12 @@ def _solve_all(positions, radii, prefs, others, max_speeds, S, speeds, other_spe
 
 
 @numba.njit(cache=True)
-def _core(positions, radii, prefs, others, max_speeds, S, area_n, area_b, act_c, act_l, poly_n, apothem_factor,
-          time_horizon, time_step, radius_margin, clearance, search, neighbor_dist, max_neighbors, validate):
-    """Validate (optionally) and solve, in one compiled call (exact positions)."""
-    empty = np.empty(0)
-    return _core_with_errors(positions, radii, prefs, others, max_speeds, S, area_n, area_b, act_c, act_l, poly_n,
-                             apothem_factor, time_horizon, time_step, radius_margin, clearance, search, neighbor_dist,
-                             max_neighbors, validate, empty, empty)
-
-
-@numba.njit(cache=True)
 def _core_with_errors(positions, radii, prefs, others, max_speeds, S, area_n, area_b, act_c, act_l, poly_n,
                       apothem_factor, time_horizon, time_step, radius_margin, clearance, search, neighbor_dist,
                       max_neighbors, validate, pos_err, vel_err):
-    """:func:`_core` with position bounds and extra velocity-error discs ((n,) each, or both
-    empty; ``radii`` already grown by ``pos_err``): the area lines tighten by rho / dt + delta,
+    """Validate (optionally) and solve, in one compiled call, with position bounds and extra
+    velocity-error discs ((n,) each, or both empty for exact positions; ``radii`` already grown
+    by ``pos_err``): the area lines tighten by rho / dt + delta,
     the support sums grow by delta_A + delta_B, and the culling uses a1 + delta.
 
     Returns:

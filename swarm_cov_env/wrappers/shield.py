@@ -34,7 +34,8 @@ __all__ = ["OrcaShield", "SHIELD_REPORT_AT_RESET", "known_apart"]
 _ACTUATOR_SIDES = 16
 _RADIUS_MARGIN = 1e-8
 _NO_ELLIPSES = np.zeros((0, 2, 2))  # a calm world's S: the kernels skip the support terms
-#: The compiled path's dropped pairs: none in exact mode (read-only, shared by every step).
+#: The compiled paths' dropped pairs (the shield's and the batch's): none in exact mode
+#: (read-only, shared by every step).
 _NO_PAIRS = np.zeros((0, 2), dtype=np.int64)
 _NO_PAIRS.flags.writeable = False
 
@@ -219,29 +220,31 @@ class OrcaShield(BaseParallelWrapper):
         self.last_result = None
         self.shield_metrics = self._zero_metrics()
         self._compiled = self._compiled_first_pass_constants()
-        self._fused = self._fused_step_constants()
+        self._prepare_fused_step()
 
     def __setstate__(self, state: dict) -> None:
         self.__dict__.update(state)
         # The world probes the unpickling machine's BLAS again (SwarmWorld.__setstate__); the
         # fused step's packed constants hold that probe, so they follow it.
-        self._fused = self._fused_step_constants()
+        self._prepare_fused_step()
 
-    def _fused_step_constants(self):
-        """The packed constants of the whole step in one compiled call (the shield, the world,
-        the observations: :meth:`_fused_step`), or None where the shield does not wrap the
-        bare env directly, or its world does not step in one compiled call itself."""
+    def _prepare_fused_step(self) -> None:
+        """Set up the whole step in one compiled call (the shield, the world, the observations:
+        :meth:`_fused_step`): ``_fused``, its packed constants, or None where the shield does
+        not wrap the bare env directly or its world does not step in one compiled call itself;
+        the observation rows' shape and the work arrays (u_prop, v_prop, v_pref and u as
+        (4, n, 2), the dropped-pair counts)."""
         world, base = self._world, self._base
+        self._fused = None
         if self._compiled is None or not self._hands_rows or world._compiled is None:
-            return None
+            return
         scales, normalized, calm, area_n, area_b, poly_n, apothem, tau, _, margin, buffer, search, nd, mn, \
             joint, _, _, _ = self._compiled
         physics, wind, _ = world._compiled
         n = world.n_agents
         self._rows_shape = (n, base._obs_low.shape[0])
-        # Its work arrays: u_prop, v_prop, v_pref and u (4, n, 2), the dropped-pair counts.
         self._scratch = (np.empty((4, n, 2)), np.empty(n, dtype=np.int64))
-        return bk.pack_shielded_step(
+        self._fused = bk.pack_shielded_step(
             scales, normalized, world.max_speeds, area_n, area_b, poly_n, apothem, tau, margin, buffer, search, nd,
             mn, joint, physics, wind, base._n_neighbors, base._obs_offsets,
         ) + (base._obs_low, base._obs_high)
@@ -317,15 +320,22 @@ class OrcaShield(BaseParallelWrapper):
             saturated, violation, neighbors, dropped, repaired, u_new, changed, correction,
         )
         result = SafeVelocities(velocities, fallback, saturated, violation, neighbors, _NO_PAIRS, repaired)
-        if deferred:  # a cluster too large or uncertain for the compiled solver: Clarabel's turn
-            result = _repaired_jointly(
-                result, positions, world.radii, v_pref, world.max_speeds, tau, dt,
-                None if calm else world.uncertainty, world.area, world.wind_estimates, world.max_thrusts, buffer,
-                margin, rho, delta,
-            )
-            u_new, changed, correction = shielded_commands(u_prop, v_prop, result.velocities, world.wind_estimates)
+        if deferred:
+            result, u_new, changed, correction = self._repair_deferred(result, positions, u_prop, v_prop, v_pref)
             counts = None
         return u_prop, clipped, v_prop, v_pref, result, u_new, changed, correction, counts
+
+    def _repair_deferred(self, first, positions, u_prop, v_prop, v_pref):
+        """A first pass whose cluster was too large or uncertain for the compiled solver,
+        repaired in Python (Clarabel for that cluster) as ``safe_velocities`` repairs it, and
+        Algorithm 2, line 23: (SafeVelocities, u, changed, correction)."""
+        world = self._world
+        _, _, calm, _, _, _, _, tau, dt, margin, buffer, _, _, _, _, rho, _, delta = self._compiled
+        result = _repaired_jointly(
+            first, positions, world.radii, v_pref, world.max_speeds, tau, dt, None if calm else world.uncertainty,
+            world.area, world.wind_estimates, world.max_thrusts, buffer, margin, rho, delta,
+        )
+        return (result, *shielded_commands(u_prop, v_prop, result.velocities, world.wind_estimates))
 
     def _fused_step(self, actions):
         """:meth:`step` over the bare env in one compiled call
@@ -353,24 +363,15 @@ class OrcaShield(BaseParallelWrapper):
         result = SafeVelocities(velocities, fallback, saturated, violation, neighbors, _NO_PAIRS, repaired)
         counts, world_counts = done[2:7], done[7:]
         if done[0]:  # deferred: Clarabel repairs the cluster, then the world steps with the same draws
-            _, _, calm, _, _, _, _, tau, _, margin, buffer, _, _, _, _, rho, _, delta = self._compiled
-            physics, wind, _ = world._compiled
-            u_prop, v_prop, v_pref = work[0], work[1], work[2]
-            result = _repaired_jointly(
-                result, world.positions, world.radii, v_pref, world.max_speeds, tau, world.dt,
-                None if calm else world.uncertainty, world.area, world.wind_estimates, world.max_thrusts, buffer,
-                margin, rho, delta,
-            )
-            u, changed, correction = shielded_commands(u_prop, v_prop, result.velocities, world.wind_estimates)
+            result, u, changed, correction = self._repair_deferred(result, world.positions, work[0], work[1], work[2])
             commands = base.commands_from_actions(base.actions_from_commands(u))
-            world_counts = bk.advance_and_measure(
-                np.ascontiguousarray(commands, dtype=np.float64), uniforms, physics, wind, world.positions,
-                world.true_wind, world.in_contact, world.bias_directions, out,
-            )
+            step_result = world._advance_compiled(commands, uniforms, out)
             counts, rows = None, None
+        else:
+            step_result = world._adopt_step(out, world_counts)
         self.last_result = result
         reports = self._reports(clipped, changed, correction, result, counts, None, None)
-        step = base._step_returns(world._adopt_step(out, world_counts), previous_costs, rows, reports)
+        step = base._step_returns(step_result, previous_costs, rows, reports)
         self._last_observations = step[0]
         apply_correction_penalty(step[1], step[4], self._correction_penalty)
         return step
