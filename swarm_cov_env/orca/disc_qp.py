@@ -157,7 +157,8 @@ def _dual_residual(x, lam, phase1, nv, q, row_ptr, cols, vals, agent, centre, ra
 
 @numba.njit(cache=True)
 def _cholesky_solve(H, rhs):  # pragma: no cover - jitted
-    """Solve H x = rhs in place (rhs becomes x) by Cholesky; False if H is not numerically PD."""
+    """Solve H x = rhs in place (rhs becomes x) by Cholesky; False if H is not numerically PD.
+    Reads H's lower triangle only (the upper one may be left unset)."""
     N = H.shape[0]
     for j in range(N):
         d = H[j, j]
@@ -215,12 +216,14 @@ def _interior_point(x, phase1, nv, q, row_ptr, cols, vals, h, agent, centre, rad
         q_top = max(q_top, abs(q[c]))
     for i in range(m):
         lam[i] = (1.0 + q_top) / -f[i]
-    eta, f0, r2 = m * 1.0, 0.0, np.inf
+    eta, f0, r2, r2_new = m * 1.0, 0.0, np.inf, 0.0
+    have_r2 = False  # the dual residual at (x, lam), kept from the line search that accepted them
     for _ in range(max_iter):
         eta = 0.0
         for i in range(m):
             eta -= f[i] * lam[i]
-        r2 = _dual_residual(x, lam, phase1, nv, q, row_ptr, cols, vals, agent, centre, radius, rd)
+        if not have_r2:
+            r2 = _dual_residual(x, lam, phase1, nv, q, row_ptr, cols, vals, agent, centre, radius, rd)
         if phase1:
             if x[N - 1] < -_DEEP_ENOUGH:
                 return SOLVED, eta
@@ -235,7 +238,8 @@ def _interior_point(x, phase1, nv, q, row_ptr, cols, vals, h, agent, centre, rad
             return SOLVED, eta
         t = _MU * m / eta
         # H_pd = hess f0 + sum lam_i hess f_i + sum (lam_i / -f_i) grad f_i grad f_i^T and the
-        # reduced right side -(grad f0 + (1/t) sum grad f_i / -f_i) (B&V (11.55)-(11.56)).
+        # reduced right side -(grad f0 + (1/t) sum grad f_i / -f_i) (B&V (11.55)-(11.56)); H_pd
+        # is symmetric, and only its lower triangle is built.
         H[:, :] = 0.0
         for c in range(N):
             dx[c] = -q[c]
@@ -249,13 +253,12 @@ def _interior_point(x, phase1, nv, q, row_ptr, cols, vals, h, agent, centre, rad
             lo, hi = row_ptr[r], row_ptr[r + 1]
             for u in range(lo, hi):
                 dx[cols[u]] -= g * vals[u]
-                for v in range(lo, hi):
+                for v in range(lo, u + 1):  # the lower triangle (a row's columns ascend): all the factorisation reads
                     H[cols[u], cols[v]] += w * vals[u] * vals[v]
             if phase1:
                 dx[N - 1] += g
                 H[N - 1, N - 1] += w
                 for u in range(lo, hi):
-                    H[cols[u], N - 1] -= w * vals[u]
                     H[N - 1, cols[u]] -= w * vals[u]
         for j in range(agent.shape[0]):
             i = n_lin + j
@@ -268,13 +271,12 @@ def _interior_point(x, phase1, nv, q, row_ptr, cols, vals, h, agent, centre, rad
             for u in range(2):
                 dx[2 * a + u] -= g * grad[u]
                 H[2 * a + u, 2 * a + u] += curv
-                for v in range(2):
+                for v in range(u + 1):
                     H[2 * a + u, 2 * a + v] += w * grad[u] * grad[v]
             if phase1:
                 dx[N - 1] += g
                 H[N - 1, N - 1] += w
                 for u in range(2):
-                    H[2 * a + u, N - 1] -= w * grad[u]
                     H[N - 1, 2 * a + u] -= w * grad[u]
         if not _cholesky_solve(H, dx):
             return UNSURE, eta
@@ -311,8 +313,9 @@ def _interior_point(x, phase1, nv, q, row_ptr, cols, vals, h, agent, centre, rad
             for i in range(m):
                 lam_new[i] = lam[i] + step * dlam[i]
             if _values(x_new, phase1, row_ptr, cols, vals, h, agent, centre, radius, f_new):
-                res_new = _dual_residual(x_new, lam_new, phase1, nv, q, row_ptr, cols, vals, agent, centre, radius,
-                                         rd_new)
+                r2_new = _dual_residual(x_new, lam_new, phase1, nv, q, row_ptr, cols, vals, agent, centre, radius,
+                                        rd_new)
+                res_new = r2_new
                 for i in range(m):
                     rc = -lam_new[i] * f_new[i] - 1.0 / t
                     res_new += rc * rc
@@ -322,6 +325,7 @@ def _interior_point(x, phase1, nv, q, row_ptr, cols, vals, h, agent, centre, rad
             step *= _BETA
         if not accepted:
             break
+        r2, have_r2 = r2_new, True
         for c in range(N):  # element by element: a slice copy compiles numba's shape-error formatting
             x[c] = x_new[c]
         for i in range(m):
