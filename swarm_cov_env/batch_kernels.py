@@ -18,6 +18,7 @@ Randomness: every world's ``numpy.random.Generator`` is a PCG64 (Gymnasium's
 from __future__ import annotations
 
 import hashlib
+import math
 import os
 from pathlib import Path
 
@@ -49,6 +50,9 @@ __all__ = [
     "shield_first_pass",
     "shield_step",
     "shielded_world_step",
+    "STEP_TAKEN",
+    "STEP_DEFERRED",
+    "STEP_NOT_FINITE",
     "pack_shielded_step",
     "world_step",
     "observe",
@@ -383,12 +387,13 @@ def _commands_and_counts(u_prop, v_prop, velocities, wind_estimates, u_new, chan
 
 
 def pack_shielded_step(action_scales, normalized, max_speeds, area_n, area_b, poly_n, apothem, tau, radius_margin,
-                       safety_buffer, search, neighbor_dist, max_neighbors, joint_repair, physics, wind, n_neighbors,
-                       obs_offsets) -> tuple[np.ndarray, np.ndarray]:
+                       safety_buffer, search, neighbor_dist, max_neighbors, joint_repair, physics, wind, draws,
+                       n_neighbors, obs_offsets) -> tuple[np.ndarray, np.ndarray]:
     """The constants of :func:`shielded_world_step` packed into one float64 and one int64
     array (fixed_f, fixed_i): a call's cost at 8 agents is mostly its arguments' checks, about
     0.1 us each, and these are forty. The shield's (``OrcaShield._compiled``'s), the world's
-    ``physics`` and ``wind`` (:func:`advance_and_measure`) and the observation layout; the
+    ``physics`` and ``wind`` (:func:`advance_and_measure`), whether the step draws the wind
+    error's uniforms (``SwarmWorld._compiled``'s ``draws``) and the observation layout; the
     kernel takes the arrays back out as views, in the layout of :func:`_unpack_shielded_step`."""
     max_thrusts, dt, area, area_normals, area_offsets, dot_mode, radii, swarm_ids, n_swarms, density = physics
     d_kind, d_means, d_prec, d_scales, d_base, d_bary, d_w = density
@@ -400,7 +405,7 @@ def pack_shielded_step(action_scales, normalized, max_speeds, area_n, area_b, po
     fixed_f = np.concatenate([np.asarray(a, dtype=np.float64).ravel() for a in parts])
     counts = [n, area_n.shape[0], poly_n.shape[0], area.shape[0], area_normals.shape[0], d_means.shape[0],
               d_bary.shape[0], int(normalized), int(search), int(max_neighbors), int(joint_repair), int(dot_mode),
-              int(n_swarms), int(d_kind), int(field), int(error_mode), int(n_neighbors)]
+              int(n_swarms), int(d_kind), int(field), int(error_mode), int(n_neighbors), int(draws)]
     fixed_i = np.concatenate([np.array(counts, dtype=np.int64), np.asarray(obs_offsets, dtype=np.int64),
                               np.asarray(swarm_ids, dtype=np.int64)])
     return fixed_f, fixed_i
@@ -423,7 +428,7 @@ def _take_rows(buf, at, rows, cols):  # pragma: no cover - jitted
 def _unpack_shielded_step(fixed_f, fixed_i):  # pragma: no cover - jitted
     """:func:`pack_shielded_step`'s arrays as views: (action_scales, normalized, max_speeds,
     area_n, area_b, poly_n, apothem, tau, radius_margin, safety_buffer, search, neighbor_dist,
-    max_neighbors, joint_repair, physics, wind, n_neighbors, obs_offsets, swarm_ids)."""
+    max_neighbors, joint_repair, physics, wind, draws, n_neighbors, obs_offsets, swarm_ids)."""
     n, ka, kp, kq, kw, c, qb = fixed_i[0], fixed_i[1], fixed_i[2], fixed_i[3], fixed_i[4], fixed_i[5], fixed_i[6]
     action_scales, o = _take(fixed_f, 0, n)
     max_speeds, o = _take(fixed_f, o, n)
@@ -447,38 +452,56 @@ def _unpack_shielded_step(fixed_f, fixed_i):  # pragma: no cover - jitted
     normalized, search, max_neighbors, joint_repair = fixed_i[7] != 0, fixed_i[8], fixed_i[9], fixed_i[10] != 0
     dot_mode, n_swarms, d_kind, field, error_mode, n_neighbors = (fixed_i[11], fixed_i[12], fixed_i[13], fixed_i[14],
                                                                   fixed_i[15], fixed_i[16])
-    obs_offsets = fixed_i[17:23]
-    swarm_ids = fixed_i[23:23 + n]
+    draws = fixed_i[17] != 0
+    obs_offsets = fixed_i[18:24]
+    swarm_ids = fixed_i[24:24 + n]
     density = (d_kind, d_means, d_prec, d_scales, d_base, d_bary, d_w)
     physics = (max_thrusts, dt, area, area_normals, area_offsets, dot_mode, radii, swarm_ids, n_swarms, density)
     wind = (field, wind_velocity, along, across, floor, error_mode, mix)
     return (action_scales, normalized, max_speeds, area_n, area_b, poly_n, apothem, tau, radius_margin, safety_buffer,
-            search, neighbor_dist, max_neighbors, joint_repair, physics, wind, n_neighbors, obs_offsets, swarm_ids)
+            search, neighbor_dist, max_neighbors, joint_repair, physics, wind, draws, n_neighbors, obs_offsets,
+            swarm_ids)
+
+
+#: The first return of :func:`shielded_world_step`: the step taken; the repair deferred (only
+#: the first pass written); an action not finite (nothing written, nothing drawn).
+STEP_TAKEN, STEP_DEFERRED, STEP_NOT_FINITE = 0, 1, 2
 
 
 @njit(cache=_CACHE)
-def shielded_world_step(actions, wind_estimates, S, start, true_wind, in_contact, bias_directions, uniforms, fixed_f,
-                        fixed_i, obs_low, obs_high, velocities, proposal_clipped, fallback, saturated, max_violation,
-                        n_neighbors, repaired, changed, correction, work, dropped, out,
+def shielded_world_step(actions, wind_estimates, S, start, true_wind, in_contact, bias_directions, next_double,
+                        rng_state, fixed_f, fixed_i, obs_low, obs_high, velocities, proposal_clipped, fallback,
+                        saturated, max_violation, n_neighbors, repaired, changed, correction, work, dropped, out,
                         observations):  # pragma: no cover - jitted
     """OrcaShield over the bare env, a whole step in one compiled call for a world without
     position errors: :func:`shield_step` (the first pass, the joint repair, the commands),
     the env's round trip of the commands through its actions (``(u / u_max) u_max`` with
     normalised actions), :func:`advance_and_measure` (the world's step, ``uniforms`` drawn
-    by the caller) and the observation rows
-    (:func:`~swarm_cov_env.observations.observation_rows`, bounds ``obs_low``/``obs_high``)
-    into ``observations`` (n, d) float32.
+    here) and the observation rows (:func:`~swarm_cov_env.observations.observation_rows`,
+    bounds ``obs_low``/``obs_high``) into ``observations`` (n, d) float32.
+
+    ``next_double``, ``rng_state``: the env generator's bit generator (its ``ctypes``
+    ``next_double`` and ``state_address``): the wind error's uniforms are drawn from it here,
+    the doubles ``Generator.random`` would draw, in the same order, once the shield is done
+    (it draws nothing), so the caller's generator moves exactly as ``SwarmWorld.step`` moves
+    it. Not under the generator's lock: the env's generator is the env's own.
 
     ``fixed_f``, ``fixed_i``: the constants (:func:`pack_shielded_step`). ``work`` (4, n, 2):
     u_prop, v_prop, v_pref and the shield's commands u, and ``dropped`` (n,), the caller's
-    work arrays. Returns (deferred, n_dropped, the five counts of :func:`shield_step`, and the
-    five returns of :func:`advance_and_measure`). Where ``deferred`` only the first pass is
-    written (as :func:`shield_step` leaves it): the caller repairs in Python and steps the
-    world itself, with the same ``uniforms``.
+    work arrays. Returns (:data:`STEP_TAKEN` or another outcome, n_dropped, the five counts of
+    :func:`shield_step`, and the five returns of :func:`advance_and_measure`).
+    :data:`STEP_NOT_FINITE`: an action is NaN or infinite, checked before anything else
+    (nothing is written or drawn; the caller names the action). :data:`STEP_DEFERRED`: only
+    the first pass is written (as :func:`shield_step` leaves it), nothing drawn: the caller
+    repairs in Python and steps the world itself.
     """
     action_scales, normalized, max_speeds, area_n, area_b, poly_n, apothem, tau, radius_margin, safety_buffer, \
-        search, neighbor_dist, max_neighbors, joint_repair, physics, wind, n_obs_neighbors, obs_offsets, \
+        search, neighbor_dist, max_neighbors, joint_repair, physics, wind, draws, n_obs_neighbors, obs_offsets, \
         swarm_ids = _unpack_shielded_step(fixed_f, fixed_i)
+    n = actions.shape[0]
+    for i in range(n):  # before anything is written or drawn
+        if not (math.isfinite(actions[i, 0]) and math.isfinite(actions[i, 1])):
+            return STEP_NOT_FINITE, 0, 0, 0, 0, 0, 0, 0, 0, np.inf, 0, 0
     radii, dt, max_thrusts = physics[6], physics[1], physics[0]
     u_prop, v_prop, v_pref, u_new = work[0], work[1], work[2], work[3]
     no_bounds = np.zeros(0)
@@ -489,14 +512,17 @@ def shielded_world_step(actions, wind_estimates, S, start, true_wind, in_contact
         no_bounds, radii, no_bounds, u_prop, proposal_clipped, v_prop, v_pref, velocities, fallback, saturated,
         max_violation, n_neighbors, dropped, repaired)
     if deferred:
-        return True, n_dropped, 0, 0, 0, 0, 0, 0, 0, np.inf, 0, 0
+        return STEP_DEFERRED, n_dropped, 0, 0, 0, 0, 0, 0, 0, np.inf, 0, 0
     n_changed, n_clipped, n_fallback, n_saturated, n_repaired = _commands_and_counts(
         u_prop, v_prop, velocities, wind_estimates, u_new, changed, correction, proposal_clipped, fallback, saturated,
         repaired)
-    n = actions.shape[0]
     commands = u_new.copy()
     if normalized:
         _through_actions(commands, action_scales)
+    uniforms = np.empty((n if draws else 0, 2))
+    for i in range(uniforms.shape[0]):  # Generator.random((n, 2))'s doubles, row by row
+        uniforms[i, 0] = next_double(rng_state)
+        uniforms[i, 1] = next_double(rng_state)
     n_onsets, n_pairs, smallest, n_outside, n_cmd_clipped = advance_and_measure(
         commands, uniforms, physics, wind, start, true_wind, in_contact, bias_directions, out)
     end, _, _, _, step_velocities, _, _, _, masses, centroids, _, _, _, _, estimates = out
@@ -505,8 +531,8 @@ def shielded_world_step(actions, wind_estimates, S, start, true_wind, in_contact
     for i in range(n):
         for c in range(rows.shape[1]):
             observations[i, c] = rows[i, c]
-    return (False, n_dropped, n_changed, n_clipped, n_fallback, n_saturated, n_repaired, n_onsets, n_pairs, smallest,
-            n_outside, n_cmd_clipped)
+    return (STEP_TAKEN, n_dropped, n_changed, n_clipped, n_fallback, n_saturated, n_repaired, n_onsets, n_pairs,
+            smallest, n_outside, n_cmd_clipped)
 
 
 @njit(cache=_CACHE)

@@ -238,6 +238,9 @@ class MultiSwarmCoverageEnv(ParallelEnv, EzPickle):
         self._n_neighbors = config.observation.neighbor_count(self.world.n_agents)
         self._index = {a: i for i, a in enumerate(self.possible_agents)}
         self._swarm_list = self.world.swarm_ids.tolist()  # the swarm of each agent, Python ints
+        # The step's termination and truncation dicts are copies of these (a copy is a sixth of
+        # dict.fromkeys at 8 agents).
+        self._every_agent = {flag: dict.fromkeys(self.possible_agents, flag) for flag in (False, True)}
 
         self.reward_scale, self.reward_collision_penalty = config.reward.resolve(self.world.area_spread())
         self._build_spaces()
@@ -356,9 +359,8 @@ class MultiSwarmCoverageEnv(ParallelEnv, EzPickle):
             result.collision, result.collision_onsets, result.min_separation, result.clipped, result.boundary_contact,
             reports,
         )
-        agents = self.possible_agents
-        terminations = dict.fromkeys(agents, False)
-        truncations = dict.fromkeys(agents, truncated)
+        terminations = self._every_agent[False].copy()
+        truncations = self._every_agent[truncated].copy()
         if truncated:
             self.agents = []
         if self.render_mode == "human":
@@ -379,11 +381,13 @@ class MultiSwarmCoverageEnv(ParallelEnv, EzPickle):
         """The inverse of :meth:`commands_from_actions`: actions (n, 2) for control inputs u."""
         return commands if self.action_scales is None else commands / self.action_scales[:, None]
 
-    def actions_to_array(self, actions) -> np.ndarray:
+    def actions_to_array(self, actions, check_finite: bool = True) -> np.ndarray:
         """Validate an action dict and stack it into (n, 2) float64 rows (zeros for dead agents).
 
         Raises ValueError naming the agent for unknown names, missing live agents, wrong
-        shapes and non-finite values; nothing is changed when it raises.
+        shapes and non-finite values; nothing is changed when it raises. ``check_finite=False``
+        leaves the finiteness of a full dict's actions to the caller (the shield's compiled
+        step checks it before anything else, and calls this again to name the action).
         """
         if not isinstance(actions, dict):
             raise ValueError(f"actions must be a dict agent -> (2,) array, got {type(actions).__name__}")
@@ -393,7 +397,7 @@ class MultiSwarmCoverageEnv(ParallelEnv, EzPickle):
                 stacked = np.array([actions[a] for a in self.possible_agents], dtype=np.float64)
             except (TypeError, ValueError):
                 stacked = None
-            if stacked is not None and stacked.shape == (n, 2) and np.isfinite(stacked).all():
+            if stacked is not None and stacked.shape == (n, 2) and (not check_finite or np.isfinite(stacked).all()):
                 return stacked
         unknown = [a for a in actions if a not in self._index]
         if unknown:

@@ -346,13 +346,16 @@ class SwarmWorld:
         out) for :func:`~swarm_cov_env.batch_kernels.advance_and_measure`. The only draws of a
         step without position error are the wind error's eta_t (4.9), as
         ``sample_measurement_errors`` draws them (none in adversarial mode)."""
+        return (rng.random(self._shapes[1]) if self._compiled[2] else self._no_position_errors), self._step_outputs()
+
+    def _step_outputs(self) -> tuple:
+        """Fresh output arrays of the compiled step (``out`` of
+        :func:`~swarm_cov_env.batch_kernels.advance_and_measure`)."""
         n, n2, n22, empty, b, i = self._shapes  # shapes made once: they are a third of an allocation here
-        uniforms = rng.random(n2) if self._compiled[2] else self._no_position_errors
-        out = (
+        return (
             empty(n2), empty(n2), empty(n, b), empty(n, b), empty(n2), empty(n), empty(n, b), empty(n, i), empty(n),
             empty(n2), empty(self.n_swarms), empty(n2), empty(n22), empty(n2), empty(n2),
         )
-        return uniforms, out
 
     def _adopt_step(self, out, counts) -> StepResult:
         """Make the compiled step's outputs the world's state (``in_contact`` was updated in

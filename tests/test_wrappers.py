@@ -204,14 +204,26 @@ def test_keyword_settings_override_the_config():
     assert OrcaShield(env).time_horizon == env.dt
 
 
-def test_shield_rejects_bad_actions_without_stepping():
-    env = OrcaShield(msc.parallel_env("thesis"))
+@pytest.mark.parametrize("scenario", ["thesis", "thesis_wind"])
+@pytest.mark.parametrize("bad", [np.nan, np.inf, -np.inf])
+def test_shield_rejects_bad_actions_without_stepping(scenario, bad):
+    """A NaN or infinite action is named and changes nothing: not the world, not the env's
+    generator (the one-call step checks the actions before it draws the wind error), so the
+    next step is the step of a twin that never saw the bad one, bit for bit."""
+    env, twin = OrcaShield(msc.parallel_env(scenario)), OrcaShield(msc.parallel_env(scenario))
+    assert env._fused is not None  # the one-call step is the one under test
     env.reset(seed=0)
-    actions = {a: np.zeros(2, np.float32) for a in env.agents}
-    actions["swarm1_1"] = np.array([np.nan, 0.0])
+    twin.reset(seed=0)
+    actions = {a: np.full(2, 0.01, np.float32) for a in env.agents}
+    bad_actions = dict(actions, swarm1_1=np.array([0.0, bad]))
+    state = env.unwrapped.np_random.bit_generator.state
     with pytest.raises(ValueError, match="swarm1_1"):
-        env.step(actions)
-    assert env.unwrapped.num_steps == 0
+        env.step(bad_actions)
+    assert env.unwrapped.num_steps == 0 and env.shield_metrics["steps"] == 0
+    assert env.unwrapped.np_random.bit_generator.state == state
+    for step, twin_step in zip(env.step(actions), twin.step(actions)):
+        for a in env.possible_agents:
+            np.testing.assert_equal(step[a], twin_step[a])
 
 
 def test_neighbor_limits_report_dropped_pairs():

@@ -240,13 +240,13 @@ class OrcaShield(BaseParallelWrapper):
             return
         scales, normalized, calm, area_n, area_b, poly_n, apothem, tau, _, margin, buffer, search, nd, mn, \
             joint, _, _, _ = self._compiled
-        physics, wind, _ = world._compiled
+        physics, wind, draws = world._compiled
         n = world.n_agents
         self._rows_shape = (n, base._obs_low.shape[0])
         self._scratch = (np.empty((4, n, 2)), np.empty(n, dtype=np.int64))
         self._fused = bk.pack_shielded_step(
             scales, normalized, world.max_speeds, area_n, area_b, poly_n, apothem, tau, margin, buffer, search, nd,
-            mn, joint, physics, wind, base._n_neighbors, base._obs_offsets,
+            mn, joint, physics, wind, draws, base._n_neighbors, base._obs_offsets,
         ) + (base._obs_low, base._obs_high)
 
     def _compiled_first_pass_constants(self):
@@ -337,12 +337,13 @@ class OrcaShield(BaseParallelWrapper):
         )
         return (result, *shielded_commands(u_prop, v_prop, result.velocities, world.wind_estimates))
 
-    def _fused_step(self, actions):
+    def _fused_step(self, action_dict, actions):
         """:meth:`step` over the bare env in one compiled call
         (:func:`swarm_cov_env.batch_kernels.shielded_world_step`): the shield, the env's
-        commands from the actions it is handed, the world's step and the observations, with
-        the same draws from the env's generator and the same arrays bit for bit as the shield
-        calling ``step_commands``."""
+        commands from the ``actions`` it is handed (``action_dict`` stacked, their finiteness
+        checked in the call), the world's step and the observations, with the same draws from
+        the env's generator and the same arrays bit for bit as the shield calling
+        ``step_commands``."""
         world, base = self._world, self._base
         if not base.agents:
             raise RuntimeError(base._not_running())
@@ -350,21 +351,28 @@ class OrcaShield(BaseParallelWrapper):
         work, dropped = self._scratch  # never handed out
         n, n2, _, empty, b, i = world._shapes
         previous_costs = world.coverage_costs
-        uniforms, out = world._step_buffers(base.np_random)
+        rng = base.np_random
+        bits = rng.bit_generator.ctypes  # the kernel draws the wind error's uniforms from it
+        out = world._step_outputs()
         velocities = empty(n2)
         clipped, fallback, saturated, repaired, changed = empty(n, b), empty(n, b), empty(n, b), empty(n, b), empty(n, b)
         violation, correction, neighbors = empty(n), empty(n), empty(n, i)
         rows = empty(self._rows_shape, np.float32)
         done = bk.shielded_world_step(
             actions, world.wind_estimates, _NO_ELLIPSES if calm else world.uncertainty, world.positions,
-            world.true_wind, world.in_contact, world.bias_directions, uniforms, *self._fused, velocities, clipped,
-            fallback, saturated, violation, neighbors, repaired, changed, correction, work, dropped, out, rows,
+            world.true_wind, world.in_contact, world.bias_directions, bits.next_double, bits.state_address,
+            *self._fused, velocities, clipped, fallback, saturated, violation, neighbors, repaired, changed, correction,
+            work, dropped, out, rows,
         )
+        if done[0] == bk.STEP_NOT_FINITE:
+            base.actions_to_array(action_dict)  # raises, naming the action
+            raise ValueError(f"actions must be finite, got {actions.tolist()}")  # not reached: the line above raises
         result = SafeVelocities(velocities, fallback, saturated, violation, neighbors, _NO_PAIRS, repaired)
         counts, world_counts = done[2:7], done[7:]
-        if done[0]:  # deferred: Clarabel repairs the cluster, then the world steps with the same draws
+        if done[0]:  # deferred: Clarabel repairs the cluster, then the world steps (and draws)
             result, u, changed, correction = self._repair_deferred(result, world.positions, work[0], work[1], work[2])
             commands = base.commands_from_actions(base.actions_from_commands(u))
+            uniforms, _ = world._step_buffers(rng)
             step_result = world._advance_compiled(commands, uniforms, out)
             counts, rows = None, None
         else:
@@ -398,9 +406,9 @@ class OrcaShield(BaseParallelWrapper):
     def step(self, actions):
         world, base = self._world, self._base
         agents = base.possible_agents
+        if self._fused is not None and len(actions) == len(agents):  # the kernel checks finiteness first
+            return self._fused_step(actions, base.actions_to_array(actions, check_finite=False))
         stacked = base.actions_to_array(actions)
-        if self._fused is not None and len(actions) == len(agents):
-            return self._fused_step(stacked)
         if self._compiled is not None:
             u_prop, clipped, v_prop, v_pref, result, u_new, changed, correction, counts = self._compiled_pass(stacked)
             others_pref = None
