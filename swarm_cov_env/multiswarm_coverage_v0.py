@@ -345,11 +345,12 @@ class MultiSwarmCoverageEnv(ParallelEnv, EzPickle):
         result = self.world.step(self.commands_from_actions(actions), self.np_random)
         return self._step_returns(result, previous_costs)
 
-    def _step_returns(self, result, previous_costs: np.ndarray, rows=None, reports=None):
+    def _step_returns(self, result, previous_costs: np.ndarray, rows=None, shield=None):
         """The five dicts of :meth:`step` for the world's step just taken (its
         :class:`~swarm_cov_env.world.StepResult`; ``previous_costs`` the H_j before it;
-        ``rows`` the (n, d) observations when the caller computed them already; ``reports``
-        a list of per-agent dicts for ``infos[a]["shield"]``, the shield's)."""
+        ``rows`` the (n, d) observations when the caller computed them already; ``shield``
+        the shield's reports for ``infos[a]["shield"]`` as ``OrcaShield._reports`` gives them,
+        (columns, holds))."""
         if self.render_mode is not None:
             self.trajectory.append(self.world.positions.copy())
         rewards = self._rewards(result.commands, result.collision, previous_costs)
@@ -357,7 +358,7 @@ class MultiSwarmCoverageEnv(ParallelEnv, EzPickle):
         observations = self._observations() if rows is None else dict(zip(self.possible_agents, rows))
         infos = self._infos(
             result.collision, result.collision_onsets, result.min_separation, result.clipped, result.boundary_contact,
-            reports,
+            shield,
         )
         terminations = self._every_agent[False].copy()
         truncations = self._every_agent[truncated].copy()
@@ -452,23 +453,30 @@ class MultiSwarmCoverageEnv(ParallelEnv, EzPickle):
         values = scale * (values - penalty * touched)
         return dict(zip(self.possible_agents, values.tolist()))
 
-    def _infos(self, touched, onsets, min_clear, clipped, boundary, reports=None) -> dict:
+    def _infos(self, touched, onsets, min_clear, clipped, boundary, shield=None) -> dict:
         w = self.world
         # One dict display per agent over columns made Python lists (or row views) in one
         # call each; the positions and velocities are copies, so an info outlives the step.
         costs = w.coverage_costs.tolist()
-        columns = zip(
+        columns = (
             self.possible_agents, list(w.positions.copy()), list(w.velocities.copy()), touched.tolist(),
             onsets.tolist(), min_clear.tolist(), [costs[j] for j in self._swarm_list], clipped.tolist(),
             boundary.tolist(),
         )
-        if reports is not None:  # the shield's reports in the same dict displays
+        if shield is not None:  # the shield's reports (wrappers.shield.report_dicts) inside the same displays
+            (pc, iv, co, fb, sa, rp, nn, mv, dp, mc), holds = shield
             infos = {
                 a: {
                     "position": x, "velocity": v, "collision": hit, "collision_onsets": k, "min_separation": gap,
-                    "coverage_cost": cost, "action_clipped": clip, "boundary_contact": wall, "shield": report,
+                    "coverage_cost": cost, "action_clipped": clip, "boundary_contact": wall,
+                    "shield": {
+                        "proposal_clipped": pc_a, "intervened": iv_a, "correction": co_a, "fallback": fb_a,
+                        "saturated": sa_a, "repaired": rp_a, "n_neighbors": nn_a, "max_violation": mv_a,
+                        "dropped_pairs": dp_a, "model_consistent": mc_a, "guarantee_holds": holds,
+                    },
                 }
-                for (a, x, v, hit, k, gap, cost, clip, wall), report in zip(columns, reports)
+                for a, x, v, hit, k, gap, cost, clip, wall, pc_a, iv_a, co_a, fb_a, sa_a, rp_a, nn_a, mv_a, dp_a, mc_a
+                in zip(*columns, pc, iv, co, fb, sa, rp, nn, mv, dp, mc)
             }
         else:
             infos = {
@@ -476,7 +484,7 @@ class MultiSwarmCoverageEnv(ParallelEnv, EzPickle):
                     "position": x, "velocity": v, "collision": hit, "collision_onsets": k, "min_separation": gap,
                     "coverage_cost": cost, "action_clipped": clip, "boundary_contact": wall,
                 }
-                for a, x, v, hit, k, gap, cost, clip, wall in columns
+                for a, x, v, hit, k, gap, cost, clip, wall in zip(*columns)
             }
         if w.position_error is not None:  # only then: without it the infos are unchanged
             estimates = w.position_estimates.copy()

@@ -27,7 +27,7 @@ from swarm_cov_env.orca.lines import _apothem_factor, _polygon_normals
 from swarm_cov_env.orca.validate import _area_normals
 from swarm_cov_env.wrappers.rewards import apply_correction_penalty
 
-__all__ = ["OrcaShield", "SHIELD_REPORT_AT_RESET", "known_apart"]
+__all__ = ["OrcaShield", "SHIELD_REPORT_AT_RESET", "known_apart", "report_dicts"]
 
 #: safe_velocities' defaults, which the shield keeps (and the batched worlds with it): the sides
 #: of the inscribed actuator polygon and the relative inflation of R.
@@ -49,6 +49,21 @@ SHIELD_REPORT_AT_RESET = {
     "saturated": False, "repaired": False, "n_neighbors": 0, "max_violation": 0.0, "dropped_pairs": 0,
     "model_consistent": True, "guarantee_holds": True,
 }
+
+
+def report_dicts(columns, holds: bool) -> list:
+    """The per-agent ``infos[a]["shield"]`` dicts of :meth:`OrcaShield._reports`'s (columns,
+    holds). One dict display per agent over the columns: the reports are most of the wrapper's
+    own time at a thousand agents. The env's infos build the same displays inside their own
+    (``MultiSwarmCoverageEnv._infos``); tests/test_wrappers.py compares the two."""
+    return [
+        {
+            "proposal_clipped": pc, "intervened": iv, "correction": co, "fallback": fb, "saturated": sa,
+            "repaired": rp, "n_neighbors": nn, "max_violation": mv, "dropped_pairs": dp,
+            "model_consistent": mc, "guarantee_holds": holds,
+        }  # the keys of SHIELD_REPORT_AT_RESET
+        for pc, iv, co, fb, sa, rp, nn, mv, dp, mc in zip(*columns)
+    ]
 
 
 def known_apart(positions, radii) -> bool:
@@ -378,10 +393,11 @@ class OrcaShield(BaseParallelWrapper):
         else:
             step_result = world._adopt_step(out, world_counts)
         self.last_result = result
-        reports = self._reports(clipped, changed, correction, result, counts, None, None)
-        step = base._step_returns(step_result, previous_costs, rows, reports)
+        step = base._step_returns(step_result, previous_costs, rows,
+                                  self._reports(clipped, changed, correction, result, counts, None, None))
         self._last_observations = step[0]
-        apply_correction_penalty(step[1], step[4], self._correction_penalty)
+        if self._correction_penalty:
+            apply_correction_penalty(step[1], step[4], self._correction_penalty)
         return step
 
     @staticmethod
@@ -426,7 +442,7 @@ class OrcaShield(BaseParallelWrapper):
             step = self.env.step(dict(zip(agents, applied)))
         observations, rewards, terminations, truncations, infos = step
         self._last_observations = observations
-        reports = self._reports(clipped, changed, correction, result, counts, others_pref, v_pref)
+        reports = report_dicts(*self._reports(clipped, changed, correction, result, counts, others_pref, v_pref))
         if self._hands_rows:  # the env's own infos: every agent, in possible_agents order
             for info, report in zip(infos.values(), reports):
                 info["shield"] = report
@@ -438,10 +454,14 @@ class OrcaShield(BaseParallelWrapper):
         apply_correction_penalty(rewards, infos, self._correction_penalty)
         return observations, rewards, terminations, truncations, infos
 
-    def _reports(self, clipped, changed, correction, result, counts, others_pref, v_pref) -> list:
-        """The step's ``infos[a]["shield"]`` reports, in ``possible_agents`` order, with
-        :attr:`shield_metrics` counted; ``counts`` (changed, proposal clipped, fallback,
-        saturated, repaired agents) or None to count them here."""
+    def _reports(self, clipped, changed, correction, result, counts, others_pref, v_pref) -> tuple:
+        """The step's ``infos[a]["shield"]`` reports as (columns, holds), with
+        :attr:`shield_metrics` counted: ``columns`` the values of every key of
+        :data:`SHIELD_REPORT_AT_RESET` but the last as Python lists in ``possible_agents`` order,
+        ``holds`` the step's ``guarantee_holds`` (:func:`report_dicts` makes the dicts;
+        ``MultiSwarmCoverageEnv._infos`` makes them inside the infos' own). ``counts``
+        (changed, proposal clipped, fallback, saturated, repaired agents) or None to count them
+        here."""
         world = self._world
         n = world.n_agents
         pairs = result.dropped_pairs
@@ -464,19 +484,9 @@ class OrcaShield(BaseParallelWrapper):
         if world.position_error is not None:  # docs/safety.md, section 8: conditions 8 and 9
             holds = holds and self._position_aware and self._wind_shift_known and self._known_apart
         self._count(counts, len(pairs), holds)
-        # One dict display per agent over columns made Python lists in one call each: the
-        # per-agent reports are most of the wrapper's own time at a thousand agents.
-        return [
-            {
-                "proposal_clipped": pc, "intervened": iv, "correction": co, "fallback": fb, "saturated": sa,
-                "repaired": rp, "n_neighbors": nn, "max_violation": mv, "dropped_pairs": dp,
-                "model_consistent": mc, "guarantee_holds": holds,
-            }  # the keys of SHIELD_REPORT_AT_RESET
-            for pc, iv, co, fb, sa, rp, nn, mv, dp, mc in zip(
-                proposal_clipped, intervened, correction.tolist(), fallback, saturated, repaired,
-                result.n_neighbors.tolist(), result.max_violation.tolist(), dropped, consistent,
-            )
-        ]
+        columns = (proposal_clipped, intervened, correction.tolist(), fallback, saturated, repaired,
+                   result.n_neighbors.tolist(), result.max_violation.tolist(), dropped, consistent)
+        return columns, holds
 
     def _modelled_preferences(self, v_hat):
         """``"model"`` mode: what each agent assumes the others prefer (their swarm's controller
