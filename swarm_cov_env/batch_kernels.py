@@ -68,6 +68,9 @@ __all__ = [
     "DOT_PLAIN",
     "advance_world",
     "advance_and_measure",
+    "STEP_OUT_PAIRS",
+    "STEP_OUT_VALUES",
+    "STEP_OUT_FLAGS",
     "wind_arguments",
     "density_arguments",
     "probe_dot_mode",
@@ -470,9 +473,8 @@ STEP_TAKEN, STEP_DEFERRED, STEP_NOT_FINITE = 0, 1, 2
 
 @njit(cache=_CACHE)
 def shielded_world_step(actions, wind_estimates, S, start, true_wind, in_contact, bias_directions, next_double,
-                        rng_state, fixed_f, fixed_i, obs_low, obs_high, velocities, proposal_clipped, fallback,
-                        saturated, max_violation, n_neighbors, repaired, changed, correction, work, dropped, out,
-                        observations):  # pragma: no cover - jitted
+                        rng_state, fixed_f, fixed_i, obs_low, obs_high, velocities, flags, values, n_neighbors, work,
+                        dropped, out, observations):  # pragma: no cover - jitted
     """OrcaShield over the bare env, a whole step in one compiled call for a world without
     position errors: :func:`shield_step` (the first pass, the joint repair, the commands),
     the env's round trip of the commands through its actions (``(u / u_max) u_max`` with
@@ -485,6 +487,10 @@ def shielded_world_step(actions, wind_estimates, S, start, true_wind, in_contact
     the doubles ``Generator.random`` would draw, in the same order, once the shield is done
     (it draws nothing), so the caller's generator moves exactly as ``SwarmWorld.step`` moves
     it. Not under the generator's lock: the env's generator is the env's own.
+
+    The shield's outputs: ``velocities`` (n, 2), ``flags`` (5, n) bool (proposal clipped,
+    fallback, saturated, repaired, changed), ``values`` (2, n) (max_violation, correction) and
+    ``n_neighbors`` (n,); ``out`` the world's (:func:`advance_and_measure`).
 
     ``fixed_f``, ``fixed_i``: the constants (:func:`pack_shielded_step`). ``work`` (4, n, 2):
     u_prop, v_prop, v_pref and the shield's commands u, and ``dropped`` (n,), the caller's
@@ -504,6 +510,8 @@ def shielded_world_step(actions, wind_estimates, S, start, true_wind, in_contact
             return STEP_NOT_FINITE, 0, 0, 0, 0, 0, 0, 0, 0, np.inf, 0, 0
     radii, dt, max_thrusts = physics[6], physics[1], physics[0]
     u_prop, v_prop, v_pref, u_new = work[0], work[1], work[2], work[3]
+    proposal_clipped, fallback, saturated, repaired, changed = flags[0], flags[1], flags[2], flags[3], flags[4]
+    max_violation, correction = values[0], values[1]
     no_bounds = np.zeros(0)
     # shield_step's lines, written here: one call level less to compile.
     n_dropped, deferred = _first_pass_world(
@@ -525,8 +533,8 @@ def shielded_world_step(actions, wind_estimates, S, start, true_wind, in_contact
         uniforms[i, 1] = next_double(rng_state)
     n_onsets, n_pairs, smallest, n_outside, n_cmd_clipped = advance_and_measure(
         commands, uniforms, physics, wind, start, true_wind, in_contact, bias_directions, out)
-    end, _, _, _, step_velocities, _, _, _, masses, centroids, _, _, _, _, estimates = out
-    rows = observation_rows(end, step_velocities, swarm_ids, estimates, centroids, masses, n_obs_neighbors,
+    pairs, values = out[0], out[2]
+    rows = observation_rows(pairs[0], pairs[2], swarm_ids, pairs[6], pairs[3], values[1], n_obs_neighbors,
                             obs_offsets, obs_low, obs_high)
     for i in range(n):
         for c in range(rows.shape[1]):
@@ -757,6 +765,13 @@ def density_arguments(density) -> tuple:
     return 0, np.zeros((0, 2)), np.zeros((0, 3)), np.zeros(0), 0.0, np.zeros((0, 3)), np.zeros(0)
 
 
+#: The shapes of :func:`advance_and_measure`'s ``out`` arrays but the costs', for n agents: the
+#: slabs of ``pairs`` (end, u, velocities, cell_centroids, true_wind, measurement_errors,
+#: wind_estimates), ``values`` (min_clearance, cell_masses) and ``flags`` (clipped, outside,
+#: touched).
+STEP_OUT_PAIRS, STEP_OUT_VALUES, STEP_OUT_FLAGS = 7, 2, 3
+
+
 @njit(cache=_CACHE)
 def advance_and_measure(commands, uniforms, physics, wind, start, true_wind, in_contact, bias_directions,
                         out):  # pragma: no cover - jitted
@@ -775,9 +790,12 @@ def advance_and_measure(commands, uniforms, physics, wind, start, true_wind, in_
         wind: :func:`wind_arguments`.
         start, true_wind, bias_directions: (n, 2) the world's state; ``in_contact`` (n, n)
             updated in place.
-        out: fresh arrays written here: (end, u, clipped, outside, velocities, min_clearance,
-            touched, onsets, cell_masses, cell_centroids, coverage_costs (N,), true_wind,
-            uncertainty (n, 2, 2), measurement_errors, wind_estimates).
+        out: fresh arrays written here (:data:`STEP_OUT_PAIRS` and the others say what is
+            where): (pairs (7, n, 2): end, u, velocities, cell_centroids, true_wind,
+            measurement_errors, wind_estimates; uncertainty (n, 2, 2); values (2, n):
+            min_clearance, cell_masses; flags (3, n) bool: clipped, outside, touched; onsets (n,)
+            int; coverage_costs (N,)). Seven arguments instead of fifteen: at 8 agents each
+            argument's check costs about as much as its allocation.
 
     Returns (n_onsets, n_contact_pairs, smallest clearance (inf for n < 2), boundary contacts,
     clipped commands).
@@ -785,8 +803,11 @@ def advance_and_measure(commands, uniforms, physics, wind, start, true_wind, in_
     max_thrusts, dt, area, area_normals, area_offsets, dot_mode, radii, swarm_ids, n_swarms, density = physics
     d_kind, d_means, d_prec, d_scales, d_base, d_bary, d_w = density
     field, wind_velocity, along, across, floor, error_mode, mix = wind
-    end, o_u, o_clipped, o_outside, o_velocities, o_min_clear, o_touched, o_onsets, masses_out, centroids_out, \
-        costs_out, wind_out, S_out, errors_out, estimates_out = out
+    pairs, S_out, values, flags, o_onsets, costs_out = out
+    end, o_u, o_velocities, centroids_out = pairs[0], pairs[1], pairs[2], pairs[3]
+    wind_out, errors_out, estimates_out = pairs[4], pairs[5], pairs[6]
+    o_min_clear, masses_out = values[0], values[1]
+    o_clipped, o_outside, o_touched = flags[0], flags[1], flags[2]
     n = start.shape[0]
     u, clipped, outside, velocities, min_clear, touched, onsets, n_onsets, n_pairs = advance_world(
         commands, max_thrusts, start, true_wind, dt, area, area_normals, area_offsets, dot_mode, radii, in_contact, end)

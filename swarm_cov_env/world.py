@@ -35,6 +35,9 @@ import numpy as np
 
 from swarm_cov_env.batch_kernels import (
     ERROR_ADVERSARIAL,
+    STEP_OUT_FLAGS,
+    STEP_OUT_PAIRS,
+    STEP_OUT_VALUES,
     advance_and_measure,
     advance_world,
     density_arguments,
@@ -134,6 +137,9 @@ class SwarmWorld:
         self._compiled = self._compiled_step_arguments()
         n = self.n_agents
         self._shapes = (n, (n, 2), (n, 2, 2), np.empty, np.bool_, np.int64)
+        # The compiled step's packed outputs (advance_and_measure's out): shapes made once.
+        self._out_shapes = ((STEP_OUT_PAIRS, n, 2), (n, 2, 2), (STEP_OUT_VALUES, n), (STEP_OUT_FLAGS, n), (n,),
+                            (self.n_swarms,))
 
     def _probe_blas(self):
         """How this machine's BLAS rounds the wall test ``normals @ points.T``, so that the
@@ -350,19 +356,21 @@ class SwarmWorld:
 
     def _step_outputs(self) -> tuple:
         """Fresh output arrays of the compiled step (``out`` of
-        :func:`~swarm_cov_env.batch_kernels.advance_and_measure`)."""
-        n, n2, n22, empty, b, i = self._shapes  # shapes made once: they are a third of an allocation here
-        return (
-            empty(n2), empty(n2), empty(n, b), empty(n, b), empty(n2), empty(n), empty(n, b), empty(n, i), empty(n),
-            empty(n2), empty(self.n_swarms), empty(n2), empty(n22), empty(n2), empty(n2),
-        )
+        :func:`~swarm_cov_env.batch_kernels.advance_and_measure`, packed: the state arrays are
+        views of them)."""
+        pairs, ellipses, values, flags, agents, swarms = self._out_shapes  # shapes made once: a third of an allocation
+        empty = np.empty
+        return empty(pairs), empty(ellipses), empty(values), empty(flags, np.bool_), empty(agents, np.int64), empty(swarms)
 
     def _adopt_step(self, out, counts) -> StepResult:
         """Make the compiled step's outputs the world's state (``in_contact`` was updated in
         place) and add its ``counts`` (onsets, contact pairs, smallest clearance, boundary
         contacts, clipped commands) to the metrics."""
         n_onsets, n_pairs, smallest, n_outside, n_clipped = counts
-        end, u, clipped, outside, velocities, min_clear, touched, onsets, masses, centroids, costs, v_d, S, xi, v_hat = out
+        pairs, S, values, flags, onsets, costs = out
+        end, u, velocities, centroids, v_d, xi, v_hat = pairs  # views, one per slab
+        min_clear, masses = values
+        clipped, outside, touched = flags
         self.positions = self.position_estimates = end
         self.velocities = velocities
         self.commands = u

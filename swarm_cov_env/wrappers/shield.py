@@ -258,6 +258,7 @@ class OrcaShield(BaseParallelWrapper):
         physics, wind, draws = world._compiled
         n = world.n_agents
         self._rows_shape = (n, base._obs_low.shape[0])
+        self._out_shapes = ((5, n), (2, n))  # the kernel's flags and values
         self._scratch = (np.empty((4, n, 2)), np.empty(n, dtype=np.int64))
         self._fused = bk.pack_shielded_step(
             scales, normalized, world.max_speeds, area_n, area_b, poly_n, apothem, tau, margin, buffer, search, nd,
@@ -369,19 +370,19 @@ class OrcaShield(BaseParallelWrapper):
         rng = base.np_random
         bits = rng.bit_generator.ctypes  # the kernel draws the wind error's uniforms from it
         out = world._step_outputs()
-        velocities = empty(n2)
-        clipped, fallback, saturated, repaired, changed = empty(n, b), empty(n, b), empty(n, b), empty(n, b), empty(n, b)
-        violation, correction, neighbors = empty(n), empty(n), empty(n, i)
+        flag_shape, value_shape = self._out_shapes
+        velocities, flags, values, neighbors = empty(n2), empty(flag_shape, b), empty(value_shape), empty(n, i)
         rows = empty(self._rows_shape, np.float32)
         done = bk.shielded_world_step(
             actions, world.wind_estimates, _NO_ELLIPSES if calm else world.uncertainty, world.positions,
             world.true_wind, world.in_contact, world.bias_directions, bits.next_double, bits.state_address,
-            *self._fused, velocities, clipped, fallback, saturated, violation, neighbors, repaired, changed, correction,
-            work, dropped, out, rows,
+            *self._fused, velocities, flags, values, neighbors, work, dropped, out, rows,
         )
         if done[0] == bk.STEP_NOT_FINITE:
             base.actions_to_array(action_dict)  # raises, naming the action
             raise ValueError(f"actions must be finite, got {actions.tolist()}")  # not reached: the line above raises
+        clipped, fallback, saturated, repaired, changed = flags  # views, one per row
+        violation, correction = values
         result = SafeVelocities(velocities, fallback, saturated, violation, neighbors, _NO_PAIRS, repaired)
         counts, world_counts = done[2:7], done[7:]
         if done[0]:  # deferred: Clarabel repairs the cluster, then the world steps (and draws)
