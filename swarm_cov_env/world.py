@@ -368,9 +368,10 @@ class SwarmWorld:
         contacts, clipped commands) to the metrics."""
         n_onsets, n_pairs, smallest, n_outside, n_clipped = counts
         pairs, S, values, flags, onsets, costs = out
-        end, u, velocities, centroids, v_d, xi, v_hat = pairs  # views, one per slab
-        min_clear, masses = values
-        clipped, outside, touched = flags
+        # Views of the slabs, by index: unpacking the arrays by iteration costs twice as much.
+        end, u, velocities, centroids, v_d, xi, v_hat = pairs[0], pairs[1], pairs[2], pairs[3], pairs[4], pairs[5], \
+            pairs[6]
+        min_clear, masses, clipped, outside, touched = values[0], values[1], flags[0], flags[1], flags[2]
         self.positions = self.position_estimates = end
         self.velocities = velocities
         self.commands = u

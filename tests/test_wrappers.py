@@ -548,6 +548,32 @@ def test_compiled_first_pass_hands_a_cluster_too_large_for_it_to_the_python_repa
     assert len(deferred) >= 5 and compiled.shield_metrics["repaired_steps"] > 0
 
 
+@pytest.mark.parametrize("make_rng", [
+    lambda: np.random.Generator(np.random.MT19937(5)),
+    lambda: np.random.Generator(np.random.Philox(5)),
+    lambda: np.random.RandomState(5),  # not a Generator: the shield takes its two-call step
+])
+def test_one_call_step_draws_what_the_env_generator_would_draw_whatever_its_bit_generator(make_rng):
+    """The one-call step draws the wind error's uniforms through the generator's bit generator
+    (its ctypes next_double): with any numpy bit generator the episode and the generator's
+    state are those of the Python shield drawing with ``random``; a generator that is not a
+    numpy Generator is left to the step that calls ``random``."""
+    fused, python = OrcaShield(msc.parallel_env("thesis_wind")), OrcaShield(msc.parallel_env("thesis_wind"))
+    python._compiled = python._fused = None
+    _assert_steps_equal(fused.reset(seed=4), python.reset(seed=4))
+    fused.unwrapped.np_random, python.unwrapped.np_random = make_rng(), make_rng()
+    rng = np.random.default_rng(9)
+    agents = fused.possible_agents
+    high = fused.action_space(agents[0]).high
+    for _ in range(60):
+        actions = dict(zip(agents, (rng.uniform(-1, 1, (len(agents), 2)) * high).astype(np.float32)))
+        _assert_steps_equal(fused.step(actions), python.step(actions))
+    states = [env.unwrapped.np_random.bit_generator.state if hasattr(env.unwrapped.np_random, "bit_generator")
+              else env.unwrapped.np_random.get_state(legacy=False) for env in (fused, python)]
+    np.testing.assert_equal(states[0], states[1])
+    assert fused.unwrapped.num_steps == 60
+
+
 def test_unpickled_shield_follows_the_blas_probe_of_the_machine_that_loads_it(monkeypatch):
     """The fused step packs the world's BLAS probe: unpickled where no rounding mode reproduces
     the BLAS, the shield steps through the world's numpy lines (the same episode here, where

@@ -381,8 +381,8 @@ class OrcaShield(BaseParallelWrapper):
         if done[0] == bk.STEP_NOT_FINITE:
             base.actions_to_array(action_dict)  # raises, naming the action
             raise ValueError(f"actions must be finite, got {actions.tolist()}")  # not reached: the line above raises
-        clipped, fallback, saturated, repaired, changed = flags  # views, one per row
-        violation, correction = values
+        clipped, fallback, saturated, repaired, changed = flags[0], flags[1], flags[2], flags[3], flags[4]  # views
+        violation, correction = values[0], values[1]
         result = SafeVelocities(velocities, fallback, saturated, violation, neighbors, _NO_PAIRS, repaired)
         counts, world_counts = done[2:7], done[7:]
         if done[0]:  # deferred: Clarabel repairs the cluster, then the world steps (and draws)
@@ -423,7 +423,8 @@ class OrcaShield(BaseParallelWrapper):
     def step(self, actions):
         world, base = self._world, self._base
         agents = base.possible_agents
-        if self._fused is not None and len(actions) == len(agents):  # the kernel checks finiteness first
+        if self._fused is not None and len(actions) == len(agents) and type(base.np_random) is np.random.Generator:
+            # the kernel checks the actions' finiteness first and draws from the generator's bit generator
             return self._fused_step(actions, base.actions_to_array(actions, check_finite=False))
         stacked = base.actions_to_array(actions)
         if self._compiled is not None:
