@@ -393,10 +393,10 @@ class MultiSwarmCoverageEnv(ParallelEnv, EzPickle):
         if not isinstance(actions, dict):
             raise ValueError(f"actions must be a dict agent -> (2,) array, got {type(actions).__name__}")
         n = self.world.n_agents
-        if len(actions) == n and actions.keys() == self._index.keys():  # every agent acts: stack
+        if len(actions) == n:  # every agent acts (an unknown name leaves one out: KeyError): stack
             try:
                 stacked = np.array([actions[a] for a in self.possible_agents], dtype=np.float64)
-            except (TypeError, ValueError):
+            except (KeyError, TypeError, ValueError):
                 stacked = None
             if stacked is not None and stacked.shape == (n, 2) and (not check_finite or np.isfinite(stacked).all()):
                 return stacked
