@@ -65,6 +65,7 @@ __all__ = [
     "REWARD_ENERGY",
     "REWARD_SWARM_COST",
     "REWARD_COVERAGE_PROGRESS",
+    "REWARD_KINDS",
     "DOT_PLAIN",
     "advance_world",
     "advance_and_measure",
@@ -391,24 +392,28 @@ def _commands_and_counts(u_prop, v_prop, velocities, wind_estimates, u_new, chan
 
 def pack_shielded_step(action_scales, normalized, max_speeds, area_n, area_b, poly_n, apothem, tau, radius_margin,
                        safety_buffer, search, neighbor_dist, max_neighbors, joint_repair, physics, wind, draws,
-                       n_neighbors, obs_offsets) -> tuple[np.ndarray, np.ndarray]:
+                       n_neighbors, obs_offsets, reward) -> tuple[np.ndarray, np.ndarray]:
     """The constants of :func:`shielded_world_step` packed into one float64 and one int64
     array (fixed_f, fixed_i): a call's cost at 8 agents is mostly its arguments' checks, about
     0.1 us each, and these are forty. The shield's (``OrcaShield._compiled``'s), the world's
     ``physics`` and ``wind`` (:func:`advance_and_measure`), whether the step draws the wind
-    error's uniforms (``SwarmWorld._compiled``'s ``draws``) and the observation layout; the
-    kernel takes the arrays back out as views, in the layout of :func:`_unpack_shielded_step`."""
+    error's uniforms (``SwarmWorld._compiled``'s ``draws``), the observation layout and the
+    env's reward (kind (:data:`REWARD_KINDS`), scale, collision penalty, coverage weights s and
+    energy weights r_e per agent); the kernel takes the arrays back out as views, in the layout
+    of :func:`_unpack_shielded_step`."""
     max_thrusts, dt, area, area_normals, area_offsets, dot_mode, radii, swarm_ids, n_swarms, density = physics
     d_kind, d_means, d_prec, d_scales, d_base, d_bary, d_w = density
     field, wind_velocity, along, across, floor, error_mode, mix = wind
+    r_kind, r_scale, r_penalty, coverage_weights, energy_weights = reward
     n = radii.shape[0]
     parts = [action_scales, max_speeds, max_thrusts, radii, area_n, area_b, poly_n, area, area_normals, area_offsets,
-             wind_velocity, d_means, d_prec, d_scales, d_bary, d_w,
-             [apothem, tau, radius_margin, safety_buffer, neighbor_dist, dt, along, across, floor, mix, d_base]]
+             wind_velocity, d_means, d_prec, d_scales, d_bary, d_w, coverage_weights, energy_weights,
+             [apothem, tau, radius_margin, safety_buffer, neighbor_dist, dt, along, across, floor, mix, d_base, r_scale,
+              r_penalty]]
     fixed_f = np.concatenate([np.asarray(a, dtype=np.float64).ravel() for a in parts])
     counts = [n, area_n.shape[0], poly_n.shape[0], area.shape[0], area_normals.shape[0], d_means.shape[0],
               d_bary.shape[0], int(normalized), int(search), int(max_neighbors), int(joint_repair), int(dot_mode),
-              int(n_swarms), int(d_kind), int(field), int(error_mode), int(n_neighbors), int(draws)]
+              int(n_swarms), int(d_kind), int(field), int(error_mode), int(n_neighbors), int(draws), int(r_kind)]
     fixed_i = np.concatenate([np.array(counts, dtype=np.int64), np.asarray(obs_offsets, dtype=np.int64),
                               np.asarray(swarm_ids, dtype=np.int64)])
     return fixed_f, fixed_i
@@ -431,7 +436,7 @@ def _take_rows(buf, at, rows, cols):  # pragma: no cover - jitted
 def _unpack_shielded_step(fixed_f, fixed_i):  # pragma: no cover - jitted
     """:func:`pack_shielded_step`'s arrays as views: (action_scales, normalized, max_speeds,
     area_n, area_b, poly_n, apothem, tau, radius_margin, safety_buffer, search, neighbor_dist,
-    max_neighbors, joint_repair, physics, wind, draws, n_neighbors, obs_offsets, swarm_ids)."""
+    max_neighbors, joint_repair, physics, wind, draws, n_neighbors, obs_offsets, swarm_ids, reward)."""
     n, ka, kp, kq, kw, c, qb = fixed_i[0], fixed_i[1], fixed_i[2], fixed_i[3], fixed_i[4], fixed_i[5], fixed_i[6]
     action_scales, o = _take(fixed_f, 0, n)
     max_speeds, o = _take(fixed_f, o, n)
@@ -449,21 +454,25 @@ def _unpack_shielded_step(fixed_f, fixed_i):  # pragma: no cover - jitted
     d_scales, o = _take(fixed_f, o, c)
     d_bary, o = _take_rows(fixed_f, o, qb, 3)
     d_w, o = _take(fixed_f, o, qb)
+    coverage_weights, o = _take(fixed_f, o, n)
+    energy_weights, o = _take(fixed_f, o, n)
     apothem, tau, radius_margin, safety_buffer, neighbor_dist, dt, along, across, floor, mix, d_base = (
         fixed_f[o], fixed_f[o + 1], fixed_f[o + 2], fixed_f[o + 3], fixed_f[o + 4], fixed_f[o + 5], fixed_f[o + 6],
         fixed_f[o + 7], fixed_f[o + 8], fixed_f[o + 9], fixed_f[o + 10])
+    r_scale, r_penalty = fixed_f[o + 11], fixed_f[o + 12]
     normalized, search, max_neighbors, joint_repair = fixed_i[7] != 0, fixed_i[8], fixed_i[9], fixed_i[10] != 0
     dot_mode, n_swarms, d_kind, field, error_mode, n_neighbors = (fixed_i[11], fixed_i[12], fixed_i[13], fixed_i[14],
                                                                   fixed_i[15], fixed_i[16])
-    draws = fixed_i[17] != 0
-    obs_offsets = fixed_i[18:24]
-    swarm_ids = fixed_i[24:24 + n]
+    draws, r_kind = fixed_i[17] != 0, fixed_i[18]
+    obs_offsets = fixed_i[19:25]
+    swarm_ids = fixed_i[25:25 + n]
     density = (d_kind, d_means, d_prec, d_scales, d_base, d_bary, d_w)
     physics = (max_thrusts, dt, area, area_normals, area_offsets, dot_mode, radii, swarm_ids, n_swarms, density)
     wind = (field, wind_velocity, along, across, floor, error_mode, mix)
+    reward = (r_kind, r_scale, r_penalty, coverage_weights, energy_weights)
     return (action_scales, normalized, max_speeds, area_n, area_b, poly_n, apothem, tau, radius_margin, safety_buffer,
             search, neighbor_dist, max_neighbors, joint_repair, physics, wind, draws, n_neighbors, obs_offsets,
-            swarm_ids)
+            swarm_ids, reward)
 
 
 #: The first return of :func:`shielded_world_step`: the step taken; the repair deferred (only
@@ -472,9 +481,9 @@ STEP_TAKEN, STEP_DEFERRED, STEP_NOT_FINITE = 0, 1, 2
 
 
 @njit(cache=_CACHE)
-def shielded_world_step(actions, wind_estimates, S, start, true_wind, in_contact, bias_directions, next_double,
-                        rng_state, fixed_f, fixed_i, obs_low, obs_high, velocities, flags, values, n_neighbors, work,
-                        dropped, out, observations):  # pragma: no cover - jitted
+def shielded_world_step(actions, wind_estimates, S, start, true_wind, in_contact, bias_directions, costs_before,
+                        next_double, rng_state, fixed_f, fixed_i, obs_low, obs_high, velocities, flags, values,
+                        n_neighbors, work, dropped, out, observations):  # pragma: no cover - jitted
     """OrcaShield over the bare env, a whole step in one compiled call for a world without
     position errors: :func:`shield_step` (the first pass, the joint repair, the commands),
     the env's round trip of the commands through its actions (``(u / u_max) u_max`` with
@@ -489,8 +498,9 @@ def shielded_world_step(actions, wind_estimates, S, start, true_wind, in_contact
     it. Not under the generator's lock: the env's generator is the env's own.
 
     The shield's outputs: ``velocities`` (n, 2), ``flags`` (5, n) bool (proposal clipped,
-    fallback, saturated, repaired, changed), ``values`` (2, n) (max_violation, correction) and
-    ``n_neighbors`` (n,); ``out`` the world's (:func:`advance_and_measure`).
+    fallback, saturated, repaired, changed), ``values`` (3, n) (max_violation, correction, and
+    the env's rewards (:func:`_step_rewards`, from ``costs_before``, the H_j before the step))
+    and ``n_neighbors`` (n,); ``out`` the world's (:func:`advance_and_measure`).
 
     ``fixed_f``, ``fixed_i``: the constants (:func:`pack_shielded_step`). ``work`` (4, n, 2):
     u_prop, v_prop, v_pref and the shield's commands u, and ``dropped`` (n,), the caller's
@@ -503,7 +513,7 @@ def shielded_world_step(actions, wind_estimates, S, start, true_wind, in_contact
     """
     action_scales, normalized, max_speeds, area_n, area_b, poly_n, apothem, tau, radius_margin, safety_buffer, \
         search, neighbor_dist, max_neighbors, joint_repair, physics, wind, draws, n_obs_neighbors, obs_offsets, \
-        swarm_ids = _unpack_shielded_step(fixed_f, fixed_i)
+        swarm_ids, reward = _unpack_shielded_step(fixed_f, fixed_i)
     n = actions.shape[0]
     for i in range(n):  # before anything is written or drawn
         if not (math.isfinite(actions[i, 0]) and math.isfinite(actions[i, 1])):
@@ -533,8 +543,11 @@ def shielded_world_step(actions, wind_estimates, S, start, true_wind, in_contact
         uniforms[i, 1] = next_double(rng_state)
     n_onsets, n_pairs, smallest, n_outside, n_cmd_clipped = advance_and_measure(
         commands, uniforms, physics, wind, start, true_wind, in_contact, bias_directions, out)
-    pairs, values = out[0], out[2]
-    rows = observation_rows(pairs[0], pairs[2], swarm_ids, pairs[6], pairs[3], values[1], n_obs_neighbors,
+    pairs, measures, touched = out[0], out[2], out[3][2]
+    r_kind, r_scale, r_penalty, coverage_weights, energy_weights = reward
+    _step_rewards(r_kind, r_scale, r_penalty, dt, measures[1], pairs[0], pairs[3], pairs[1], coverage_weights,
+                  energy_weights, costs_before, out[5], swarm_ids, touched, values[2])
+    rows = observation_rows(pairs[0], pairs[2], swarm_ids, pairs[6], pairs[3], measures[1], n_obs_neighbors,
                             obs_offsets, obs_low, obs_high)
     for i in range(n):
         for c in range(rows.shape[1]):
@@ -855,6 +868,33 @@ def advance_and_measure(commands, uniforms, physics, wind, start, true_wind, in_
     return n_onsets, n_pairs, smallest if n > 1 else np.inf, n_outside, n_clipped
 
 
+@njit(cache=_CACHE, inline="always")
+def _step_rewards(kind, scale, penalty, dt, masses, end, centroids, u, coverage_weights, energy_weights,
+                  previous_costs, costs, swarm_ids, touched, rewards):  # pragma: no cover - jitted
+    """``MultiSwarmCoverageEnv._rewards`` of one world's step into ``rewards`` (n,), the same
+    IEEE operations: ``scale (value - penalty [touched])`` with ``value`` the step's
+    ``-dt`` (2.10) (energy), ``-dt`` H_j (2.3) (swarm cost) or ``H_j(t) - H_j(t + dt)``
+    (coverage progress, from ``previous_costs``); ``costs`` the H_j after the step."""
+    n = rewards.shape[0]
+    if kind == REWARD_ENERGY:
+        rates = energy_criterion_rates(masses, end, centroids, u, coverage_weights, energy_weights)
+        for i in range(n):
+            value = -dt * rates[i]  # (2.10) over one step
+            rewards[i] = scale * (value - penalty * (1.0 if touched[i] else 0.0))
+    elif kind == REWARD_SWARM_COST:
+        for i in range(n):
+            value = -dt * costs[swarm_ids[i]]  # (2.3)
+            rewards[i] = scale * (value - penalty * (1.0 if touched[i] else 0.0))
+    else:
+        for i in range(n):
+            progress = previous_costs[swarm_ids[i]] - costs[swarm_ids[i]]
+            rewards[i] = scale * (progress - penalty * (1.0 if touched[i] else 0.0))
+
+
+#: ``RewardConfig.kind`` as the compiled steps know it.
+REWARD_KINDS = {"energy": REWARD_ENERGY, "swarm_cost": REWARD_SWARM_COST, "coverage_progress": REWARD_COVERAGE_PROGRESS}
+
+
 @njit(cache=_CACHE)
 def world_step(active, commands, shielded, physics, wind, reward, shield_in, state, metrics, shield_metrics,
                rng_state, out, position, estimates):  # pragma: no cover - jitted
@@ -1005,20 +1045,8 @@ def world_step(active, commands, shielded, physics, wind, reward, shield_in, sta
         for i in range(n):
             n_clipped += clipped[i]
         m_clipped[b] += n_clipped
-        # rewards, as MultiSwarmCoverageEnv._rewards
-        if r_kind == REWARD_ENERGY:
-            rates = energy_criterion_rates(masses, end, centroids, u, coverage_weights, energy_weights)
-            for i in range(n):
-                value = -dt * rates[i]  # (2.10) over one step
-                rewards[b, i] = r_scale * (value - r_penalty * (1.0 if touched[i] else 0.0))
-        elif r_kind == REWARD_SWARM_COST:
-            for i in range(n):
-                value = -dt * coverage_costs[b, swarm_ids[i]]  # (2.3)
-                rewards[b, i] = r_scale * (value - r_penalty * (1.0 if touched[i] else 0.0))
-        else:
-            for i in range(n):
-                progress = previous_costs[swarm_ids[i]] - coverage_costs[b, swarm_ids[i]]
-                rewards[b, i] = r_scale * (progress - r_penalty * (1.0 if touched[i] else 0.0))
+        _step_rewards(r_kind, r_scale, r_penalty, dt, masses, end, centroids, u, coverage_weights, energy_weights,
+                      previous_costs, coverage_costs[b], swarm_ids, touched, rewards[b])
         truncated[b] = steps >= max_cycles
         for i in range(n):
             o_collision[b, i] = touched[i]

@@ -345,15 +345,19 @@ class MultiSwarmCoverageEnv(ParallelEnv, EzPickle):
         result = self.world.step(self.commands_from_actions(actions), self.np_random)
         return self._step_returns(result, previous_costs)
 
-    def _step_returns(self, result, previous_costs: np.ndarray, rows=None, shield=None):
+    def _step_returns(self, result, previous_costs: np.ndarray, rows=None, shield=None, rewards=None):
         """The five dicts of :meth:`step` for the world's step just taken (its
         :class:`~swarm_cov_env.world.StepResult`; ``previous_costs`` the H_j before it;
-        ``rows`` the (n, d) observations when the caller computed them already; ``shield``
-        the shield's reports for ``infos[a]["shield"]`` as ``OrcaShield._reports`` gives them,
-        (columns, holds))."""
+        ``rows`` the (n, d) observations and ``rewards`` (n,) when the caller computed them
+        already (the shield's compiled step: ``batch_kernels._step_rewards``, :meth:`_rewards`'s
+        arithmetic); ``shield`` the shield's reports for ``infos[a]["shield"]`` as
+        ``OrcaShield._reports`` gives them, (columns, holds))."""
         if self.render_mode is not None:
             self.trajectory.append(self.world.positions.copy())
-        rewards = self._rewards(result.commands, result.collision, previous_costs)
+        if rewards is None:
+            rewards = self._rewards(result.commands, result.collision, previous_costs)
+        else:
+            rewards = dict(zip(self.possible_agents, rewards.tolist()))
         truncated = self.world.num_steps >= self.max_cycles
         observations = self._observations() if rows is None else dict(zip(self.possible_agents, rows))
         infos = self._infos(

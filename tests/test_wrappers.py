@@ -468,6 +468,9 @@ def _assert_steps_equal(one, other):
         ("thesis_wind", ShieldConfig(), {"density": True, "wind": {"field": "uniform", "velocity": (0.3, -0.2),
                                                                     "error": "boundary"}}),
         ("thesis_wind", ShieldConfig(), {"wind": {"error": "adversarial"}}),
+        # The rewards the one-call step computes, every kind, with a collision penalty.
+        ("thesis_wind", ShieldConfig(), {"reward": RewardConfig(kind="energy", collision_penalty=3.0, scale=0.5)}),
+        ("thesis", ShieldConfig.thesis(), {"reward": RewardConfig(kind="swarm_cost", collision_penalty=2.0)}),
     ],
 )
 def test_compiled_first_pass_gives_the_python_first_pass_bit_for_bit(scenario, shield, options):
@@ -487,6 +490,8 @@ def test_compiled_first_pass_gives_the_python_first_pass_bit_for_bit(scenario, s
         config = dataclasses.replace(config, density=density)
     if "wind" in options:
         config = dataclasses.replace(config, wind=dataclasses.replace(config.wind, **options.pop("wind")))
+    if "reward" in options:
+        config = dataclasses.replace(config, reward=options.pop("reward"))
     compiled = OrcaShield(msc.parallel_env(config=config), shield, **options)
     unfused = OrcaShield(msc.parallel_env(config=config), shield, **options)
     python = OrcaShield(msc.parallel_env(config=config), shield, **options)

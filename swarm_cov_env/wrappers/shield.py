@@ -251,18 +251,22 @@ class OrcaShield(BaseParallelWrapper):
         (4, n, 2), the dropped-pair counts)."""
         world, base = self._world, self._base
         self._fused = None
-        if self._compiled is None or not self._hands_rows or world._compiled is None:
+        reward = base.config.reward
+        if (self._compiled is None or not self._hands_rows or world._compiled is None
+                or reward.kind not in bk.REWARD_KINDS):
             return
         scales, normalized, calm, area_n, area_b, poly_n, apothem, tau, _, margin, buffer, search, nd, mn, \
             joint, _, _, _ = self._compiled
         physics, wind, draws = world._compiled
         n = world.n_agents
         self._rows_shape = (n, base._obs_low.shape[0])
-        self._out_shapes = ((5, n), (2, n))  # the kernel's flags and values
+        self._out_shapes = ((5, n), (3, n))  # the kernel's flags and values
         self._scratch = (np.empty((4, n, 2)), np.empty(n, dtype=np.int64))
         self._fused = bk.pack_shielded_step(
             scales, normalized, world.max_speeds, area_n, area_b, poly_n, apothem, tau, margin, buffer, search, nd,
             mn, joint, physics, wind, draws, base._n_neighbors, base._obs_offsets,
+            (bk.REWARD_KINDS[reward.kind], base.reward_scale, base.reward_collision_penalty, world.coverage_weights,
+             world.energy_weights),
         ) + (base._obs_low, base._obs_high)
 
     def _compiled_first_pass_constants(self):
@@ -375,8 +379,8 @@ class OrcaShield(BaseParallelWrapper):
         rows = empty(self._rows_shape, np.float32)
         done = bk.shielded_world_step(
             actions, world.wind_estimates, _NO_ELLIPSES if calm else world.uncertainty, world.positions,
-            world.true_wind, world.in_contact, world.bias_directions, bits.next_double, bits.state_address,
-            *self._fused, velocities, flags, values, neighbors, work, dropped, out, rows,
+            world.true_wind, world.in_contact, world.bias_directions, previous_costs, bits.next_double,
+            bits.state_address, *self._fused, velocities, flags, values, neighbors, work, dropped, out, rows,
         )
         if done[0] == bk.STEP_NOT_FINITE:
             base.actions_to_array(action_dict)  # raises, naming the action
@@ -390,12 +394,13 @@ class OrcaShield(BaseParallelWrapper):
             commands = base.commands_from_actions(base.actions_from_commands(u))
             uniforms, _ = world._step_buffers(rng)
             step_result = world._advance_compiled(commands, uniforms, out)
-            counts, rows = None, None
+            counts, rows, rewards = None, None, None
         else:
             step_result = world._adopt_step(out, world_counts)
+            rewards = values[2]
         self.last_result = result
         step = base._step_returns(step_result, previous_costs, rows,
-                                  self._reports(clipped, changed, correction, result, counts, None, None))
+                                  self._reports(clipped, changed, correction, result, counts, None, None), rewards)
         self._last_observations = step[0]
         if self._correction_penalty:
             apply_correction_penalty(step[1], step[4], self._correction_penalty)
