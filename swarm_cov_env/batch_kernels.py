@@ -50,6 +50,7 @@ __all__ = [
     "shield_first_pass",
     "shield_step",
     "shielded_world_step",
+    "bit_generator_addresses",
     "STEP_TAKEN",
     "STEP_DEFERRED",
     "STEP_NOT_FINITE",
@@ -215,6 +216,32 @@ def pcg64_unpack(generator: np.random.Generator, row) -> None:
     hi, lo, inc_hi, inc_lo = (int(v) for v in row)
     state["state"] = {"state": (hi << 64) | lo, "inc": (inc_hi << 64) | inc_lo}
     generator.bit_generator.state = state
+
+
+@intrinsic
+def _next_double_at(typingctx, function, state):  # pragma: no cover - compiled
+    """``next_double(state)`` of a numpy bit generator, both given as addresses (its
+    ``ctypes.next_double`` cast to an integer and its ``ctypes.state_address``): a ctypes
+    function object as a compiled call's argument costs about 1 us of type checking, an integer
+    0.07 us."""
+    sig = types.float64(types.intp, types.intp)
+
+    def codegen(context, builder, signature, args):
+        address, state_address = args
+        byte_pointer = ir.IntType(8).as_pointer()
+        kind = ir.FunctionType(ir.DoubleType(), [byte_pointer])
+        return builder.call(builder.inttoptr(address, kind.as_pointer()), [builder.inttoptr(state_address, byte_pointer)])
+
+    return sig, codegen
+
+
+def bit_generator_addresses(bit_generator) -> tuple[int, int]:
+    """(next_double, state) of a numpy bit generator as the integers the compiled step's
+    draws take (:func:`shielded_world_step`); valid while ``bit_generator`` lives."""
+    import ctypes
+
+    handles = bit_generator.ctypes
+    return ctypes.cast(handles.next_double, ctypes.c_void_p).value, handles.state_address
 
 
 # ------------------------------------------------------------------------------ the wall test
@@ -491,8 +518,8 @@ def shielded_world_step(actions, wind_estimates, S, start, true_wind, in_contact
     here) and the observation rows (:func:`~swarm_cov_env.observations.observation_rows`,
     bounds ``obs_low``/``obs_high``) into ``observations`` (n, d) float32.
 
-    ``next_double``, ``rng_state``: the env generator's bit generator (its ``ctypes``
-    ``next_double`` and ``state_address``): the wind error's uniforms are drawn from it here,
+    ``next_double``, ``rng_state``: the env generator's bit generator, as addresses
+    (:func:`bit_generator_addresses`): the wind error's uniforms are drawn from it here,
     the doubles ``Generator.random`` would draw, in the same order, once the shield is done
     (it draws nothing), so the caller's generator moves exactly as ``SwarmWorld.step`` moves
     it. Not under the generator's lock: the env's generator is the env's own.
@@ -539,8 +566,8 @@ def shielded_world_step(actions, wind_estimates, S, start, true_wind, in_contact
         _through_actions(commands, action_scales)
     uniforms = np.empty((n if draws else 0, 2))
     for i in range(uniforms.shape[0]):  # Generator.random((n, 2))'s doubles, row by row
-        uniforms[i, 0] = next_double(rng_state)
-        uniforms[i, 1] = next_double(rng_state)
+        uniforms[i, 0] = _next_double_at(next_double, rng_state)
+        uniforms[i, 1] = _next_double_at(next_double, rng_state)
     n_onsets, n_pairs, smallest, n_outside, n_cmd_clipped = advance_and_measure(
         commands, uniforms, physics, wind, start, true_wind, in_contact, bias_directions, out)
     pairs, measures, touched = out[0], out[2], out[3][2]

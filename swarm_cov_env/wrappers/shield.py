@@ -261,6 +261,7 @@ class OrcaShield(BaseParallelWrapper):
         n = world.n_agents
         self._rows_shape = (n, base._obs_low.shape[0])
         self._out_shapes = ((5, n), (3, n))  # the kernel's flags and values
+        self._bits = (None, 0, 0)  # the env generator's bit generator and its addresses (_fused_step)
         self._scratch = (np.empty((4, n, 2)), np.empty(n, dtype=np.int64))
         self._fused = bk.pack_shielded_step(
             scales, normalized, world.max_speeds, area_n, area_b, poly_n, apothem, tau, margin, buffer, search, nd,
@@ -372,15 +373,17 @@ class OrcaShield(BaseParallelWrapper):
         n, n2, _, empty, b, i = world._shapes
         previous_costs = world.coverage_costs
         rng = base.np_random
-        bits = rng.bit_generator.ctypes  # the kernel draws the wind error's uniforms from it
+        bits = rng.bit_generator  # the kernel draws the wind error's uniforms from it
+        if bits is not self._bits[0]:  # a new generator (a seeded reset): its addresses once
+            self._bits = (bits, *bk.bit_generator_addresses(bits))
         out = world._step_outputs()
         flag_shape, value_shape = self._out_shapes
         velocities, flags, values, neighbors = empty(n2), empty(flag_shape, b), empty(value_shape), empty(n, i)
         rows = empty(self._rows_shape, np.float32)
         done = bk.shielded_world_step(
             actions, world.wind_estimates, _NO_ELLIPSES if calm else world.uncertainty, world.positions,
-            world.true_wind, world.in_contact, world.bias_directions, previous_costs, bits.next_double,
-            bits.state_address, *self._fused, velocities, flags, values, neighbors, work, dropped, out, rows,
+            world.true_wind, world.in_contact, world.bias_directions, previous_costs, self._bits[1], self._bits[2],
+            *self._fused, velocities, flags, values, neighbors, work, dropped, out, rows,
         )
         if done[0] == bk.STEP_NOT_FINITE:
             base.actions_to_array(action_dict)  # raises, naming the action
