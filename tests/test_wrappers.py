@@ -579,6 +579,23 @@ def test_one_call_step_draws_what_the_env_generator_would_draw_whatever_its_bit_
     assert fused.unwrapped.num_steps == 60
 
 
+def test_one_call_step_follows_a_reward_scale_set_by_hand():
+    """The one-call step computes the rewards from packed constants; setting the env's
+    resolved ``reward_scale`` or ``reward_collision_penalty`` mid-episode still takes effect,
+    as in the Python shield."""
+    fused, python = OrcaShield(msc.parallel_env("thesis_wind")), OrcaShield(msc.parallel_env("thesis_wind"))
+    python._compiled = python._fused = None
+    _assert_steps_equal(fused.reset(seed=2), python.reset(seed=2))
+    actions = {a: np.full(2, 0.05, np.float32) for a in fused.possible_agents}
+    _assert_steps_equal(fused.step(actions), python.step(actions))
+    for env in (fused, python):
+        env.unwrapped.reward_scale *= 3.0
+        env.unwrapped.reward_collision_penalty = 7.0
+    step = fused.step(actions)
+    _assert_steps_equal(step, python.step(actions))
+    assert fused._fused is not None and fused._fused_reward == (python.unwrapped.reward_scale, 7.0)
+
+
 def test_unpickled_shield_follows_the_blas_probe_of_the_machine_that_loads_it(monkeypatch):
     """The fused step packs the world's BLAS probe: unpickled where no rounding mode reproduces
     the BLAS, the shield steps through the world's numpy lines (the same episode here, where

@@ -263,6 +263,7 @@ class OrcaShield(BaseParallelWrapper):
         self._out_shapes = ((5, n), (3, n))  # the kernel's flags and values
         self._bits = (None, 0, 0)  # the env generator's bit generator and its addresses (_fused_step)
         self._scratch = (np.empty((4, n, 2)), np.empty(n, dtype=np.int64))
+        self._fused_reward = (base.reward_scale, base.reward_collision_penalty)  # packed below: _fused_step checks them
         self._fused = bk.pack_shielded_step(
             scales, normalized, world.max_speeds, area_n, area_b, poly_n, apothem, tau, margin, buffer, search, nd,
             mn, joint, physics, wind, draws, base._n_neighbors, base._obs_offsets,
@@ -368,6 +369,8 @@ class OrcaShield(BaseParallelWrapper):
         world, base = self._world, self._base
         if not base.agents:
             raise RuntimeError(base._not_running())
+        if (base.reward_scale, base.reward_collision_penalty) != self._fused_reward:  # set by hand since packed
+            self._prepare_fused_step()
         calm = self._compiled[2]
         work, dropped = self._scratch  # never handed out
         n, n2, _, empty, b, i = world._shapes
