@@ -422,7 +422,7 @@ def pack_shielded_step(action_scales, normalized, max_speeds, area_n, area_b, po
                        n_neighbors, obs_offsets, reward) -> tuple[np.ndarray, np.ndarray]:
     """The constants of :func:`shielded_world_step` packed into one float64 and one int64
     array (fixed_f, fixed_i): a call's cost at 8 agents is mostly its arguments' checks, about
-    0.1 us each, and these are forty. The shield's (``OrcaShield._compiled``'s), the world's
+    0.1 us each, and these are about fifty. The shield's (``OrcaShield._compiled``'s), the world's
     ``physics`` and ``wind`` (:func:`advance_and_measure`), whether the step draws the wind
     error's uniforms (``SwarmWorld._compiled``'s ``draws``), the observation layout and the
     env's reward (kind (:data:`REWARD_KINDS`), scale, collision penalty, coverage weights s and
@@ -834,7 +834,7 @@ def advance_and_measure(commands, uniforms, physics, wind, start, true_wind, in_
             where): (pairs (7, n, 2): end, u, velocities, cell_centroids, true_wind,
             measurement_errors, wind_estimates; uncertainty (n, 2, 2); values (2, n):
             min_clearance, cell_masses; flags (3, n) bool: clipped, outside, touched; onsets (n,)
-            int; coverage_costs (N,)). Seven arguments instead of fifteen: at 8 agents each
+            int; coverage_costs (N,)). Six arrays instead of fifteen: at 8 agents each
             argument's check costs about as much as its allocation.
 
     Returns (n_onsets, n_contact_pairs, smallest clearance (inf for n < 2), boundary contacts,

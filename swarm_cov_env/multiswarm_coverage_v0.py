@@ -397,7 +397,10 @@ class MultiSwarmCoverageEnv(ParallelEnv, EzPickle):
         if not isinstance(actions, dict):
             raise ValueError(f"actions must be a dict agent -> (2,) array, got {type(actions).__name__}")
         n = self.world.n_agents
-        if len(actions) == n:  # every agent acts (an unknown name leaves one out: KeyError): stack
+        # Every agent acts: stack. In a plain dict an unknown name leaves an agent out, whose
+        # lookup raises KeyError; a subclass may answer a missing key (defaultdict), so its names
+        # are compared first.
+        if len(actions) == n and (type(actions) is dict or actions.keys() == self._index.keys()):
             try:
                 stacked = np.array([actions[a] for a in self.possible_agents], dtype=np.float64)
             except (KeyError, TypeError, ValueError):

@@ -578,3 +578,22 @@ def test_huge_finite_actions_are_accepted_and_clipped():
     assert np.isfinite(env.world.positions).all()
     with pytest.raises(ValueError, match="must be finite"):
         env.step({**actions, env.possible_agents[3]: np.array([np.nan, 0.0])})
+
+
+@pytest.mark.parametrize("shielded", [False, True])
+def test_a_dict_subclass_that_answers_missing_keys_is_still_checked_by_name(shielded):
+    """A defaultdict with a misspelt name: the name is refused, the dict is not changed (a
+    lookup of the missing agent would insert it) and nothing steps."""
+    import collections
+
+    env = msc.parallel_env("thesis_wind")
+    env = OrcaShield(env) if shielded else env
+    env.reset(seed=0)
+    actions = collections.defaultdict(lambda: np.zeros(2, np.float32))
+    for a in env.possible_agents[1:]:
+        actions[a] = np.full(2, 0.1, np.float32)
+    actions["swarm0_O"] = np.full(2, 0.1, np.float32)  # a letter O for the zero
+    with pytest.raises(ValueError, match="unknown agent name.*swarm0_O"):
+        env.step(actions)
+    assert len(actions) == len(env.possible_agents) and "swarm0_0" not in actions
+    assert env.unwrapped.num_steps == 0

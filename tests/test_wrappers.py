@@ -579,6 +579,24 @@ def test_one_call_step_draws_what_the_env_generator_would_draw_whatever_its_bit_
     assert fused.unwrapped.num_steps == 60
 
 
+def test_a_bad_action_after_the_episode_is_named_as_by_the_python_shield():
+    """After truncation a NaN action is the ValueError naming the agent in every shield path;
+    a good one is the RuntimeError of a finished episode."""
+    config = dataclasses.replace(scenarios.get("thesis_wind"), max_cycles=2)
+    fused, python = OrcaShield(msc.parallel_env(config=config)), OrcaShield(msc.parallel_env(config=config))
+    python._compiled = python._fused = None
+    for env in (fused, python):
+        env.reset(seed=0)
+        good = {a: np.zeros(2, np.float32) for a in env.possible_agents}
+        env.step(good)
+        env.step(good)
+        assert not env.agents
+        with pytest.raises(ValueError, match="swarm1_2"):
+            env.step(dict(good, swarm1_2=np.array([np.nan, 0.0])))
+        with pytest.raises(RuntimeError, match="finished episode"):
+            env.step(good)
+
+
 def test_one_call_step_follows_a_reward_scale_set_by_hand():
     """The one-call step computes the rewards from packed constants; setting the env's
     resolved ``reward_scale`` or ``reward_collision_penalty`` mid-episode still takes effect,

@@ -248,7 +248,10 @@ class OrcaShield(BaseParallelWrapper):
         :meth:`_fused_step`): ``_fused``, its packed constants, or None where the shield does
         not wrap the bare env directly or its world does not step in one compiled call itself;
         the observation rows' shape and the work arrays (u_prop, v_prop, v_pref and u as
-        (4, n, 2), the dropped-pair counts)."""
+        (4, n, 2), the dropped-pair counts). The world's fixed data (radii, speeds, thrusts,
+        the area, the coverage and energy weights) are packed as they are now; the env's
+        ``reward_scale`` and ``reward_collision_penalty``, which a user may set, are checked
+        every step (:meth:`_fused_step` packs them again when they change)."""
         world, base = self._world, self._base
         self._fused = None
         reward = base.config.reward
@@ -368,6 +371,7 @@ class OrcaShield(BaseParallelWrapper):
         ``step_commands``."""
         world, base = self._world, self._base
         if not base.agents:
+            base.actions_to_array(action_dict)  # a bad action is named first, as in the other paths
             raise RuntimeError(base._not_running())
         if (base.reward_scale, base.reward_collision_penalty) != self._fused_reward:  # set by hand since packed
             self._prepare_fused_step()
