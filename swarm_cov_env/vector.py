@@ -215,8 +215,7 @@ class VectorMultiSwarmEnv:
             density, int(world.n_swarms), self._action_scales, self._normalized,
         )
         reward = cfg.reward
-        kinds = {"energy": bk.REWARD_ENERGY, "swarm_cost": bk.REWARD_SWARM_COST,
-                 "coverage_progress": bk.REWARD_COVERAGE_PROGRESS}
+        kinds = bk.REWARD_KINDS
         if reward.kind not in kinds:  # pragma: no cover - a kind added to RewardConfig but not here
             raise ValueError(f"VectorMultiSwarmEnv has no reward kind {reward.kind!r}; known: {sorted(kinds)}")
         # The env's resolved scale and penalty (RewardConfig's None defaults filled in).

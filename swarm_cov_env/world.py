@@ -136,7 +136,7 @@ class SwarmWorld:
         self._dot_mode = self._probe_blas()
         self._compiled = self._compiled_step_arguments()
         n = self.n_agents
-        self._shapes = (n, (n, 2), (n, 2, 2), np.empty, np.bool_, np.int64)
+        self._shapes = (n, (n, 2), np.empty, np.bool_, np.int64)  # made once: a third of an allocation here
         # The compiled step's packed outputs (advance_and_measure's out): shapes made once.
         self._out_shapes = ((STEP_OUT_PAIRS, n, 2), (n, 2, 2), (STEP_OUT_VALUES, n), (STEP_OUT_FLAGS, n), (n,),
                             (self.n_swarms,))
@@ -349,10 +349,14 @@ class SwarmWorld:
 
     def _step_buffers(self, rng: np.random.Generator):
         """The compiled step's inputs drawn from ``rng`` and its fresh output arrays: (uniforms,
-        out) for :func:`~swarm_cov_env.batch_kernels.advance_and_measure`. The only draws of a
-        step without position error are the wind error's eta_t (4.9), as
-        ``sample_measurement_errors`` draws them (none in adversarial mode)."""
-        return (rng.random(self._shapes[1]) if self._compiled[2] else self._no_position_errors), self._step_outputs()
+        out) for :func:`~swarm_cov_env.batch_kernels.advance_and_measure`."""
+        return self._step_uniforms(rng), self._step_outputs()
+
+    def _step_uniforms(self, rng: np.random.Generator) -> np.ndarray:
+        """The compiled step's draws from ``rng``: a step without position error draws only the
+        wind error's eta_t (4.9), as ``sample_measurement_errors`` draws them (none in
+        adversarial mode)."""
+        return rng.random(self._shapes[1]) if self._compiled[2] else self._no_position_errors
 
     def _step_outputs(self) -> tuple:
         """Fresh output arrays of the compiled step (``out`` of

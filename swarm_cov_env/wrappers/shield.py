@@ -377,7 +377,7 @@ class OrcaShield(BaseParallelWrapper):
             self._prepare_fused_step()
         calm = self._compiled[2]
         work, dropped = self._scratch  # never handed out
-        n, n2, _, empty, b, i = world._shapes
+        n, n2, empty, b, i = world._shapes
         previous_costs = world.coverage_costs
         rng = base.np_random
         bits = rng.bit_generator  # the kernel draws the wind error's uniforms from it
@@ -402,8 +402,7 @@ class OrcaShield(BaseParallelWrapper):
         if done[0]:  # deferred: Clarabel repairs the cluster, then the world steps (and draws)
             result, u, changed, correction = self._repair_deferred(result, world.positions, work[0], work[1], work[2])
             commands = base.commands_from_actions(base.actions_from_commands(u))
-            uniforms, _ = world._step_buffers(rng)
-            step_result = world._advance_compiled(commands, uniforms, out)
+            step_result = world._advance_compiled(commands, world._step_uniforms(rng), out)
             counts, rows, rewards = None, None, None
         else:
             step_result = world._adopt_step(out, world_counts)
