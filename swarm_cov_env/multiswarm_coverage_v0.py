@@ -325,8 +325,8 @@ class MultiSwarmCoverageEnv(ParallelEnv, EzPickle):
             self.trajectory = [positions.copy()]
         self.agents = list(self.possible_agents)
         n = self.world.n_agents
-        no = np.zeros(n, bool)
-        infos = self._infos(no, np.zeros(n, int), self._start_clearance, no, no)
+        no = [False] * n
+        infos = self._infos(no, [0] * n, self._start_clearance.tolist(), no, no)
         return self._observations(), infos
 
     # ------------------------------------------------------------------ step
@@ -345,25 +345,27 @@ class MultiSwarmCoverageEnv(ParallelEnv, EzPickle):
         result = self.world.step(self.commands_from_actions(actions), self.np_random)
         return self._step_returns(result, previous_costs)
 
-    def _step_returns(self, result, previous_costs: np.ndarray, rows=None, shield=None, rewards=None):
+    def _step_returns(self, result, previous_costs: np.ndarray, rows=None, shield=None, rewards=None, columns=None):
         """The five dicts of :meth:`step` for the world's step just taken (its
         :class:`~swarm_cov_env.world.StepResult`; ``previous_costs`` the H_j before it;
-        ``rows`` the (n, d) observations and ``rewards`` (n,) when the caller computed them
-        already (the shield's compiled step: ``batch_kernels._step_rewards``, :meth:`_rewards`'s
-        arithmetic); ``shield`` the shield's reports for ``infos[a]["shield"]`` as
-        ``OrcaShield._reports`` gives them, (columns, holds))."""
+        ``rows`` the (n, d) observations and ``rewards`` (a list of n floats) when the caller
+        computed them already (the shield's compiled step: ``batch_kernels._step_rewards``,
+        :meth:`_rewards`'s arithmetic); ``shield`` the shield's reports for
+        ``infos[a]["shield"]`` as ``OrcaShield._reports`` gives them, (columns, holds);
+        ``columns`` the result's infos columns as ``SwarmWorld._step_columns`` gives them, in
+        place of ``result``, which is then only read for the rewards when they are not given)."""
         if self.render_mode is not None:
             self.trajectory.append(self.world.positions.copy())
         if rewards is None:
             rewards = self._rewards(result.commands, result.collision, previous_costs)
         else:
-            rewards = dict(zip(self.possible_agents, rewards.tolist()))
+            rewards = dict(zip(self.possible_agents, rewards))
         truncated = self.world.num_steps >= self.max_cycles
         observations = self._observations() if rows is None else dict(zip(self.possible_agents, rows))
-        infos = self._infos(
-            result.collision, result.collision_onsets, result.min_separation, result.clipped, result.boundary_contact,
-            shield,
-        )
+        if columns is None:
+            columns = (result.collision.tolist(), result.collision_onsets.tolist(), result.min_separation.tolist(),
+                       result.clipped.tolist(), result.boundary_contact.tolist())
+        infos = self._infos(*columns, shield)
         terminations = self._every_agent[False].copy()
         truncations = self._every_agent[truncated].copy()
         if truncated:
@@ -461,14 +463,14 @@ class MultiSwarmCoverageEnv(ParallelEnv, EzPickle):
         return dict(zip(self.possible_agents, values.tolist()))
 
     def _infos(self, touched, onsets, min_clear, clipped, boundary, shield=None) -> dict:
+        """The infos dicts; ``touched`` ... ``boundary``: the per-agent columns as Python lists."""
         w = self.world
         # One dict display per agent over columns made Python lists (or row views) in one
         # call each; the positions and velocities are copies, so an info outlives the step.
         costs = w.coverage_costs.tolist()
         columns = (
-            self.possible_agents, list(w.positions.copy()), list(w.velocities.copy()), touched.tolist(),
-            onsets.tolist(), min_clear.tolist(), [costs[j] for j in self._swarm_list], clipped.tolist(),
-            boundary.tolist(),
+            self.possible_agents, list(w.positions.copy()), list(w.velocities.copy()), touched, onsets, min_clear,
+            [costs[j] for j in self._swarm_list], clipped, boundary,
         )
         if shield is not None:  # the shield's reports (wrappers.shield.report_dicts) inside the same displays
             (pc, iv, co, fb, sa, rp, nn, mv, dp, mc), holds = shield

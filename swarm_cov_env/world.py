@@ -367,15 +367,32 @@ class SwarmWorld:
         return empty(pairs), empty(ellipses), empty(values), empty(flags, np.bool_), empty(agents, np.int64), empty(swarms)
 
     def _adopt_step(self, out, counts) -> StepResult:
+        """Make the compiled step's outputs the world's state (:meth:`_adopt_state`) and
+        return its :class:`StepResult`."""
+        self._adopt_state(out, counts)
+        _, _, values, flags, onsets, _ = out
+        return StepResult(self.commands, flags[0], flags[1], flags[2], onsets, values[0])
+
+    @staticmethod
+    def _step_columns(out) -> tuple:
+        """The per-agent columns of the compiled step's outputs that the env's infos show, as
+        Python lists in ``possible_agents`` order: (collision, collision_onsets,
+        min_separation, clipped, boundary_contact), the :class:`StepResult` fields' values.
+        The flags come out of one ``tolist`` call: one per column costs 0.1 us more each."""
+        _, _, values, flags, onsets, _ = out
+        clipped, outside, touched = flags.tolist()
+        return touched, onsets.tolist(), values[0].tolist(), clipped, outside
+
+    def _adopt_state(self, out, counts) -> None:
         """Make the compiled step's outputs the world's state (``in_contact`` was updated in
         place) and add its ``counts`` (onsets, contact pairs, smallest clearance, boundary
         contacts, clipped commands) to the metrics."""
         n_onsets, n_pairs, smallest, n_outside, n_clipped = counts
-        pairs, S, values, flags, onsets, costs = out
+        pairs, S, values, _, _, costs = out
         # Views of the slabs, by index: unpacking the arrays by iteration costs twice as much.
         end, u, velocities, centroids, v_d, xi, v_hat = pairs[0], pairs[1], pairs[2], pairs[3], pairs[4], pairs[5], \
             pairs[6]
-        min_clear, masses, clipped, outside, touched = values[0], values[1], flags[0], flags[1], flags[2]
+        masses = values[1]
         self.positions = self.position_estimates = end
         self.velocities = velocities
         self.commands = u
@@ -397,7 +414,6 @@ class SwarmWorld:
             m["min_separation"] = smallest
         m["boundary_contacts"] += n_outside
         m["clipped_actions"] += n_clipped
-        return StepResult(u, clipped, outside, touched, onsets, min_clear)
 
     # ------------------------------------------------------------------ derived quantities
 

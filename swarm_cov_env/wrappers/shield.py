@@ -66,6 +66,15 @@ def report_dicts(columns, holds: bool) -> list:
     ]
 
 
+def _report_columns(clipped, changed, correction, result) -> tuple:
+    """The step columns of :meth:`OrcaShield._reports` as Python lists, one ``tolist`` call
+    each: the proposal clipped, the velocity changed, the correction, and the
+    :class:`~swarm_cov_env.orca.SafeVelocities` fields the report shows."""
+    return (clipped.tolist(), changed.tolist(), correction.tolist(), result.fallback.tolist(),
+            result.saturated.tolist(), result.repaired.tolist(), result.n_neighbors.tolist(),
+            result.max_violation.tolist())
+
+
 def known_apart(positions, radii) -> bool:
     """True when every pair is farther apart than ``radii_A + radii_B`` (strictly); with
     position estimates and ``radii = r + rho`` this is "known to be apart" (docs/safety.md,
@@ -398,18 +407,24 @@ class OrcaShield(BaseParallelWrapper):
         clipped, fallback, saturated, repaired, changed = flags[0], flags[1], flags[2], flags[3], flags[4]  # views
         violation, correction = values[0], values[1]
         result = SafeVelocities(velocities, fallback, saturated, violation, neighbors, _NO_PAIRS, repaired)
-        counts, world_counts = done[2:7], done[7:]
         if done[0]:  # deferred: Clarabel repairs the cluster, then the world steps (and draws)
             result, u, changed, correction = self._repair_deferred(result, world.positions, work[0], work[1], work[2])
             commands = base.commands_from_actions(base.actions_from_commands(u))
             step_result = world._advance_compiled(commands, world._step_uniforms(rng), out)
-            counts, rows, rewards = None, None, None
+            reports = self._reports(_report_columns(clipped, changed, correction, result), result.dropped_pairs, None,
+                                    None, None)
+            step = base._step_returns(step_result, previous_costs, None, reports)
         else:
-            step_result = world._adopt_step(out, world_counts)
-            rewards = values[2]
+            world._adopt_state(out, done[7:])
+            # The report's columns and the rewards as Python lists, one tolist call per slab.
+            proposal_clipped, fallback, saturated, repaired, intervened = flags.tolist()
+            max_violation, correction, rewards = values.tolist()
+            reports = self._reports(
+                (proposal_clipped, intervened, correction, fallback, saturated, repaired, neighbors.tolist(),
+                 max_violation), _NO_PAIRS, done[2:7], None, None,
+            )
+            step = base._step_returns(None, previous_costs, rows, reports, rewards, world._step_columns(out))
         self.last_result = result
-        step = base._step_returns(step_result, previous_costs, rows,
-                                  self._reports(clipped, changed, correction, result, counts, None, None), rewards)
         self._last_observations = step[0]
         if self._correction_penalty:
             apply_correction_penalty(step[1], step[4], self._correction_penalty)
@@ -458,7 +473,8 @@ class OrcaShield(BaseParallelWrapper):
             step = self.env.step(dict(zip(agents, applied)))
         observations, rewards, terminations, truncations, infos = step
         self._last_observations = observations
-        reports = report_dicts(*self._reports(clipped, changed, correction, result, counts, others_pref, v_pref))
+        reports = report_dicts(*self._reports(_report_columns(clipped, changed, correction, result),
+                                              result.dropped_pairs, counts, others_pref, v_pref))
         if self._hands_rows:  # the env's own infos: every agent, in possible_agents order
             for info, report in zip(infos.values(), reports):
                 info["shield"] = report
@@ -470,24 +486,24 @@ class OrcaShield(BaseParallelWrapper):
         apply_correction_penalty(rewards, infos, self._correction_penalty)
         return observations, rewards, terminations, truncations, infos
 
-    def _reports(self, clipped, changed, correction, result, counts, others_pref, v_pref) -> tuple:
+    def _reports(self, step_columns, pairs, counts, others_pref, v_pref) -> tuple:
         """The step's ``infos[a]["shield"]`` reports as (columns, holds), with
         :attr:`shield_metrics` counted: ``columns`` the values of every key of
         :data:`SHIELD_REPORT_AT_RESET` but the last as Python lists in ``possible_agents`` order,
         ``holds`` the step's ``guarantee_holds`` (:func:`report_dicts` makes the dicts;
-        ``MultiSwarmCoverageEnv._infos`` makes them inside the infos' own). ``counts``
-        (changed, proposal clipped, fallback, saturated, repaired agents) or None to count them
-        here."""
+        ``MultiSwarmCoverageEnv._infos`` makes them inside the infos' own).
+
+        ``step_columns``: the first eight columns, (proposal_clipped, intervened, correction,
+        fallback, saturated, repaired, n_neighbors, max_violation), as :func:`_report_columns`
+        makes them; ``pairs`` the step's dropped pairs; ``counts`` (changed, proposal clipped,
+        fallback, saturated, repaired agents) or None to count them here."""
         world = self._world
         n = world.n_agents
-        pairs = result.dropped_pairs
-        # The report's columns as Python lists, one call each; the counts come from them too.
+        proposal_clipped, intervened, correction, fallback, saturated, repaired, n_neighbors, max_violation = step_columns
         # Row (i, j) of the dropped pairs: agent i ignored j.
         # Per agent: the pairs it ignored, and whether the others' modelled preferences were its own.
         dropped = np.bincount(pairs[:, 0], minlength=n).tolist() if len(pairs) else [0] * n
         consistent = [True] * n if others_pref is None else np.all(others_pref == v_pref, axis=1).tolist()
-        proposal_clipped, intervened = clipped.tolist(), changed.tolist()
-        fallback, saturated, repaired = result.fallback.tolist(), result.saturated.tolist(), result.repaired.tolist()
         if counts is None:
             counts = (sum(intervened), sum(proposal_clipped), sum(fallback), sum(saturated), sum(repaired))
         holds = (
@@ -500,8 +516,8 @@ class OrcaShield(BaseParallelWrapper):
         if world.position_error is not None:  # docs/safety.md, section 8: conditions 8 and 9
             holds = holds and self._position_aware and self._wind_shift_known and self._known_apart
         self._count(counts, len(pairs), holds)
-        columns = (proposal_clipped, intervened, correction.tolist(), fallback, saturated, repaired,
-                   result.n_neighbors.tolist(), result.max_violation.tolist(), dropped, consistent)
+        columns = (proposal_clipped, intervened, correction, fallback, saturated, repaired, n_neighbors, max_violation,
+                   dropped, consistent)
         return columns, holds
 
     def _modelled_preferences(self, v_hat):
