@@ -19,6 +19,7 @@ from __future__ import annotations
 import copy
 import dataclasses
 import math
+import operator
 
 import numpy as np
 from gymnasium import spaces
@@ -36,6 +37,13 @@ __all__ = ["MultiSwarmCoverageEnv", "parallel_env", "env", "raw_env", "observati
 
 
 _WARNED_OPTIONS: set[tuple[str, ...]] = set()
+
+
+def _per_agent_getter(indices) -> operator.itemgetter:
+    """``operator.itemgetter`` of ``indices`` (one per agent) that returns a tuple also for a
+    single agent (the index twice: its one consumer, ``zip`` with the agents, stops at them)."""
+    indices = list(indices)
+    return operator.itemgetter(*indices) if len(indices) > 1 else operator.itemgetter(*indices, *indices)
 
 
 def _warn_ignored_options(keys: list[str]) -> None:
@@ -238,6 +246,10 @@ class MultiSwarmCoverageEnv(ParallelEnv, EzPickle):
         self._n_neighbors = config.observation.neighbor_count(self.world.n_agents)
         self._index = {a: i for i, a in enumerate(self.possible_agents)}
         self._swarm_list = self.world.swarm_ids.tolist()  # the swarm of each agent, Python ints
+        # The infos' per-agent lookups, one C call each (iterating costs 1.6x, a comprehension 2x):
+        # the rows of an (n, ...) array and each agent's entry of a per-swarm list.
+        self._each_row = _per_agent_getter(range(self.world.n_agents))
+        self._each_swarm = _per_agent_getter(self._swarm_list)
         # The step's termination and truncation dicts are copies of these (a copy is a sixth of
         # dict.fromkeys at 8 agents).
         self._every_agent = {flag: dict.fromkeys(self.possible_agents, flag) for flag in (False, True)}
@@ -467,10 +479,10 @@ class MultiSwarmCoverageEnv(ParallelEnv, EzPickle):
         w = self.world
         # One dict display per agent over columns made Python lists (or row views) in one
         # call each; the positions and velocities are copies, so an info outlives the step.
-        costs = w.coverage_costs.tolist()
+        rows = self._each_row
         columns = (
-            self.possible_agents, list(w.positions.copy()), list(w.velocities.copy()), touched, onsets, min_clear,
-            [costs[j] for j in self._swarm_list], clipped, boundary,
+            self.possible_agents, rows(w.positions.copy()), rows(w.velocities.copy()), touched, onsets, min_clear,
+            self._each_swarm(w.coverage_costs.tolist()), clipped, boundary,
         )
         if shield is not None:  # the shield's reports (wrappers.shield.report_dicts) inside the same displays
             (pc, iv, co, fb, sa, rp, nn, mv, dp, mc), holds = shield

@@ -136,7 +136,8 @@ class SwarmWorld:
         self._dot_mode = self._probe_blas()
         self._compiled = self._compiled_step_arguments()
         n = self.n_agents
-        self._shapes = (n, (n, 2), np.empty, np.bool_, np.int64)  # made once: a third of an allocation here
+        # Made once: a third of an allocation here; a dtype instance is converted faster than a type.
+        self._shapes = (n, (n, 2), np.empty, np.dtype(np.bool_), np.dtype(np.int64))
         # The compiled step's packed outputs (advance_and_measure's out): shapes made once.
         self._out_shapes = ((STEP_OUT_PAIRS, n, 2), (n, 2, 2), (STEP_OUT_VALUES, n), (STEP_OUT_FLAGS, n), (n,),
                             (self.n_swarms,))
@@ -364,7 +365,8 @@ class SwarmWorld:
         views of them)."""
         pairs, ellipses, values, flags, agents, swarms = self._out_shapes  # shapes made once: a third of an allocation
         empty = np.empty
-        return empty(pairs), empty(ellipses), empty(values), empty(flags, np.bool_), empty(agents, np.int64), empty(swarms)
+        _, _, _, b, i = self._shapes
+        return empty(pairs), empty(ellipses), empty(values), empty(flags, b), empty(agents, i), empty(swarms)
 
     def _adopt_step(self, out, counts) -> StepResult:
         """Make the compiled step's outputs the world's state (:meth:`_adopt_state`) and

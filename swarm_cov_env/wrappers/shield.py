@@ -38,6 +38,7 @@ _NO_ELLIPSES = np.zeros((0, 2, 2))  # a calm world's S: the kernels skip the sup
 #: (read-only, shared by every step).
 _NO_PAIRS = np.zeros((0, 2), dtype=np.int64)
 _NO_PAIRS.flags.writeable = False
+_FLOAT32 = np.dtype(np.float32)  # the observations' dtype: an instance is converted faster than the type
 
 _UNSET = object()
 
@@ -64,6 +65,13 @@ def report_dicts(columns, holds: bool) -> list:
         }  # the keys of SHIELD_REPORT_AT_RESET
         for pc, iv, co, fb, sa, rp, nn, mv, dp, mc in zip(*columns)
     ]
+
+
+def _safe_velocities_of(velocities, flags, values, neighbors) -> SafeVelocities:
+    """The :class:`~swarm_cov_env.orca.SafeVelocities` of the one-call step's outputs
+    (:func:`~swarm_cov_env.batch_kernels.shielded_world_step`'s ``velocities``, ``flags``,
+    ``values`` and ``n_neighbors``): views of its slabs."""
+    return SafeVelocities(velocities, flags[1], flags[2], values[0], neighbors, _NO_PAIRS, flags[3])
 
 
 def _report_columns(clipped, changed, correction, result) -> tuple:
@@ -395,7 +403,7 @@ class OrcaShield(BaseParallelWrapper):
         out = world._step_outputs()
         flag_shape, value_shape = self._out_shapes
         velocities, flags, values, neighbors = empty(n2), empty(flag_shape, b), empty(value_shape), empty(n, i)
-        rows = empty(self._rows_shape, np.float32)
+        rows = empty(self._rows_shape, _FLOAT32)
         done = bk.shielded_world_step(
             actions, world.wind_estimates, _NO_ELLIPSES if calm else world.uncertainty, world.positions,
             world.true_wind, world.in_contact, world.bias_directions, previous_costs, self._bits[1], self._bits[2],
@@ -404,15 +412,14 @@ class OrcaShield(BaseParallelWrapper):
         if done[0] == bk.STEP_NOT_FINITE:
             base.actions_to_array(action_dict)  # raises, naming the action
             raise ValueError(f"actions must be finite, got {actions.tolist()}")  # not reached: the line above raises
-        clipped, fallback, saturated, repaired, changed = flags[0], flags[1], flags[2], flags[3], flags[4]  # views
-        violation, correction = values[0], values[1]
-        result = SafeVelocities(velocities, fallback, saturated, violation, neighbors, _NO_PAIRS, repaired)
         if done[0]:  # deferred: Clarabel repairs the cluster, then the world steps (and draws)
-            result, u, changed, correction = self._repair_deferred(result, world.positions, work[0], work[1], work[2])
+            result, u, changed, correction = self._repair_deferred(
+                _safe_velocities_of(velocities, flags, values, neighbors), world.positions, work[0], work[1], work[2])
+            self.last_result = result
             commands = base.commands_from_actions(base.actions_from_commands(u))
             step_result = world._advance_compiled(commands, world._step_uniforms(rng), out)
-            reports = self._reports(_report_columns(clipped, changed, correction, result), result.dropped_pairs, None,
-                                    None, None)
+            reports = self._reports(_report_columns(flags[0], changed, correction, result), result.dropped_pairs,
+                                    None, None, None)
             step = base._step_returns(step_result, previous_costs, None, reports)
         else:
             world._adopt_state(out, done[7:])
@@ -424,11 +431,24 @@ class OrcaShield(BaseParallelWrapper):
                  max_violation), _NO_PAIRS, done[2:7], None, None,
             )
             step = base._step_returns(None, previous_costs, rows, reports, rewards, world._step_columns(out))
-        self.last_result = result
+            self._last_result = (velocities, flags, values, neighbors)  # made a SafeVelocities when read
         self._last_observations = step[0]
         if self._correction_penalty:
             apply_correction_penalty(step[1], step[4], self._correction_penalty)
         return step
+
+    @property
+    def last_result(self):
+        """The last step's :class:`~swarm_cov_env.orca.SafeVelocities` (None before the first
+        step and after a reset)."""
+        result = self._last_result
+        if type(result) is tuple:  # the one-call step's outputs: built on the first read (0.9 us a step)
+            result = self._last_result = _safe_velocities_of(*result)
+        return result
+
+    @last_result.setter
+    def last_result(self, result) -> None:
+        self._last_result = result
 
     @staticmethod
     def _zero_metrics() -> dict:
