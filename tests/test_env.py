@@ -252,6 +252,30 @@ def test_coverage_cost_info_is_the_swarms_H():
         assert infos[f"swarm{j}_0"]["coverage_cost"] == pytest.approx(h)
 
 
+@pytest.mark.parametrize("shielded", [False, True], ids=["bare", "shielded"])
+def test_infos_of_a_lone_agent_and_of_a_crowd_are_the_worlds_rows(shielded):
+    """Every agent's position, velocity and coverage cost in its info are its own row of the
+    world (and copies), also for a world of one agent, whose per-agent lookups are built apart."""
+    square = ((0.0, 0.0), (12.0, 0.0), (12.0, 12.0), (0.0, 12.0))
+    one = EnvConfig(area=square, swarms=(SwarmConfig(1, radius=0.3),), wind=WindConfig(field="thesis"), max_cycles=5)
+    for config in (one, three_swarm_config()):
+        env = msc.parallel_env(config=config)
+        if shielded:
+            env = OrcaShield(env)
+        env.reset(seed=3)
+        world = env.unwrapped.world
+        rng = np.random.default_rng(0)
+        for _ in range(3):
+            actions = {a: rng.uniform(-1, 1, 2).astype(np.float32) for a in env.agents}
+            *_, infos = env.step(actions)
+            assert list(infos) == env.unwrapped.possible_agents
+            for i, info in enumerate(infos.values()):
+                assert np.array_equal(info["position"], world.positions[i])
+                assert np.array_equal(info["velocity"], world.velocities[i])
+                assert info["coverage_cost"] == world.coverage_costs[world.swarm_ids[i]]
+                assert not np.shares_memory(info["position"], world.positions)
+
+
 def test_same_seed_same_episode_bit_for_bit():
     def episode(seed):
         env = msc.parallel_env("thesis_montecarlo")

@@ -640,3 +640,33 @@ def test_unpickled_shield_follows_the_blas_probe_of_the_machine_that_loads_it(mo
     moved = pickle.loads(data)
     assert moved.unwrapped.world._dot_mode == other
     assert moved._fused[1][11] == other  # fixed_i's dot mode (batch_kernels.pack_shielded_step)
+
+
+def test_last_result_of_the_one_call_step_is_built_once_and_kept_by_its_holders():
+    """The one-call step keeps its outputs and builds ``last_result`` when it is read: the
+    same object on every read of a step, unchanged by later steps for whoever holds it, and
+    carried by pickle and deepcopy before it was ever read."""
+    import copy
+    import pickle
+
+    env = OrcaShield(msc.parallel_env("thesis_wind"))
+    assert env._fused is not None  # this test is about the one-call path
+    env.reset(seed=4)
+    assert env.last_result is None
+    rng = np.random.default_rng(1)
+    actions = lambda: {a: rng.uniform(-1, 1, 2).astype(np.float32) for a in env.agents}  # noqa: E731
+    env.step(actions())
+    first = env.last_result
+    assert env.last_result is first
+    kept = [np.array(x, copy=True) for x in first]
+    env.step(actions())
+    assert env.last_result is not first
+    for x, y in zip(first, kept):
+        np.testing.assert_array_equal(x, y)
+    twins = (pickle.loads(pickle.dumps(env)), copy.deepcopy(env))  # before this step's result is read
+    for twin in twins:
+        for x, y in zip(twin.last_result, env.last_result):
+            assert np.asarray(x).dtype == np.asarray(y).dtype
+            np.testing.assert_array_equal(x, y)
+    env.reset(seed=4)
+    assert env.last_result is None
