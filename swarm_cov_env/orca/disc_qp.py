@@ -34,6 +34,13 @@ whether the result is safe.
 Hand-written on purpose: no well-kept library solves a 4-16 variable conic program without a
 set-up that costs more than the solve (Clarabel takes about 0.2 ms of Python and set-up per
 call here against microseconds for the iterations), and numba compiles this one into the repair.
+
+Compiled with numba's ``error_model="numpy"``: every division here is by a quantity the method
+keeps away from zero (each f_i strictly negative, each disc radius and Cholesky pivot positive,
+the surrogate gap positive), so Python's zero-division checks only cost time (12 % of a solve);
+were one ever zero, the inf or nan it gives fails the strict-feasibility test of the line search
+(the solve ends unsure) instead of raising inside an env step. The helpers of the method are
+inlined into it (5 % more). Both leave every iterate the same, bit for bit.
 """
 
 from __future__ import annotations
@@ -68,7 +75,7 @@ _INTERIOR = 1e-10
 _MAX_ITER = 100
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def _rows_from_conic(data, indices, indptr, b, n_lin, n_soc, k, nx):  # pragma: no cover - jitted
     """The linear rows of the conic data as CSR (``G x <= h``) and the discs (agent, centre, radius)."""
     count = np.zeros(n_lin + 1, dtype=np.int64)
@@ -104,7 +111,7 @@ def _rows_from_conic(data, indices, indptr, b, n_lin, n_soc, k, nx):  # pragma: 
     return count, cols, vals, h, agent, centre, radius
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy", inline="always")
 def _values(x, phase1, row_ptr, cols, vals, h, agent, centre, radius, f):  # pragma: no cover - jitted
     """f_i(x) of every constraint (minus the phase I variable s = x[-1] in phase I); False where
     one is not strictly negative."""
@@ -127,7 +134,7 @@ def _values(x, phase1, row_ptr, cols, vals, h, agent, centre, radius, f):  # pra
     return ok
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy", inline="always")
 def _dual_residual(x, lam, phase1, nv, q, row_ptr, cols, vals, agent, centre, radius, out):  # pragma: no cover
     """r_dual = grad f0 + sum_i lam_i grad f_i (B&V (11.53)) into ``out``; returns its norm squared."""
     N = x.shape[0]
@@ -155,7 +162,7 @@ def _dual_residual(x, lam, phase1, nv, q, row_ptr, cols, vals, agent, centre, ra
     return acc
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy", inline="always")
 def _cholesky_solve(H, rhs):  # pragma: no cover - jitted
     """Solve H x = rhs in place (rhs becomes x) by Cholesky; False if H is not numerically PD.
     Reads H's lower triangle only (the upper one may be left unset)."""
@@ -186,7 +193,7 @@ def _cholesky_solve(H, rhs):  # pragma: no cover - jitted
     return True
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def _interior_point(x, phase1, nv, q, row_ptr, cols, vals, h, agent, centre, radius, max_iter):  # pragma: no cover
     """B&V's primal-dual interior-point method (11.7.3) from a strictly feasible x (updated in
     place). Phase I (``phase1``): x[-1] is s, the objective is s and the constraints f_i - s.
@@ -346,7 +353,7 @@ def _interior_point(x, phase1, nv, q, row_ptr, cols, vals, h, agent, centre, rad
     return UNSURE, eta
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def solve_disc_qp(data, indices, indptr, b, q, n_lin, n_soc, k):  # pragma: no cover - jitted
     """Solve the repair's conic program (the CSC data, b and q of
     :func:`swarm_cov_env.orca.repair._conic_problem`: linear rows first, then per agent
