@@ -39,8 +39,8 @@ Compiled with numba's ``error_model="numpy"``: every division here is by a quant
 keeps away from zero (each f_i strictly negative, each disc radius and Cholesky pivot positive,
 the surrogate gap positive), so Python's zero-division checks only cost time (12 % of a solve);
 were one ever zero, the inf or nan it gives fails the strict-feasibility test of the line search
-(the solve ends unsure) instead of raising inside an env step. The helpers of the method are
-inlined into it (5 % more). Both leave every iterate the same, bit for bit.
+(the solve ends unsure) instead of raising inside an env step. Every iterate is the same, bit for
+bit. (Inlining the method's helpers would save 5 % more of a solve but adds 3 s to a cold start.)
 """
 
 from __future__ import annotations
@@ -111,7 +111,7 @@ def _rows_from_conic(data, indices, indptr, b, n_lin, n_soc, k, nx):  # pragma: 
     return count, cols, vals, h, agent, centre, radius
 
 
-@numba.njit(cache=True, error_model="numpy", inline="always")
+@numba.njit(cache=True, error_model="numpy")
 def _values(x, phase1, row_ptr, cols, vals, h, agent, centre, radius, f):  # pragma: no cover - jitted
     """f_i(x) of every constraint (minus the phase I variable s = x[-1] in phase I); False where
     one is not strictly negative."""
@@ -134,7 +134,7 @@ def _values(x, phase1, row_ptr, cols, vals, h, agent, centre, radius, f):  # pra
     return ok
 
 
-@numba.njit(cache=True, error_model="numpy", inline="always")
+@numba.njit(cache=True, error_model="numpy")
 def _dual_residual(x, lam, phase1, nv, q, row_ptr, cols, vals, agent, centre, radius, out):  # pragma: no cover
     """r_dual = grad f0 + sum_i lam_i grad f_i (B&V (11.53)) into ``out``; returns its norm squared."""
     N = x.shape[0]
@@ -162,7 +162,7 @@ def _dual_residual(x, lam, phase1, nv, q, row_ptr, cols, vals, agent, centre, ra
     return acc
 
 
-@numba.njit(cache=True, error_model="numpy", inline="always")
+@numba.njit(cache=True, error_model="numpy")
 def _cholesky_solve(H, rhs):  # pragma: no cover - jitted
     """Solve H x = rhs in place (rhs becomes x) by Cholesky; False if H is not numerically PD.
     Reads H's lower triangle only (the upper one may be left unset)."""
