@@ -38,8 +38,9 @@ call here against microseconds for the iterations), and numba compiles this one 
 Compiled with numba's ``error_model="numpy"``: every division here is by a quantity the method
 keeps away from zero (each f_i strictly negative, each disc radius and Cholesky pivot positive,
 the surrogate gap positive), so Python's zero-division checks only cost time (12 % of a solve);
-were one ever zero, the inf or nan it gives fails the strict-feasibility test of the line search
-(the solve ends unsure) instead of raising inside an env step. Every iterate is the same, bit for
+were one ever zero, the inf or nan it gives meets the method's own tests (strict feasibility in
+the line search, the stopping tests) and the repair's check of the result, instead of raising
+ZeroDivisionError inside an env step. Every iterate is the same, bit for
 bit. (Inlining the method's helpers would save 5 % more of a solve but adds 3 s to a cold start.)
 """
 
