@@ -4,14 +4,16 @@ pettingzoo.mpe v3 where pettingzoo still ships it), in the same run on the same 
 Actions are uniform random in the action Box.
 
     pip install -e ".[bench]"          # mpe2==1.2.0, which brings pygame-ce
-    python benchmarks/bench_env.py [--steps 20000] [--rounds 5]
+    python benchmarks/bench_env.py [--steps 40000] [--rounds 10]
 
 Every env is built once and stepped in ``--rounds`` rounds of ``steps / rounds`` steps each,
 the envs taking turns within a round (the order rotates from round to round), each episode
 carried on from round to round and reset only when it ends (resets are not timed). A round's
 ratio compares each env with MPE in that round, so that a slower or faster stretch of a shared
 machine hits both; the table gives the median rate and the median ratio over the rounds, with
-the ratios' range. Prints the machine; the numbers go into BENCHMARKS.md.
+the ratios' range. Ten rounds by default: a round of this env is a fifth of a second against five
+seconds of MPE, so a burst of load on a shared host moves single rounds by 10-20 %, and five
+rounds left the median with that noise. Prints the machine; the numbers go into BENCHMARKS.md.
 """
 
 from __future__ import annotations
@@ -57,8 +59,8 @@ class TimedEnv:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--steps", type=int, default=20000, help="steps of each env in all")
-    parser.add_argument("--rounds", type=int, default=5)
+    parser.add_argument("--steps", type=int, default=40000, help="steps of each env in all")
+    parser.add_argument("--rounds", type=int, default=10)
     args = parser.parse_args()
 
     from swarm_cov_env import multiswarm_coverage_v0 as msc
