@@ -91,7 +91,7 @@ def _configure_numba_cache():
 
 _configure_numba_cache()
 
-COMPILE_MESSAGE = "swarm_cov_env: compiling kernels (first run only, about a minute)\u2026"
+COMPILE_MESSAGE = "swarm_cov_env: compiling kernels (first run only, one to two minutes)\u2026"
 
 
 def _cache_is_cold():
