@@ -27,10 +27,6 @@ def _run(script, *args):
     return done.stdout
 
 
-def _has(module):
-    return importlib.util.find_spec(module) is not None
-
-
 def _line(text, start):
     """The line of ``text`` that starts with ``start``, split on whitespace."""
     return next(line for line in text.splitlines() if line.startswith(start)).split()
@@ -62,7 +58,7 @@ def test_orca_and_env_figures_are_the_printed_ones_or_not_measured_without_the_p
     text = _run("bench_orca.py", "--repeats", "1", "--rounds", "1")
     figures = bench.orca_figures(text)
     assert figures["orca_n8_us"] == float(_line(text, "OrcaSolver.solve, thesis 8 agents, plain")[-2])
-    if _has("pyrvo"):
+    if "pyrvo not installed" not in text:  # the script's own word on its peer
         assert figures["orca_limits_ratio"] == float(_line(text, "neighbor_dist 2.5")[-5].rstrip("x"))
         assert figures["orca_exact_ratio"] == float(_line(text, "exact culling")[-5].rstrip("x"))
     else:
@@ -70,7 +66,7 @@ def test_orca_and_env_figures_are_the_printed_ones_or_not_measured_without_the_p
 
     text = _run("bench_env.py", "--steps", "400", "--rounds", "2")
     ratio = bench.env_figures(text)["env_ratio"]
-    if _has("mpe2") or _has("pettingzoo.mpe"):
+    if "MPE not installed" not in text:  # the script's own word on its peer (pettingzoo's stub mpe is none)
         assert ratio == float(_line(text, "swarm_cov_env thesis_wind + OrcaShield() (default)")[-2].rstrip("x"))
     else:
         assert ratio is None
