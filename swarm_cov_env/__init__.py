@@ -16,7 +16,7 @@ from importlib import import_module
 
 __version__ = "0.1.0"
 # The package folders that hold @njit(cache=True) kernels; numba keeps one cache subfolder each.
-_KERNEL_FOLDERS = ("", "geometry", "orca")
+_KERNEL_FOLDERS = ("", "geometry", "orca", "kernels")
 
 
 def _kernel_source_hash(package: str | None = None) -> str:

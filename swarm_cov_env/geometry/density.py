@@ -102,6 +102,16 @@ class GaussianMixtureDensity:
         object.__setattr__(self, "_precisions", _readonly(prec))
         object.__setattr__(self, "_scales", _readonly(w / (2.0 * math.pi * np.sqrt(det))))
 
+    @property
+    def precisions(self) -> np.ndarray:
+        """(c, 3) read-only: each component's inverse covariance as (p_xx, p_xy, p_yy)."""
+        return self._precisions
+
+    @property
+    def scales(self) -> np.ndarray:
+        """(c,) read-only: each component's weight over ``2 pi sqrt(det covariance)``."""
+        return self._scales
+
     def evaluate(self, points) -> np.ndarray:
         """phi at each point.
 

@@ -79,6 +79,10 @@ from .validate import (
 
 __all__ = [
     "SafeVelocities",
+    "repair_jointly",
+    "area_halfplanes",
+    "actuator_polygon",
+    "search_settings",
     "OrcaLines",
     "safe_velocities",
     "OrcaSolver",
@@ -359,3 +363,22 @@ def _search_mode(neighbor_dist, max_neighbors, candidate_search, n):
     if int(max_neighbors) != max_neighbors or max_neighbors < 0:
         raise ValueError(f"max_neighbors must be an integer >= 0, got {max_neighbors!r}")
     return RVO2_LIMITS, nd, min(int(max_neighbors), max(n - 1, 0))
+
+
+def area_halfplanes(area) -> tuple[np.ndarray, np.ndarray]:
+    """(k, 2) outward unit normals and (k,) offsets of a convex polygon's edges, as the ORCA
+    area lines use them (``normals . x <= offsets`` inside), or a ValueError."""
+    return _area_normals(area)
+
+
+def actuator_polygon(sides: int = 16) -> tuple[np.ndarray, float]:
+    """The actuator lines' inscribed regular polygon: its (sides, 2) outward unit edge normals
+    and its apothem factor (the apothem over the radius, a hair inside the disc)."""
+    return _polygon_normals(sides), _apothem_factor(sides)
+
+
+def search_settings(neighbor_dist, max_neighbors, n: int) -> tuple[int, float, int]:
+    """(search, neighbor_dist, max_neighbors) of the compiled loop for the shield's settings
+    (``None`` for both: exact culling, :data:`.neighbors.EXACT_GRID` above 64 agents), or a
+    ValueError."""
+    return _search_mode(neighbor_dist, max_neighbors, "auto", n)

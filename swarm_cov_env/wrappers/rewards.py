@@ -7,6 +7,8 @@ import math
 
 from pettingzoo.utils.wrappers import BaseParallelWrapper
 
+from swarm_cov_env.shield.wrapper import apply_correction_penalty
+
 __all__ = ["CoverageProgressReward", "CorrectionPenalty"]
 
 
@@ -96,13 +98,3 @@ class CorrectionPenalty(BaseParallelWrapper):
 
     def render(self, *args, **kwargs):
         return self.env.render()
-
-
-def apply_correction_penalty(rewards: dict, infos: dict, penalty: float) -> None:
-    """``rewards[a] -= penalty * correction_a^2`` in place, for every agent with a shield report."""
-    if not penalty:
-        return
-    for a, info in infos.items():
-        if a in rewards and "shield" in info:
-            correction = info["shield"]["correction"]
-            rewards[a] = rewards[a] - penalty * correction * correction

@@ -1,0 +1,212 @@
+"""B worlds of one configuration: their state slabs and the one compiled step (thesis chapters 2-4).
+
+:class:`WorldBatch` is the only caller of :func:`swarm_cov_env.kernels.step.step_worlds`. The
+single env's world (:class:`~swarm_cov_env.core.world.SwarmWorld`) is a batch of one, the
+batched env (:class:`~swarm_cov_env.vector.VectorMultiSwarmEnv`) a batch of B, and the shield
+asks the same call for its part of the step. The two seams where the compiled step hands work
+to Python are driven here and nowhere else:
+
+* a cluster too large or uncertain for the compiled repair (outcome ``DEFERRED``): the
+  shield's ``repair`` (Clarabel) chooses its velocities, and the world resumes at line 23;
+* a wind callable (outcome ``NEEDS_WIND``): the callable gives v_d at the new positions (and
+  at the estimates), and the world resumes with its measurement.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+
+from swarm_cov_env.kernels import step as kernel
+from swarm_cov_env.kernels.draws import bit_generator_addresses
+from swarm_cov_env.kernels.layout import (
+    OUTPUT_COUNTS,
+    OUTPUT_FLAGS,
+    OUTPUT_FLOATS,
+    OUTPUT_WORLD_COUNTS,
+    STATE_COUNTERS,
+    STATE_FIELDS,
+)
+
+from .setup import WorldSetup
+
+__all__ = ["WorldBatch", "StepOutputs", "STATE_SHAPES", "RESET", "SHIELDED_STEP", "SHIELD_ONLY", "BARE_STEP"]
+
+#: What a world is asked to do (:mod:`swarm_cov_env.kernels.step`'s stages).
+RESET = kernel.RESET | kernel.MEASURE
+BARE_STEP = kernel.ADVANCE | kernel.MEASURE
+SHIELD_ONLY = kernel.SHIELD_PASS | kernel.SHIELD_COMMANDS
+SHIELDED_STEP = SHIELD_ONLY | BARE_STEP
+
+#: Each state field's shape for one world, from n and N.
+STATE_SHAPES = {
+    name: (lambda n, N: ()) if width == 0 else (lambda n, N: (N,)) if width < 0 else
+    (lambda n, N, w=width: (n,) if w == 1 else (n, 2) if w == 2 else (n, 2, 2))
+    for name, width in STATE_FIELDS
+}
+_STATE_INDEX = {name: k for k, (name, _) in enumerate(STATE_FIELDS)}
+_FLOAT_INDEX = {name: k for k, (name, _) in enumerate(OUTPUT_FLOATS)}
+_FLAG_INDEX = {name: k for k, name in enumerate(OUTPUT_FLAGS)}
+_COUNT_INDEX = {name: k for k, name in enumerate(OUTPUT_COUNTS)}
+_WORLD_INDEX = {name: k for k, name in enumerate(OUTPUT_WORLD_COUNTS)}
+_NO_SHIELD = (np.zeros(0), np.zeros(0, dtype=np.int64))
+
+
+class StepOutputs(NamedTuple):
+    """One call's outputs for B worlds: the slabs the compiled step wrote and the dropped pairs.
+    Read them with :meth:`WorldBatch.outputs_of` and its siblings (views by name)."""
+
+    floats: np.ndarray  # (B, .) OUTPUT_FLOATS
+    flags: np.ndarray  # (B, 9 n) OUTPUT_FLAGS
+    counts: np.ndarray  # (B, 3 n + 8) OUTPUT_COUNTS, then OUTPUT_WORLD_COUNTS
+    observations: np.ndarray  # (B, n, d) float32
+    dropped_pairs: np.ndarray  # (P, 3) rows (world, i, j)
+
+
+class WorldBatch:
+    """The state of B worlds of one :class:`~swarm_cov_env.core.setup.WorldSetup` and their step.
+
+    Args:
+        setup: the resolved config.
+        num_worlds: B >= 1.
+
+    State, world b in row b: :attr:`state_f` (B, F) float (:data:`~swarm_cov_env.kernels.layout.STATE_FIELDS`;
+    :meth:`field` gives a field's (B, ...) view), :attr:`state_i` (B, 5) the episode counters,
+    :attr:`contacts` (B, n, n) the pairs in contact.
+    """
+
+    def __init__(self, setup: WorldSetup, num_worlds: int):
+        self.setup = setup
+        B, n = int(num_worlds), setup.n_agents
+        self.num_worlds, self.n_agents = B, n
+        self.state_f = np.zeros((B, int(setup.state_offsets[-1])))
+        self.state_i = np.zeros((B, len(STATE_COUNTERS)), dtype=np.int64)
+        self.contacts = np.zeros((B, n, n), dtype=np.bool_)
+        self._no_others = np.zeros((B, 0, 2))
+        self._no_counters = np.zeros((B, len(kernel.SHIELD_COUNTERS)), dtype=np.int64)
+        self._generators: list = [None] * B  # the bit generators whose addresses are in _rng
+        self._rng = np.zeros((B, 2), dtype=np.int64)
+        n_floats = int(setup.output_offsets[-1])
+        self._output_shapes = ((B, n_floats), (B, len(OUTPUT_FLAGS) * n), (B, len(OUTPUT_COUNTS) * n + len(OUTPUT_WORLD_COUNTS)),
+                               (B, n, setup.observation_size))
+        self._dtypes = (np.dtype(np.float64), np.dtype(np.bool_), np.dtype(np.int64), np.dtype(np.float32))
+
+    def __getstate__(self) -> dict:
+        state = self.__dict__.copy()
+        state["_generators"] = [None] * self.num_worlds  # addresses belong to this process's objects
+        return state
+
+    # ------------------------------------------------------------------ views
+
+    def field(self, name: str) -> np.ndarray:
+        """State field ``name`` of every world, (B, ...) (a view of :attr:`state_f`)."""
+        k = _STATE_INDEX[name]
+        off = self.setup.state_offsets
+        shape = STATE_SHAPES[name](self.n_agents, self.setup.n_swarms)
+        return self.state_f[:, off[k]:off[k + 1]].reshape((self.num_worlds, *shape))
+
+    def new_outputs(self) -> tuple:
+        """Fresh output slabs for one call: (floats, flags, counts, observations)."""
+        return tuple(np.empty(shape, dtype) for shape, dtype in zip(self._output_shapes, self._dtypes))
+
+    def output(self, out: StepOutputs, name: str) -> np.ndarray:
+        """Output ``name`` of every world: a float (B, n) or (B, n, 2), a flag (B, n) bool, a
+        per-agent count (B, n) int, or a per-world count (B,) int (views of the slabs)."""
+        n, B = self.n_agents, self.num_worlds
+        if name in _FLOAT_INDEX:
+            k = _FLOAT_INDEX[name]
+            off = self.setup.output_offsets
+            width = OUTPUT_FLOATS[k][1]
+            return out.floats[:, off[k]:off[k + 1]].reshape((B, n, 2) if width == 2 else (B, n))
+        if name in _FLAG_INDEX:
+            k = _FLAG_INDEX[name]
+            return out.flags[:, k * n:(k + 1) * n]
+        if name in _COUNT_INDEX:
+            k = _COUNT_INDEX[name]
+            return out.counts[:, k * n:(k + 1) * n]
+        return out.counts[:, len(OUTPUT_COUNTS) * n + _WORLD_INDEX[name]]
+
+    # ------------------------------------------------------------------ the step
+
+    def rng_addresses(self, generators) -> np.ndarray:
+        """(B, 2) int64 addresses of the worlds' bit generators (one per world, in order)."""
+        for b, rng in enumerate(generators):
+            bits = getattr(rng, "bit_generator", None)
+            if bits is None or bits is not self._generators[b]:
+                self._rng[b] = bit_generator_addresses(rng)
+                self._generators[b] = bits
+        return self._rng
+
+    def run(self, stages: np.ndarray, actions: np.ndarray, generators, *, shield=None, counters=None, others=None,
+            outputs=None) -> StepOutputs:
+        """Run ``stages`` (B,) (:data:`RESET`, :data:`BARE_STEP`, :data:`SHIELD_ONLY`,
+        :data:`SHIELDED_STEP` or 0 per world) through the compiled step, and both seams.
+
+        Args:
+            actions: (B, n, 2) float64, C-contiguous.
+            generators: the worlds' numpy Generators, one per world.
+            shield: the shield's plan (:class:`~swarm_cov_env.shield.ShieldPlan`: its
+                ``packed`` constants and its ``repair`` for deferred clusters), or None.
+            counters: (B, 8) int64, the shield's counters, updated in place.
+            others: (B, n, 2) the others' assumed preferences (``"model"`` mode) or None.
+            outputs: slabs of :meth:`new_outputs` to write into (fresh ones by default).
+        Returns:
+            :class:`StepOutputs`. A world whose actions were not finite reports
+            ``NOT_FINITE`` in its ``outcome`` and was left as it was.
+        """
+        floats, flags, counts, observations = self.new_outputs() if outputs is None else outputs
+        packed = shield.packed if shield is not None else _NO_SHIELD
+        counters = self._no_counters if counters is None else counters
+        others = self._no_others if others is None else others
+        rng = self.rng_addresses(generators)
+        args = (*self.setup.packed, *packed, self.state_f, self.state_i, self.contacts, counters, actions, others, rng,
+                floats, flags, counts, observations)
+        dropped = kernel.step_worlds(stages, *args)
+        out = StepOutputs(floats, flags, counts, observations, dropped)
+        outcome = counts[:, len(OUTPUT_COUNTS) * self.n_agents + _WORLD_INDEX["outcome"]]
+        while True:
+            waiting = (outcome == kernel.DEFERRED) | (outcome == kernel.NEEDS_WIND)
+            if not waiting.any():
+                return out
+            resume = np.zeros(self.num_worlds, dtype=np.int64)
+            for b in np.flatnonzero(waiting).tolist():
+                if outcome[b] == kernel.DEFERRED:
+                    shield.repair(self, b, out)
+                    resume[b] = stages[b] & ~kernel.SHIELD_PASS
+                else:
+                    self._wind_from_callable(b)
+                    resume[b] = kernel.MEASURE | kernel.WIND_GIVEN
+            more = kernel.step_worlds(resume, *args)
+            if more.shape[0]:
+                out = out._replace(dropped_pairs=np.concatenate([out.dropped_pairs, more]))
+
+    def _wind_from_callable(self, b: int) -> None:
+        """World b's v_d at its new positions (and at its estimates) from the wind callable,
+        checked against the callable's declared ``max_speed``."""
+        setup, n = self.setup, self.n_agents
+        row = self.state_f[b]
+        view = self._row_view
+        time = float(row[setup.state_offsets[_STATE_INDEX["time"]]])
+        true_wind = np.asarray(setup.wind_at(view(row, "positions"), time), dtype=np.float64)
+        if true_wind.shape != (n, 2):
+            raise ValueError(f"the wind callable must return an ({n}, 2) array for (n, 2) points, got {true_wind.shape}")
+        bound = setup.wind.max_speed
+        if bound is not None:
+            speed = float(np.sqrt(np.einsum("ij,ij->i", true_wind, true_wind)).max(initial=0.0))
+            if speed > bound * (1 + 1e-9):
+                raise ValueError(
+                    f"the wind callable gave a speed of {speed:.6g} at t = {time:.6g}, above its declared "
+                    f"WindConfig.max_speed = {bound:.6g}; raise max_speed or fix the field"
+                )
+        view(row, "true_wind")[:] = true_wind
+        read = view(row, "wind_at_estimates")
+        if setup.position_error is None:
+            read[:] = true_wind
+        else:
+            read[:] = setup.wind_at(view(row, "position_estimates"), time)
+
+    def _row_view(self, row: np.ndarray, name: str) -> np.ndarray:
+        k = _STATE_INDEX[name]
+        off = self.setup.state_offsets
+        return row[off[k]:off[k + 1]].reshape(STATE_SHAPES[name](self.n_agents, self.setup.n_swarms))
