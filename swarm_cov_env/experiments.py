@@ -257,11 +257,11 @@ def batched_repetitions(config: EnvConfig, shield: ShieldConfig | None, seeds, s
 def batched_lloyd(venv):
     """LloydPolicy over a batch: the same :func:`observation_commands` on all B x n rows at once
     (row by row the same arithmetic as LloydPolicy on one env, so the same float32 actions)."""
-    base = venv._template
+    setup = venv.setup
     layout = dict(venv.observation_layout)
     B, n = venv.num_envs, venv.n_agents
-    params = {k: np.tile(getattr(base, k), B) for k in ("lloyd_gains", "coverage_weights", "energy_weights", "max_thrusts")}
-    scales = getattr(base, "action_scales", None)
+    params = {k: np.tile(getattr(setup, k), B) for k in ("lloyd_gains", "coverage_weights", "energy_weights", "max_thrusts")}
+    scales = setup.action_scales
     divisor = None if scales is None else np.tile(scales.astype(np.float32), B)[:, None]
 
     def policy(observations):

@@ -344,7 +344,9 @@ def test_unknown_reset_options_warn_once_per_process(monkeypatch):
     reset (it was 16 of the suite's 28 warnings)."""
     import warnings
 
-    monkeypatch.setattr(msc, "_WARNED_OPTIONS", set())
+    import swarm_cov_env.core.env as env_module
+
+    monkeypatch.setattr(env_module, "_WARNED_OPTIONS", set())
     env = msc.parallel_env("thesis")
     with pytest.warns(UserWarning, match=r"ignores unknown options \['options'\]"):
         env.reset(options={"options": 1})

@@ -7,10 +7,11 @@ from pathlib import Path
 import pytest
 
 PACKAGE = Path(__file__).resolve().parents[1] / "swarm_cov_env"
-KERNELS = ["geometry", "wind.py", "collisions.py", "coverage.py", "orca", "observations.py", "batch_kernels.py"]
-API_LAYERS = ("swarm_cov_env.world", "swarm_cov_env.multiswarm_coverage_v0", "swarm_cov_env.wrappers",
-              "swarm_cov_env.factory", "swarm_cov_env.vector", "swarm_cov_env.experiments", "swarm_cov_env.sb3",
-              "swarm_cov_env.rllib", "swarm_cov_env.cli")
+from swarm_cov_env.kernels import KERNEL_SOURCES as KERNELS  # noqa: E402  (the one list of kernel files)
+
+API_LAYERS = ("swarm_cov_env.world", "swarm_cov_env.core", "swarm_cov_env.multiswarm_coverage_v0",
+              "swarm_cov_env.wrappers", "swarm_cov_env.shield", "swarm_cov_env.factory", "swarm_cov_env.vector",
+              "swarm_cov_env.experiments", "swarm_cov_env.sb3", "swarm_cov_env.rllib", "swarm_cov_env.cli")
 FORBIDDEN_LIBRARIES = ("gymnasium", "pettingzoo", "matplotlib")
 
 
@@ -45,9 +46,11 @@ def test_kernels_import_no_api_layer_and_no_env_library(path):
         assert name.split(".")[0] not in FORBIDDEN_LIBRARIES, f"{path.name} imports {name}"
 
 
-def test_the_world_imports_no_env_and_no_wrapper():
-    for name in imported_modules(PACKAGE / "world.py"):
-        assert not name.startswith(API_LAYERS[1:]), name
+@pytest.mark.parametrize("module", ["world.py", "batch.py", "setup.py", "starts.py"])
+def test_the_world_imports_no_env_and_no_wrapper(module):
+    above = ("swarm_cov_env.core.env", "swarm_cov_env.core.vector", *API_LAYERS[2:])
+    for name in imported_modules(PACKAGE / "core" / module):
+        assert not name.startswith(above), name
         assert name.split(".")[0] not in ("gymnasium", "pettingzoo"), name
 
 

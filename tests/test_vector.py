@@ -11,7 +11,6 @@ import dataclasses
 import numpy as np
 import pytest
 
-from swarm_cov_env import batch_kernels as bk
 from swarm_cov_env import multiswarm_coverage_v0 as msc
 from swarm_cov_env import scenarios
 from swarm_cov_env.config import EnvConfig, ShieldConfig, SwarmConfig, WindConfig
@@ -33,7 +32,7 @@ def single_envs(config, shield, num_envs):
 
 def toward_points(venv, targets, gain=1.0):
     """Commands at full speed toward one target per world (jams and walls), clipped into u_max."""
-    base = venv._template
+    base = venv.setup
     d = targets[:, None, :] - venv.positions
     v_des = gain * d / np.maximum(np.linalg.norm(d, axis=2, keepdims=True), 1e-12) * base.max_speeds[None, :, None]
     u = v_des - venv.wind_estimates
@@ -72,14 +71,14 @@ def run_beside(config, shield, *, num_envs=3, steps=14, seed=10, policy="random"
         assert_world_equal(venv, b, env, obs, np.zeros_like(obs[..., 0], dtype=float), np.zeros(obs.shape[:2], bool),
                            infos, (ref_obs, dict.fromkeys(env.possible_agents, 0.0), no_trunc, ref_infos))
     rng = np.random.default_rng(action_seed)
-    lim = venv._template.max_thrusts
+    lim = venv.setup.max_thrusts
     corners = np.asarray(config.area)
     if policy == "jam":  # one common point per world: agents squeeze together
         targets = rng.dirichlet(np.ones(len(corners)), num_envs) @ corners
     else:  # a corner per world: agents press on the walls
         targets = corners[rng.integers(0, len(corners), num_envs)]
     counts = dict(boundary=0, intervened=0, repaired=0, clipped=0, autoresets=0, wall_gap=np.inf)
-    normals, offsets = venv._world.area_normals, venv._world.area_offsets
+    normals, offsets = venv.setup.area_normals, venv.setup.area_offsets
     for t in range(steps):
         if policy == "random" or t % 3 == 0:
             actions = (rng.uniform(-1.5, 1.5, (num_envs, venv.n_agents, 2)) * lim[None, :, None]).astype(np.float32)
@@ -270,16 +269,18 @@ def test_reset_worlds_resets_only_those():
 
 
 @pytest.mark.parametrize("seed", [0, 1, 2**40 + 17])
-def test_pcg64_kernel_draws_what_numpy_draws(seed):
-    generator = np.random.default_rng(seed)
+def test_compiled_draws_are_what_numpy_draws(seed):
+    """The compiled step's draws (kernels.draws: the bit generator's next_double through its
+    address) are Generator.random's doubles, and leave the generator where random leaves it."""
+    from swarm_cov_env.kernels.draws import bit_generator_addresses, draw_uniforms
+
+    generator, twin = np.random.default_rng(seed), np.random.default_rng(seed)
     generator.random(3)
-    state = np.array([bk.pcg64_pack(generator)], dtype=np.uint64)
-    draws = np.array([bk.pcg64_next_double(state, 0) for _ in range(1000)])
-    assert np.array_equal(draws, generator.random(1000))
-    assert tuple(int(v) for v in state[0]) == bk.pcg64_pack(generator)
-    other = np.random.default_rng(99)
-    bk.pcg64_unpack(other, state[0])
-    assert np.array_equal(other.random(5), generator.random(5))
+    twin.random(3)
+    out = np.empty((500, 2))
+    draw_uniforms(np.array(bit_generator_addresses(generator), dtype=np.int64), out)
+    assert np.array_equal(out, twin.random((500, 2)))
+    assert generator.bit_generator.state == twin.bit_generator.state
 
 
 def test_block_draws_equal_sequential_draws():
@@ -289,13 +290,19 @@ def test_block_draws_equal_sequential_draws():
     assert np.array_equal(a.random((40, 8, 2)), np.stack([b.random((8, 2)) for _ in range(40)]))
 
 
-def test_wall_test_rounds_as_numpy_matmul():
-    venv = VectorMultiSwarmEnv("thesis", num_envs=1, shield=None)
-    normals, mode = venv._physics[7], venv._physics[9]
+def test_wall_test_is_one_fused_multiply_add():
+    """The compiled wall test evaluates n . x as fma(n_y, y, n_x x) on every machine (compared
+    with exact rational arithmetic)."""
+    from reference import fma
+
+    from swarm_cov_env.kernels.physics import edge_value
+
+    normals = VectorMultiSwarmEnv("thesis", num_envs=1, shield=None).setup.area_normals
     rng = np.random.default_rng(123)
     for _ in range(50):
-        points = rng.uniform(-1, 9, (8, 2))
-        assert np.array_equal(bk.halfplane_values(normals, points, mode), normals @ points.T)
+        x, y = rng.uniform(-1, 9, 2)
+        for e in range(normals.shape[0]):
+            assert edge_value(normals, e, x, y) == fma(normals[e, 1], y, normals[e, 0] * x)
 
 
 # ---------------------------------------------------------------------- errors

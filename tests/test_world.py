@@ -100,57 +100,51 @@ def _variant(scenario):
     return config
 
 
-@pytest.mark.parametrize("path", ["whole step compiled", "physics compiled"])
 @pytest.mark.parametrize("scenario", ["thesis", "thesis_wind", "thesis_montecarlo", "thesis_wind:boundary",
-                                      "thesis_wind:adversarial", "thesis:uniform_field", "thesis_wind:gaussian"])
-def test_compiled_step_is_the_numpy_step_bit_for_bit(scenario, path):
-    """SwarmWorld.step's compiled paths against its numpy lines: the whole step in one call
-    (batch_kernels.advance_and_measure: physics, cells, wind, ellipses, errors) and the physics
-    alone (batch_kernels.advance_world, with the probed BLAS rounding of the wall test), on
-    walls pressed hard (straight runs at 3 u_max and more, clipped, so that centres are carried
-    out and projected back), in every wind error mode and field and with a non-uniform density.
-    Every state array, result, counter and the generator's state."""
+                                      "thesis_wind:adversarial", "thesis:uniform_field", "thesis_wind:gaussian",
+                                      "thesis_wind_gnss", "thesis_wind_gnss:adversarial"])
+def test_compiled_step_is_the_numpy_reference_bit_for_bit(scenario):
+    """SwarmWorld.step (the one compiled step) against the numpy reference of tests/reference.py,
+    on walls pressed hard (straight runs at 3 u_max and more, clipped, so that centres are carried
+    out and projected back), in every wind error mode and field, with a non-uniform density and
+    with position errors: every state array, result, counter and the generator's state."""
+    from reference import ReferenceWorld
+
     config = _variant(scenario)
-    compiled, numpy_path = SwarmWorld(config), SwarmWorld(config)
-    assert compiled._dot_mode is not None and compiled._compiled is not None  # this machine's BLAS is reproduced
-    if path == "physics compiled":
-        compiled._compiled = None
-    numpy_path._dot_mode = numpy_path._compiled = None
+    compiled, reference = SwarmWorld(config), ReferenceWorld(config)
     rng_a, rng_b = np.random.default_rng(5), np.random.default_rng(5)
     starts = compiled.sample_starts(np.random.default_rng(4))
-    compiled.reset(starts.copy(), rng_a)
-    numpy_path.reset(starts.copy(), rng_b)
+    np.testing.assert_array_equal(compiled.reset(starts.copy(), rng_a), reference.reset(starts.copy(), rng_b))
     draw = np.random.default_rng(6)
     walls = 0
     for k in range(600):
         if k % 150 == 0:  # a new heading per agent: straight runs reach the walls and slide on them
             heading = draw.normal(size=(compiled.n_agents, 2))
         u = (3 * heading + draw.uniform(-1, 1, size=heading.shape)) * compiled.max_thrusts[:, None]
-        a, b = compiled.step(u.copy(), rng_a), numpy_path.step(u.copy(), rng_b)
-        for name, x, y in zip(StepResult._fields, a, b):
+        a, b = compiled.step(u.copy(), rng_a), reference.step(u.copy(), rng_b)
+        for name, x, y in zip(("commands", "clipped", "boundary_contact", "collision", "collision_onsets",
+                               "min_separation"), a, b):
             np.testing.assert_array_equal(x, y, err_msg=name)
-        np.testing.assert_array_equal(compiled.positions, numpy_path.positions)
-        np.testing.assert_array_equal(compiled.velocities, numpy_path.velocities)
-        np.testing.assert_array_equal(compiled.in_contact, numpy_path.in_contact)
-        for name in ("commands", "cell_masses", "cell_centroids", "coverage_costs", "true_wind", "uncertainty",
-                     "measurement_errors", "wind_estimates", "position_estimates", "position_errors",
+        np.testing.assert_array_equal(compiled.in_contact, reference.in_contact)
+        for name in ("positions", "velocities", "commands", "cell_masses", "cell_centroids", "coverage_costs",
+                     "true_wind", "uncertainty", "measurement_errors", "wind_estimates", "position_estimates",
                      "estimate_cell_masses", "estimate_cell_centroids", "wind_at_estimates"):
-            x, y = getattr(compiled, name), getattr(numpy_path, name)
+            x, y = getattr(compiled, name), getattr(reference, name)
             assert x.dtype == y.dtype and x.shape == y.shape, name
             np.testing.assert_array_equal(x, y, err_msg=name)
-        for x, y in zip(a, b):
-            assert x.dtype == y.dtype, x
-        assert (compiled.num_steps, compiled.time) == (numpy_path.num_steps, numpy_path.time)
+        assert (compiled.num_steps, compiled.time) == (reference.num_steps, reference.time)
         walls += int(a.boundary_contact.sum())
-    assert compiled.metrics == numpy_path.metrics
+    assert compiled.metrics == reference.metrics
     assert rng_a.bit_generator.state == rng_b.bit_generator.state  # the same draws
     assert walls > 0  # the wall branch ran
 
 
-def test_blas_probe_is_redone_when_a_world_is_unpickled():
-    import pickle
-
-    world = SwarmWorld(scenarios.get("thesis"))
-    assert "_dot_mode" not in world.__getstate__()
-    copy = pickle.loads(pickle.dumps(world))
-    assert copy._dot_mode == world._dot_mode
+def test_state_arrays_are_replaced_not_written_in_place():
+    """An array read before a step keeps its values: the world replaces its state."""
+    world = SwarmWorld(scenarios.get("thesis_wind"))
+    rng = np.random.default_rng(0)
+    world.reset(world.sample_starts(rng), rng)
+    before, kept = world.positions, world.positions.copy()
+    world.step(np.ones((world.n_agents, 2)), rng)
+    np.testing.assert_array_equal(before, kept)
+    assert not np.array_equal(world.positions, kept)

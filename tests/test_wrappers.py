@@ -13,6 +13,7 @@ from swarm_cov_env.experiments import run_episode
 from swarm_cov_env.geometry import points_in_convex_polygon
 from swarm_cov_env.policies import LloydPolicy
 from swarm_cov_env.wrappers import CorrectionPenalty, CoverageProgressReward, OrcaShield
+from pettingzoo.utils.wrappers import BaseParallelWrapper
 
 
 def random_convex_area(rng):
@@ -211,7 +212,6 @@ def test_shield_rejects_bad_actions_without_stepping(scenario, bad):
     generator (the one-call step checks the actions before it draws the wind error), so the
     next step is the step of a twin that never saw the bad one, bit for bit."""
     env, twin = OrcaShield(msc.parallel_env(scenario)), OrcaShield(msc.parallel_env(scenario))
-    assert env._fused is not None  # the one-call step is the one under test
     env.reset(seed=0)
     twin.reset(seed=0)
     actions = {a: np.full(2, 0.01, np.float32) for a in env.agents}
@@ -415,7 +415,6 @@ def test_shield_hands_the_env_the_same_commands_with_or_without_a_wrapper_betwee
     direct = OrcaShield(msc.parallel_env(scenario="thesis_wind"))
     recorder = Recorder(msc.parallel_env(scenario="thesis_wind"))
     between = OrcaShield(recorder)
-    assert direct._hands_rows and not between._hands_rows
     rng = np.random.default_rng(3)
     out_direct, out_between = direct.reset(seed=5), between.reset(seed=5)
     agents = direct.possible_agents
@@ -454,30 +453,14 @@ def _assert_steps_equal(one, other):
                 np.testing.assert_array_equal(x, y)
 
 
-@pytest.mark.parametrize(
-    "scenario, shield, options",
-    [
-        ("thesis_wind", ShieldConfig(), {}),  # random actions jam here: the joint repair runs
-        ("thesis_wind", ShieldConfig.thesis(), {}),
-        ("thesis_wind_gnss", ShieldConfig(), {}),  # position errors
-        ("thesis_wind_gnss", ShieldConfig(), {"account_position_error": False}),
-        ("thesis_wind", ShieldConfig(safety_buffer=0.0), {"normalized": True}),
-        ("thesis", ShieldConfig(), {}),  # calm: no ellipses
-        # The fused step's packed constants with every part in use: a Gaussian density, a
-        # uniform field with boundary errors, adversarial errors.
-        ("thesis_wind", ShieldConfig(), {"density": True, "wind": {"field": "uniform", "velocity": (0.3, -0.2),
-                                                                    "error": "boundary"}}),
-        ("thesis_wind", ShieldConfig(), {"wind": {"error": "adversarial"}}),
-        # The rewards the one-call step computes, every kind, with a collision penalty.
-        ("thesis_wind", ShieldConfig(), {"reward": RewardConfig(kind="energy", collision_penalty=3.0, scale=0.5)}),
-        ("thesis", ShieldConfig.thesis(), {"reward": RewardConfig(kind="swarm_cost", collision_penalty=2.0)}),
-    ],
-)
-def test_compiled_first_pass_gives_the_python_first_pass_bit_for_bit(scenario, shield, options):
-    """OrcaShield's first pass in one compiled call (the batched worlds' kernel for one world)
-    against the Python calls of safe_velocities it replaces: every output, report, last_result
-    and counter, over 250 steps of large random actions."""
-    jams = scenario == "thesis_wind" and not options  # random actions jam the thesis's wind world
+class _PassThrough(BaseParallelWrapper):
+    """A wrapper between the shield and the env: the shield then steps it with an action dict."""
+
+    def step(self, actions):
+        return self.env.step(actions)
+
+
+def _config_with(scenario, options):
     options = dict(options)
     config = scenarios.get(scenario)
     if options.pop("normalized", False):
@@ -492,100 +475,134 @@ def test_compiled_first_pass_gives_the_python_first_pass_bit_for_bit(scenario, s
         config = dataclasses.replace(config, wind=dataclasses.replace(config.wind, **options.pop("wind")))
     if "reward" in options:
         config = dataclasses.replace(config, reward=options.pop("reward"))
-    compiled = OrcaShield(msc.parallel_env(config=config), shield, **options)
-    unfused = OrcaShield(msc.parallel_env(config=config), shield, **options)
-    python = OrcaShield(msc.parallel_env(config=config), shield, **options)
-    assert compiled._compiled is not None
-    assert (compiled._fused is not None) == (config.position_error is None)  # the whole step in one call
-    unfused._fused = None  # the shield's compiled call, then the env's step_commands
-    python._compiled = python._fused = None
-    _assert_steps_equal(compiled.reset(seed=11), python.reset(seed=11))
-    _assert_steps_equal(unfused.reset(seed=11), python.reset(seed=11))
+    return config, options
+
+
+@pytest.mark.parametrize(
+    "scenario, shield, options",
+    [
+        ("thesis_wind", ShieldConfig(), {}),  # random actions jam here: the joint repair runs
+        ("thesis_wind", ShieldConfig.thesis(), {}),
+        ("thesis_wind_gnss", ShieldConfig(), {}),  # position errors
+        ("thesis_wind_gnss", ShieldConfig(), {"account_position_error": False}),
+        ("thesis_wind", ShieldConfig(safety_buffer=0.0), {"normalized": True}),
+        ("thesis", ShieldConfig(), {}),  # calm: no ellipses
+        # Every part of the step's constants in use: a Gaussian density, a uniform field with
+        # boundary errors, adversarial errors.
+        ("thesis_wind", ShieldConfig(), {"density": True, "wind": {"field": "uniform", "velocity": (0.3, -0.2),
+                                                                    "error": "boundary"}}),
+        ("thesis_wind", ShieldConfig(), {"wind": {"error": "adversarial"}}),
+        # The rewards of the step, every kind, with a collision penalty.
+        ("thesis_wind", ShieldConfig(), {"reward": RewardConfig(kind="energy", collision_penalty=3.0, scale=0.5)}),
+        ("thesis", ShieldConfig.thesis(), {"reward": RewardConfig(kind="swarm_cost", collision_penalty=2.0)}),
+        # "model" mode and the RVO2-style neighbour limits run in the same compiled step.
+        ("thesis_wind", ShieldConfig(others="model"), {}),
+        ("thesis_montecarlo", ShieldConfig(time_horizon=0.5, neighbor_dist=1.5, max_neighbors=1), {}),
+    ],
+)
+def test_shield_step_is_the_reference_shield_bit_for_bit(scenario, shield, options):
+    """OrcaShield's step, directly over the env (one compiled call) and through a wrapper in
+    between (the shield's stages, then the env's step), against the reference: the numpy world
+    and the public safe_velocities (tests/reference.py). Every output, report, last_result and
+    counter, over 250 steps of large random actions."""
+    from reference import ReferenceEnv, ReferenceShield
+
+    jams = scenario == "thesis_wind" and not options and shield.others == "proposed"
+    config, options = _config_with(scenario, options)
+    direct = OrcaShield(msc.parallel_env(config=config), shield, **options)
+    between = OrcaShield(_PassThrough(msc.parallel_env(config=config)), shield, **options)
+    reference = ReferenceShield(ReferenceEnv(config), shield, **options)
+    expected = reference.reset(seed=11)
+    _assert_steps_equal(direct.reset(seed=11), expected)
+    _assert_steps_equal(between.reset(seed=11), expected)
     rng = np.random.default_rng(12)
-    agents = compiled.possible_agents
-    high = compiled.action_space(agents[0]).high
-    repaired = 0
+    agents = direct.possible_agents
+    high = direct.action_space(agents[0]).high
+    repaired = dropped = 0
     for _ in range(250):
         actions = dict(zip(agents, (rng.uniform(-1.2, 1.2, (len(agents), 2)) * high).astype(np.float32)))
-        expected = python.step(actions)
-        for env in (compiled, unfused):
+        expected = reference.step(actions)
+        for env in (direct, between):
             _assert_steps_equal(env.step(actions), expected)
-            for x, y in zip(env.last_result, python.last_result):
+            for x, y in zip(env.last_result, reference.last_result):
                 np.testing.assert_array_equal(x, y)
-        repaired += int(compiled.last_result.repaired.sum())
-    assert compiled.shield_metrics == unfused.shield_metrics == python.shield_metrics
-    assert compiled.unwrapped.metrics == unfused.unwrapped.metrics == python.unwrapped.metrics
+        repaired += int(direct.last_result.repaired.sum())
+        dropped += len(direct.last_result.dropped_pairs)
+    assert direct.shield_metrics == between.shield_metrics == reference.shield_metrics
+    assert direct.unwrapped.metrics == between.unwrapped.metrics == reference.env.world.metrics
     if shield.repairs_jointly and jams:
         assert repaired > 0  # the repair branch ran
+    if shield.max_neighbors is not None:
+        assert dropped > 0  # the limits dropped pairs, and the report named them
 
 
-def test_first_pass_stays_in_python_for_model_mode_and_neighbour_limits():
-    assert OrcaShield(msc.parallel_env("thesis"), others="model")._compiled is None
-    assert OrcaShield(msc.parallel_env("thesis"), ShieldConfig(neighbor_dist=2.0, max_neighbors=3))._compiled is None
-    assert OrcaShield(msc.parallel_env("thesis"))._compiled is not None
-
-
-def test_compiled_first_pass_hands_a_cluster_too_large_for_it_to_the_python_repair(monkeypatch):
+def test_a_cluster_too_large_for_the_compiled_repair_is_repaired_in_python(monkeypatch):
     """40 agents driven into the middle of a 4 x 4 square jam into one cluster of more than
-    COMPILED_MAX_VARIABLES / 2 agents: the compiled first pass defers it, the shield repairs it
-    in Python (Clarabel), and every step is still the Python shield's bit for bit."""
-    import swarm_cov_env.wrappers.shield as shield_module
+    COMPILED_MAX_VARIABLES / 2 agents: the compiled step defers it at its shield seam, the
+    shield repairs it in Python (Clarabel), the world resumes, and every step is still the
+    reference shield's bit for bit."""
+    from reference import ReferenceEnv, ReferenceShield
+
+    from swarm_cov_env.shield import ShieldPlan
 
     swarms = tuple(SwarmConfig(n_agents=20, radius=0.15, max_speed=1.0, max_thrust=1.0, name=f"S{j}") for j in range(2))
     config = dataclasses.replace(scenarios.get("thesis_wind"), swarms=swarms, area=((0, 0), (4, 0), (4, 4), (0, 4)))
-    compiled = OrcaShield(msc.parallel_env(config=config))
-    python = OrcaShield(msc.parallel_env(config=config))
-    assert compiled._fused is not None
-    python._compiled = python._fused = None
+    shielded = OrcaShield(msc.parallel_env(config=config))
+    reference = ReferenceShield(ReferenceEnv(config), ShieldConfig())
     deferred = []
-    repair = shield_module._repaired_jointly
-    monkeypatch.setattr(shield_module, "_repaired_jointly", lambda *a: deferred.append(1) or repair(*a))
-    _assert_steps_equal(compiled.reset(seed=3), python.reset(seed=3))
-    agents = compiled.possible_agents
+    repair = ShieldPlan.repair
+    monkeypatch.setattr(ShieldPlan, "repair", lambda self, *a: deferred.append(1) or repair(self, *a))
+    _assert_steps_equal(shielded.reset(seed=3), reference.reset(seed=3))
+    agents = shielded.possible_agents
     for _ in range(95):
-        d = np.array([2.0, 2.0]) - compiled.unwrapped.positions
+        d = np.array([2.0, 2.0]) - shielded.unwrapped.positions
         u = d / np.maximum(np.linalg.norm(d, axis=1), 1e-9)[:, None]
         actions = dict(zip(agents, u.astype(np.float32)))
-        _assert_steps_equal(compiled.step(actions), python.step(actions))
-        for x, y in zip(compiled.last_result, python.last_result):
+        _assert_steps_equal(shielded.step(actions), reference.step(actions))
+        for x, y in zip(shielded.last_result, reference.last_result):
             np.testing.assert_array_equal(x, y)
-    assert compiled.shield_metrics == python.shield_metrics
-    assert len(deferred) >= 5 and compiled.shield_metrics["repaired_steps"] > 0
+    assert shielded.shield_metrics == reference.shield_metrics
+    assert len(deferred) >= 5 and shielded.shield_metrics["repaired_steps"] > 0
 
 
 @pytest.mark.parametrize("make_rng", [
     lambda: np.random.Generator(np.random.MT19937(5)),
     lambda: np.random.Generator(np.random.Philox(5)),
-    lambda: np.random.RandomState(5),  # not a Generator: the shield takes its two-call step
+    lambda: np.random.Generator(np.random.SFC64(5)),
 ])
-def test_one_call_step_draws_what_the_env_generator_would_draw_whatever_its_bit_generator(make_rng):
-    """The one-call step draws the wind error's uniforms through the generator's bit generator
+def test_the_step_draws_what_the_env_generator_would_draw_whatever_its_bit_generator(make_rng):
+    """The compiled step draws the wind error's uniforms through the generator's bit generator
     (its ctypes next_double): with any numpy bit generator the episode and the generator's
-    state are those of the Python shield drawing with ``random``; a generator that is not a
-    numpy Generator is left to the step that calls ``random``."""
-    fused, python = OrcaShield(msc.parallel_env("thesis_wind")), OrcaShield(msc.parallel_env("thesis_wind"))
-    python._compiled = python._fused = None
-    _assert_steps_equal(fused.reset(seed=4), python.reset(seed=4))
-    fused.unwrapped.np_random, python.unwrapped.np_random = make_rng(), make_rng()
+    state are those of the reference drawing with ``Generator.random``."""
+    from reference import ReferenceEnv, ReferenceShield
+
+    shielded = OrcaShield(msc.parallel_env("thesis_wind"))
+    reference = ReferenceShield(ReferenceEnv(scenarios.get("thesis_wind")), ShieldConfig())
+    _assert_steps_equal(shielded.reset(seed=4), reference.reset(seed=4))
+    shielded.unwrapped.np_random, reference.env.np_random = make_rng(), make_rng()
     rng = np.random.default_rng(9)
-    agents = fused.possible_agents
-    high = fused.action_space(agents[0]).high
+    agents = shielded.possible_agents
+    high = shielded.action_space(agents[0]).high
     for _ in range(60):
         actions = dict(zip(agents, (rng.uniform(-1, 1, (len(agents), 2)) * high).astype(np.float32)))
-        _assert_steps_equal(fused.step(actions), python.step(actions))
-    states = [env.unwrapped.np_random.bit_generator.state if hasattr(env.unwrapped.np_random, "bit_generator")
-              else env.unwrapped.np_random.get_state(legacy=False) for env in (fused, python)]
-    np.testing.assert_equal(states[0], states[1])
-    assert fused.unwrapped.num_steps == 60
+        _assert_steps_equal(shielded.step(actions), reference.step(actions))
+    np.testing.assert_equal(shielded.unwrapped.np_random.bit_generator.state, reference.env.np_random.bit_generator.state)
+    assert shielded.unwrapped.num_steps == 60
 
 
-def test_a_bad_action_after_the_episode_is_named_as_by_the_python_shield():
-    """After truncation a NaN action is the ValueError naming the agent in every shield path;
-    a good one is the RuntimeError of a finished episode."""
+def test_a_legacy_random_state_is_refused_with_a_clear_error():
+    env = OrcaShield(msc.parallel_env("thesis_wind"))
+    env.reset(seed=0)
+    env.unwrapped.np_random = np.random.RandomState(5)
+    with pytest.raises(ValueError, match="np_random must be a numpy.random.Generator, got RandomState"):
+        env.step({a: np.zeros(2, np.float32) for a in env.agents})
+
+
+def test_a_bad_action_after_the_episode_is_named_in_every_shield_path():
+    """After truncation a NaN action is the ValueError naming the agent, directly over the env
+    and through a wrapper in between; a good one is the RuntimeError of a finished episode."""
     config = dataclasses.replace(scenarios.get("thesis_wind"), max_cycles=2)
-    fused, python = OrcaShield(msc.parallel_env(config=config)), OrcaShield(msc.parallel_env(config=config))
-    python._compiled = python._fused = None
-    for env in (fused, python):
+    for env in (OrcaShield(msc.parallel_env(config=config)), OrcaShield(_PassThrough(msc.parallel_env(config=config)))):
         env.reset(seed=0)
         good = {a: np.zeros(2, np.float32) for a in env.possible_agents}
         env.step(good)
@@ -597,49 +614,23 @@ def test_a_bad_action_after_the_episode_is_named_as_by_the_python_shield():
             env.step(good)
 
 
-def test_one_call_step_follows_a_reward_scale_set_by_hand():
-    """The one-call step computes the rewards from packed constants; setting the env's
-    resolved ``reward_scale`` or ``reward_collision_penalty`` mid-episode still takes effect,
-    as in the Python shield."""
-    fused, python = OrcaShield(msc.parallel_env("thesis_wind")), OrcaShield(msc.parallel_env("thesis_wind"))
-    python._compiled = python._fused = None
-    _assert_steps_equal(fused.reset(seed=2), python.reset(seed=2))
-    actions = {a: np.full(2, 0.05, np.float32) for a in fused.possible_agents}
-    _assert_steps_equal(fused.step(actions), python.step(actions))
-    for env in (fused, python):
-        env.unwrapped.reward_scale *= 3.0
-        env.unwrapped.reward_collision_penalty = 7.0
-    step = fused.step(actions)
-    _assert_steps_equal(step, python.step(actions))
-    assert fused._fused is not None and fused._fused_reward == (python.unwrapped.reward_scale, 7.0)
+def test_the_step_follows_a_reward_scale_set_by_hand():
+    """The compiled step computes the rewards from the world's constants; setting the env's
+    resolved ``reward_scale`` or ``reward_collision_penalty`` mid-episode takes effect at once,
+    as in the reference."""
+    from reference import ReferenceEnv, ReferenceShield
 
-
-def test_unpickled_shield_follows_the_blas_probe_of_the_machine_that_loads_it(monkeypatch):
-    """The fused step packs the world's BLAS probe: unpickled where no rounding mode reproduces
-    the BLAS, the shield steps through the world's numpy lines (the same episode here, where
-    the compiled step is numpy's bit for bit); where another mode does, it packs that one."""
-    import pickle
-
-    import swarm_cov_env.batch_kernels as bk
-    import swarm_cov_env.world as world_module
-
-    env = OrcaShield(msc.parallel_env("thesis_wind"))
-    env.reset(seed=0)
-    assert env._fused is not None
-    data = pickle.dumps(env)
-    monkeypatch.setattr(world_module, "probe_dot_mode", lambda *args: None)
-    elsewhere = pickle.loads(data)
-    assert elsewhere.unwrapped.world._compiled is None and elsewhere._fused is None
-    rng = np.random.default_rng(1)
-    agents = env.possible_agents
-    for _ in range(30):
-        actions = dict(zip(agents, rng.uniform(-1, 1, (len(agents), 2)).astype(np.float32)))
-        _assert_steps_equal(elsewhere.step(actions), env.step(actions))
-    other = next(m for m in (bk.DOT_PLAIN, bk.DOT_FMA_SECOND, bk.DOT_FMA_FIRST) if m != env.unwrapped.world._dot_mode)
-    monkeypatch.setattr(world_module, "probe_dot_mode", lambda *args: other)
-    moved = pickle.loads(data)
-    assert moved.unwrapped.world._dot_mode == other
-    assert moved._fused[1][11] == other  # fixed_i's dot mode (batch_kernels.pack_shielded_step)
+    shielded = OrcaShield(msc.parallel_env("thesis_wind"))
+    reference = ReferenceShield(ReferenceEnv(scenarios.get("thesis_wind")), ShieldConfig())
+    _assert_steps_equal(shielded.reset(seed=2), reference.reset(seed=2))
+    actions = {a: np.full(2, 0.05, np.float32) for a in shielded.possible_agents}
+    _assert_steps_equal(shielded.step(actions), reference.step(actions))
+    for env in (shielded.unwrapped, reference.env):
+        env.reward_scale *= 3.0
+        env.reward_collision_penalty = 7.0
+    _assert_steps_equal(shielded.step(actions), reference.step(actions))
+    assert (shielded.unwrapped.reward_scale, shielded.unwrapped.reward_collision_penalty) == \
+        (reference.env.reward_scale, 7.0)
 
 
 def test_last_result_of_the_one_call_step_is_built_once_and_kept_by_its_holders():
@@ -650,7 +641,6 @@ def test_last_result_of_the_one_call_step_is_built_once_and_kept_by_its_holders(
     import pickle
 
     env = OrcaShield(msc.parallel_env("thesis_wind"))
-    assert env._fused is not None  # this test is about the one-call path
     env.reset(seed=4)
     assert env.last_result is None
     rng = np.random.default_rng(1)
