@@ -91,6 +91,10 @@ class WorldBatch:
         self._output_shapes = ((B, n_floats), (B, len(OUTPUT_FLAGS) * n), (B, len(OUTPUT_COUNTS) * n + len(OUTPUT_WORLD_COUNTS)),
                                (B, n, setup.observation_size))
         self._dtypes = (np.dtype(np.float64), np.dtype(np.bool_), np.dtype(np.int64), np.dtype(np.float32))
+        self._outputs = self._output_table()
+        self._fields = {name: self.field_slice(name) for name, _ in STATE_FIELDS}
+        #: Where world b's outcome is in the count slab.
+        self.outcome_column = len(OUTPUT_COUNTS) * n + _WORLD_INDEX["outcome"]
 
     def __getstate__(self) -> dict:
         state = self.__dict__.copy()
@@ -99,33 +103,52 @@ class WorldBatch:
 
     # ------------------------------------------------------------------ views
 
-    def field(self, name: str) -> np.ndarray:
-        """State field ``name`` of every world, (B, ...) (a view of :attr:`state_f`)."""
+    def field_slice(self, name: str) -> tuple:
+        """(columns of :attr:`state_f`, shape per world) of state field ``name``."""
         k = _STATE_INDEX[name]
         off = self.setup.state_offsets
-        shape = STATE_SHAPES[name](self.n_agents, self.setup.n_swarms)
-        return self.state_f[:, off[k]:off[k + 1]].reshape((self.num_worlds, *shape))
+        return slice(int(off[k]), int(off[k + 1])), STATE_SHAPES[name](self.n_agents, self.setup.n_swarms)
+
+    def field(self, name: str) -> np.ndarray:
+        """State field ``name`` of every world, (B, ...) (a view of :attr:`state_f`)."""
+        columns, shape = self._fields[name]
+        return self.state_f[:, columns].reshape((self.num_worlds, *shape))
+
+    def world_field(self, b: int, name: str) -> np.ndarray:
+        """State field ``name`` of world b, in its own shape (a view of :attr:`state_f`)."""
+        columns, shape = self._fields[name]
+        return self.state_f[b, columns].reshape(shape)
 
     def new_outputs(self) -> tuple:
         """Fresh output slabs for one call: (floats, flags, counts, observations)."""
-        return tuple(np.empty(shape, dtype) for shape, dtype in zip(self._output_shapes, self._dtypes))
+        (f, b, i, o), (df, db, di, do) = self._output_shapes, self._dtypes
+        return np.empty(f, df), np.empty(b, db), np.empty(i, di), np.empty(o, do)
+
+    def _output_table(self) -> dict:
+        """Each output's (slab index, columns, shape per world)."""
+        n = self.n_agents
+        off = self.setup.output_offsets
+        table = {}
+        for k, (name, width) in enumerate(OUTPUT_FLOATS):
+            table[name] = (0, slice(int(off[k]), int(off[k + 1])), (n, 2) if width == 2 else (n,))
+        for k, name in enumerate(OUTPUT_FLAGS):
+            table[name] = (1, slice(k * n, (k + 1) * n), (n,))
+        for k, name in enumerate(OUTPUT_COUNTS):
+            table[name] = (2, slice(k * n, (k + 1) * n), (n,))
+        for k, name in enumerate(OUTPUT_WORLD_COUNTS):
+            table[name] = (2, len(OUTPUT_COUNTS) * n + k, ())
+        return table
 
     def output(self, out: StepOutputs, name: str) -> np.ndarray:
         """Output ``name`` of every world: a float (B, n) or (B, n, 2), a flag (B, n) bool, a
         per-agent count (B, n) int, or a per-world count (B,) int (views of the slabs)."""
-        n, B = self.n_agents, self.num_worlds
-        if name in _FLOAT_INDEX:
-            k = _FLOAT_INDEX[name]
-            off = self.setup.output_offsets
-            width = OUTPUT_FLOATS[k][1]
-            return out.floats[:, off[k]:off[k + 1]].reshape((B, n, 2) if width == 2 else (B, n))
-        if name in _FLAG_INDEX:
-            k = _FLAG_INDEX[name]
-            return out.flags[:, k * n:(k + 1) * n]
-        if name in _COUNT_INDEX:
-            k = _COUNT_INDEX[name]
-            return out.counts[:, k * n:(k + 1) * n]
-        return out.counts[:, len(OUTPUT_COUNTS) * n + _WORLD_INDEX[name]]
+        slab, columns, shape = self._outputs[name]
+        return out[slab][:, columns].reshape((self.num_worlds, *shape))
+
+    def output_slice(self, name: str) -> tuple:
+        """(slab index of :class:`StepOutputs`, columns) of output ``name`` in a world's row."""
+        slab, columns, _ = self._outputs[name]
+        return slab, columns
 
     # ------------------------------------------------------------------ the step
 
@@ -164,11 +187,13 @@ class WorldBatch:
                 floats, flags, counts, observations)
         dropped = kernel.step_worlds(stages, *args)
         out = StepOutputs(floats, flags, counts, observations, dropped)
-        outcome = counts[:, len(OUTPUT_COUNTS) * self.n_agents + _WORLD_INDEX["outcome"]]
+        if self.num_worlds == 1 and counts[0, self.outcome_column] < kernel.DEFERRED:
+            return out  # the common case of the single env, without a numpy reduction
+        outcome = counts[:, self.outcome_column]
         while True:
-            waiting = (outcome == kernel.DEFERRED) | (outcome == kernel.NEEDS_WIND)
-            if not waiting.any():
+            if outcome.max() < kernel.DEFERRED:  # every world done (or refused its actions)
                 return out
+            waiting = outcome >= kernel.DEFERRED
             resume = np.zeros(self.num_worlds, dtype=np.int64)
             for b in np.flatnonzero(waiting).tolist():
                 if outcome[b] == kernel.DEFERRED:

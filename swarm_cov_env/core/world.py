@@ -78,7 +78,8 @@ class _State:
         name = self.alias if self.alias is not None and world.position_error is None else self.name
         view = world.views.get(name)
         if view is None:
-            view = world.views[name] = world.state_array(name)
+            columns, shape = world.field_slices[name]
+            view = world.views[name] = world.batch.state_f[0, columns].reshape(shape)
         return view
 
 
@@ -132,6 +133,8 @@ class SwarmWorld:
                      "wind_lipschitz"):
             setattr(self, name, getattr(setup, name))
         self.batch = WorldBatch(setup, 1)
+        #: Each state field's (columns of the state slab, shape).
+        self.field_slices = {name: self.batch.field_slice(name) for name in STATE_SHAPES}
         self._stages = {stage: np.array([stage], dtype=np.int64) for stage in (RESET, BARE_STEP)}
         self._no_position_errors = np.zeros((self.n_agents, 2))
         self.views: dict = {}
@@ -151,8 +154,7 @@ class SwarmWorld:
     def state_array(self, name: str) -> np.ndarray:
         """The state field ``name`` (:data:`~swarm_cov_env.kernels.layout.STATE_FIELDS`) of this
         world, as an array of its shape (a view of the current state slab)."""
-        shape = STATE_SHAPES[name](self.n_agents, self.n_swarms)
-        return self.batch.field(name)[0].reshape(shape)
+        return self.batch.world_field(0, name)
 
     @property
     def position_errors(self) -> np.ndarray:
@@ -309,4 +311,4 @@ class SwarmWorld:
 
     def outcome(self, out: StepOutputs) -> int:
         """The call's outcome for this world (``swarm_cov_env.kernels.step.DONE``, ...)."""
-        return int(self.batch.output(out, "outcome")[0])
+        return int(out.counts[0, self.batch.outcome_column])

@@ -93,10 +93,10 @@ __all__ = [
 #: Stages, bits of ``stages[b]``. With :data:`COMMANDS_GIVEN` an unshielded :data:`ADVANCE`
 #: takes ``actions`` as control inputs u (``SwarmWorld.step``), not in the env's units.
 RESET, SHIELD_PASS, SHIELD_COMMANDS, ADVANCE, MEASURE, WIND_GIVEN, COMMANDS_GIVEN = 1, 2, 4, 8, 16, 32, 64
-#: Outcomes, ``out_i[b, outcome]``: the stages ran; a cluster waits for Python's repair; the
-#: wind at the new positions waits for Python's callable; an action was NaN or infinite
-#: (nothing of that world was written or drawn).
-DONE, DEFERRED, NEEDS_WIND, NOT_FINITE = 0, 1, 2, 3
+#: Outcomes, ``out_i[b, outcome]``: the stages ran; an action was NaN or infinite (nothing of
+#: that world was written or drawn); a cluster waits for Python's repair; the wind at the new
+#: positions waits for Python's callable. The last two are the seams (outcome >= DEFERRED).
+DONE, NOT_FINITE, DEFERRED, NEEDS_WIND = 0, 1, 2, 3
 
 WIND_NONE, WIND_UNIFORM, WIND_THESIS, WIND_CALLABLE = 0, 1, 2, 3
 ERROR_UNIFORM, ERROR_BOUNDARY, ERROR_ADVERSARIAL = 0, 1, 2

@@ -165,6 +165,13 @@ class OrcaShield(BaseParallelWrapper):
             self._model = LloydPolicy(base, energy_efficient=config.energy_efficient)
         self._counters = np.zeros((1, len(kernel.SHIELD_COUNTERS)), dtype=np.int64)
         self._last = None
+        # Where the report's columns sit in a step's output slabs (row 0).
+        batch = world.batch
+        self._flag_columns = [batch.output_slice(name)[1] for name in (
+            "proposal_clipped", "intervened", "fallback", "saturated", "repaired", "model_consistent")]
+        self._float_columns = [batch.output_slice(name)[1] for name in ("correction", "max_violation")]
+        self._count_columns = [batch.output_slice(name)[1] for name in ("n_neighbors", "dropped_pairs")]
+        self._holds_column = batch.output_slice("guarantee_holds")[1]
 
     @staticmethod
     def _check_wrapped(env):
@@ -265,18 +272,16 @@ class OrcaShield(BaseParallelWrapper):
         return step
 
     def _report_columns(self, out) -> tuple:
-        """The step's ``infos[a]["shield"]`` columns as Python lists and its ``guarantee_holds``."""
-        batch = self._world.batch
-        flags = {name: batch.output(out, name)[0] for name in ("proposal_clipped", "intervened", "fallback",
-                                                                "saturated", "repaired", "model_consistent")}
-        columns = (
-            flags["proposal_clipped"].tolist(), flags["intervened"].tolist(),
-            batch.output(out, "correction")[0].tolist(), flags["fallback"].tolist(), flags["saturated"].tolist(),
-            flags["repaired"].tolist(), batch.output(out, "n_neighbors")[0].tolist(),
-            batch.output(out, "max_violation")[0].tolist(), batch.output(out, "dropped_pairs")[0].tolist(),
-            flags["model_consistent"].tolist(),
-        )
-        return columns, bool(batch.output(out, "guarantee_holds")[0])
+        """The step's ``infos[a]["shield"]`` columns as Python lists (one ``tolist`` per slab)
+        and its ``guarantee_holds``."""
+        flags, counts = out.flags[0].tolist(), out.counts[0].tolist()
+        clipped, intervened, fallback, saturated, repaired, consistent = (flags[c] for c in self._flag_columns)
+        floats = out.floats[0]
+        correction, violation = (floats[c].tolist() for c in self._float_columns)
+        neighbors, dropped = (counts[c] for c in self._count_columns)
+        columns = (clipped, intervened, correction, fallback, saturated, repaired, neighbors, violation, dropped,
+                   consistent)
+        return columns, bool(counts[self._holds_column])
 
     def _modelled_preferences(self):
         """``"model"`` mode: what each agent assumes the others prefer (their swarm's controller
