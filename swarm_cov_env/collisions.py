@@ -116,11 +116,11 @@ def contact_state(positions, radii):
     n = positions.shape[0]
     # numpy's zeros (calloc) leaves untouched pages unallocated: far cheaper than a jitted fill.
     in_contact = np.zeros((n, n), dtype=np.bool_)
-    return _contact_state(positions, radii, in_contact), in_contact
+    return contact_state_into(positions, radii, in_contact), in_contact
 
 
 @njit(cache=True)
-def _contact_state(positions, radii, in_contact):
+def contact_state_into(positions, radii, in_contact):
     """:func:`contact_state` into ``in_contact`` (all False on entry); returns min_clearance."""
     n = positions.shape[0]
     if n > GRID_MIN_AGENTS and np.all(np.isfinite(positions)):

@@ -20,7 +20,9 @@ import numpy as np
 
 from swarm_cov_env.kernels import step as kernel
 from swarm_cov_env.kernels.draws import bit_generator_addresses
+from swarm_cov_env.kernels.linking import unit_addresses
 from swarm_cov_env.kernels.layout import (
+    NO_SHIELD,
     OUTPUT_COUNTS,
     OUTPUT_FLAGS,
     OUTPUT_FLOATS,
@@ -50,7 +52,6 @@ _FLOAT_INDEX = {name: k for k, (name, _) in enumerate(OUTPUT_FLOATS)}
 _FLAG_INDEX = {name: k for k, name in enumerate(OUTPUT_FLAGS)}
 _COUNT_INDEX = {name: k for k, name in enumerate(OUTPUT_COUNTS)}
 _WORLD_INDEX = {name: k for k, name in enumerate(OUTPUT_WORLD_COUNTS)}
-_NO_SHIELD = (np.zeros(0), np.zeros(0, dtype=np.int64))
 
 
 class StepOutputs(NamedTuple):
@@ -154,6 +155,8 @@ class WorldBatch:
 
     def rng_addresses(self, generators) -> np.ndarray:
         """(B, 2) int64 addresses of the worlds' bit generators (one per world, in order)."""
+        if self.num_worlds == 1 and getattr(generators[0], "bit_generator", None) is self._generators[0]:
+            return self._rng  # the single env's generator, as in the last call
         for b, rng in enumerate(generators):
             bits = getattr(rng, "bit_generator", None)
             if bits is None or bits is not self._generators[b]:
@@ -179,11 +182,11 @@ class WorldBatch:
             ``NOT_FINITE`` in its ``outcome`` and was left as it was.
         """
         floats, flags, counts, observations = self.new_outputs() if outputs is None else outputs
-        packed = shield.packed if shield is not None else _NO_SHIELD
-        counters = self._no_counters if counters is None else counters
-        others = self._no_others if others is None else others
-        rng = self.rng_addresses(generators)
-        args = (*self.setup.packed, *packed, self.state_f, self.state_i, self.contacts, counters, actions, others, rng,
+        shield_f, shield_i = shield.packed if shield is not None else NO_SHIELD
+        world_f, world_i = self.setup.packed
+        args = (world_f, world_i, shield_f, shield_i, self.state_f, self.state_i, self.contacts,
+                self._no_counters if counters is None else counters, actions,
+                self._no_others if others is None else others, self.rng_addresses(generators), unit_addresses(),
                 floats, flags, counts, observations)
         dropped = kernel.step_worlds(stages, *args)
         out = StepOutputs(floats, flags, counts, observations, dropped)

@@ -354,24 +354,19 @@ class MultiSwarmCoverageEnv(ParallelEnv, EzPickle):
             raise RuntimeError(self.not_running_message())
         return self.finish_step(self.world.advance(actions, self.np_random))
 
-    def finish_step(self, out, extra_infos: dict | None = None):
+    def finish_step(self, out, extra_infos: tuple | None = None):
         """The five dicts of :meth:`step` for the world's step just taken.
 
         Args:
             out: the :class:`~swarm_cov_env.core.batch.StepOutputs` of ``world.advance``.
-            extra_infos: ``{key: values}``, one value per agent in ``possible_agents`` order,
+            extra_infos: ``(key, values)``, one value per agent in ``possible_agents`` order,
                 added to every agent's infos as ``infos[a][key]`` (a wrapper's per-step report).
         """
         if self.render_mode is not None:
             self.trajectory.append(self.world.positions.copy())
-        cols = self._columns
-        flags, onsets, min_clear, rewards, truncated = cols.step_columns(out)
+        flags, onsets, min_clear, rewards, truncated = self._columns.step_columns(out)
         observations = dict(zip(self.possible_agents, out.observations[0]))
-        infos = self._infos(flags, onsets, min_clear)
-        if extra_infos:
-            for key, values in extra_infos.items():
-                for info, value in zip(infos.values(), values):
-                    info[key] = value
+        infos = self._infos(flags, onsets, min_clear, extra_infos)
         terminations = self._every_agent[False].copy()
         truncations = self._every_agent[truncated].copy()
         if truncated:
@@ -437,25 +432,36 @@ class MultiSwarmCoverageEnv(ParallelEnv, EzPickle):
 
     # ------------------------------------------------------------------ infos
 
-    def _infos(self, flags, onsets, min_clear) -> dict:
+    def _infos(self, flags, onsets, min_clear, extra=None) -> dict:
         """The infos dicts; ``flags`` (action_clipped, boundary_contact, collision), ``onsets`` and
-        ``min_clear``: the per-agent columns as Python lists."""
+        ``min_clear``: the per-agent columns as Python lists; ``extra``: (key, one value per agent)."""
         w = self.world
         clipped, boundary, touched = flags
         # One dict display per agent over columns made Python lists (or row views) in one
         # call each; the positions and velocities are copies, so an info outlives the step.
         rows = self._each_row
+        positions, velocities = w.positions_and_velocities()
         columns = (
-            self.possible_agents, rows(w.positions.copy()), rows(w.velocities.copy()), touched, onsets, min_clear,
+            self.possible_agents, rows(positions), rows(velocities), touched, onsets, min_clear,
             self._each_swarm(w.coverage_costs.tolist()), clipped, boundary,
         )
-        infos = {
-            a: {
-                "position": x, "velocity": v, "collision": hit, "collision_onsets": k, "min_separation": gap,
-                "coverage_cost": cost, "action_clipped": clip, "boundary_contact": wall,
+        if extra is None:
+            infos = {
+                a: {
+                    "position": x, "velocity": v, "collision": hit, "collision_onsets": k, "min_separation": gap,
+                    "coverage_cost": cost, "action_clipped": clip, "boundary_contact": wall,
+                }
+                for a, x, v, hit, k, gap, cost, clip, wall in zip(*columns)
             }
-            for a, x, v, hit, k, gap, cost, clip, wall in zip(*columns)
-        }
+        else:  # the same display with the wrapper's entry: one dict per agent, built once
+            key, values = extra
+            infos = {
+                a: {
+                    "position": x, "velocity": v, "collision": hit, "collision_onsets": k, "min_separation": gap,
+                    "coverage_cost": cost, "action_clipped": clip, "boundary_contact": wall, key: value,
+                }
+                for a, x, v, hit, k, gap, cost, clip, wall, value in zip(*columns, values)
+            }
         if w.position_error is not None:  # only then: without it the infos are unchanged
             estimates = w.position_estimates.copy()
             for i, a in enumerate(self.possible_agents):

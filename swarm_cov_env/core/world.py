@@ -137,6 +137,7 @@ class SwarmWorld:
         self.field_slices = {name: self.batch.field_slice(name) for name in STATE_SHAPES}
         self._stages = {stage: np.array([stage], dtype=np.int64) for stage in (RESET, BARE_STEP)}
         self._no_position_errors = np.zeros((self.n_agents, 2))
+        self._generators = [None]  # the one world's generator, in the list the batch takes
         self.views: dict = {}
 
     def __getstate__(self) -> dict:
@@ -155,6 +156,11 @@ class SwarmWorld:
         """The state field ``name`` (:data:`~swarm_cov_env.kernels.layout.STATE_FIELDS`) of this
         world, as an array of its shape (a view of the current state slab)."""
         return self.batch.world_field(0, name)
+
+    def positions_and_velocities(self) -> tuple[np.ndarray, np.ndarray]:
+        """Copies of (positions, velocities), (n, 2) each, made in one copy of their slab."""
+        both = self.batch.state_f[0, : 4 * self.n_agents].copy().reshape(2, self.n_agents, 2)
+        return both[0], both[1]
 
     @property
     def position_errors(self) -> np.ndarray:
@@ -284,7 +290,7 @@ class SwarmWorld:
         Returns:
             The :class:`~swarm_cov_env.core.batch.StepOutputs` of the call (row 0).
         """
-        return self._run(self._stage_array(stage), actions[None], rng, shield, counters, others)
+        return self._run(self._stage_array(stage), actions[None], rng, shield, counters, others, stage)
 
     def _stage_array(self, stage: int) -> np.ndarray:
         array = self._stages.get(stage)
@@ -292,13 +298,13 @@ class SwarmWorld:
             array = self._stages[stage] = np.array([stage], dtype=np.int64)
         return array
 
-    def _run(self, stages, actions, rng, shield=None, counters=None, others=None) -> StepOutputs:
+    def _run(self, stages, actions, rng, shield=None, counters=None, others=None, stage=None) -> StepOutputs:
         batch = self.batch
-        changes_state = stages[0] & (kernel.ADVANCE | kernel.RESET)
-        if changes_state:
+        if (int(stages[0]) if stage is None else stage) & (kernel.ADVANCE | kernel.RESET):
             batch.state_f = batch.state_f.copy()  # replaced, never written in place
             self.views = {}
-        out = batch.run(stages, actions, [rng], shield=shield, counters=counters, others=others)
+        self._generators[0] = rng
+        out = batch.run(stages, actions, self._generators, shield=shield, counters=counters, others=others)
         self.last = out
         return out
 

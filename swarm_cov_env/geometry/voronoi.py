@@ -483,13 +483,13 @@ def _cell_pass(positions, swarm_ids, area, kind, means, precisions, scales, base
 
 
 @njit(cache=True)
-def _moments_core(positions, swarm_ids, area, kind, means, precisions, scales, base, bary, qw):  # pragma: no cover
+def cell_moments(positions, swarm_ids, area, kind, means, precisions, scales, base, bary, qw):  # pragma: no cover
     return _moments_core_with(positions, swarm_ids, area, kind, means, precisions, scales, base, bary, qw, GRID_CELLS_MIN)
 
 
 @njit(cache=True)
 def _moments_core_with(positions, swarm_ids, area, kind, means, precisions, scales, base, bary, qw, grid_min):  # pragma: no cover
-    """:func:`_moments_core` with the grid threshold as an argument (the tests compare both paths)."""
+    """:func:`cell_moments` with the grid threshold as an argument (the tests compare both paths)."""
     masses, centroids, costs, _, _ = _cell_pass(
         positions, swarm_ids, area, kind, means, precisions, scales, base, bary, qw, False, grid_min
     )
@@ -632,12 +632,12 @@ def _swarm_cell_moments_unchecked(
 ) -> CellMoments:
     """:func:`swarm_cell_moments` on valid input (see its ``validate`` argument)."""
     if density is None or isinstance(density, UniformDensity):
-        out = _moments_core(
+        out = cell_moments(
             positions, swarm_ids, area, _KIND_UNIFORM, _DUMMY_MEANS, _DUMMY_PREC, _DUMMY_SCALES, 0.0, _DUMMY_BARY, _DUMMY_W
         )
     else:
         bary, w = composite_rule(quadrature_order)
-        out = _moments_core(
+        out = cell_moments(
             positions,
             swarm_ids,
             area,

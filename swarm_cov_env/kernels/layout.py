@@ -27,6 +27,7 @@ __all__ = [
     "pack_record",
     "read_world",
     "read_shield",
+    "NO_SHIELD",
     "STATE_FIELDS",
     "STATE_COUNTERS",
     "OUTPUT_FLOATS",
@@ -301,6 +302,15 @@ def read_shield(f, i):  # pragma: no cover - jitted
         known_apart_radii, apothem, time_horizon, radius_margin, safety_buffer, neighbor_dist, search, max_neighbors,
         joint_repair, repair_gate, calm, horizon_covers_step, position_aware, wind_shift_known,
     )
+
+
+#: The packed constants of no shield (every array empty, every number 0): what a bare batch
+#: passes for the shield's constants.
+NO_SHIELD = pack_record(ShieldConstants(
+    *(np.zeros((0, 2)) if name in ("area_normals", "polygon_normals") else np.zeros(0)
+      for name in ShieldConstants._fields[:7]),
+    *(0.0 for _ in range(5)), *(0 for _ in range(8)),
+))
 
 
 # ------------------------------------------------------------------------------ slabs

@@ -27,22 +27,20 @@ written v_d at the new positions and at the estimates). :class:`~swarm_cov_env.c
 is the one driver of both seams.
 
 Every draw is a ``next_double`` of world b's own numpy bit generator (:mod:`.draws`), in the
-order ``SwarmWorld``'s Python reference draws them (the tests keep that reference).
+order ``SwarmWorld``'s Python reference draws them (the tests keep that reference). The large
+kernels (the ORCA pass, the joint repair, the cells, the contacts, the observations) are
+:mod:`.units`, called by address, so that this module's compilation never repeats theirs.
 """
 
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 import numpy as np
 from numba import njit
 
-from swarm_cov_env.collisions import _contact_state
 from swarm_cov_env.coverage import _clip_to_disc, energy_criterion_rates, shielded_commands_into
-from swarm_cov_env.geometry.voronoi import _moments_core
-from swarm_cov_env.observations import observation_rows
-from swarm_cov_env.orca.driver import _solve_scene
-from swarm_cov_env.orca.repair import repair_clusters
 from swarm_cov_env.wind import (
     _adversarial_unchecked,
     _combine,
@@ -59,11 +57,24 @@ from .layout import (
     OUTPUT_WORLD_COUNTS,
     STATE_COUNTERS,
     STATE_FIELDS,
-    ShieldConstants,
     read_shield,
     read_world,
 )
-from .physics import advance_positions, onto_area
+from .physics import onto_area
+from .units import (
+    AT_CELL_MOMENTS,
+    AT_CONTACTS_AT_REST,
+    AT_CONTACTS_STEP,
+    AT_JOINT_REPAIR,
+    AT_OBSERVATIONS,
+    AT_ORCA_FIRST_PASS,
+    call_cell_moments,
+    call_contacts_at_rest,
+    call_contacts_step,
+    call_joint_repair,
+    call_observations,
+    call_orca_first_pass,
+)
 
 __all__ = [
     "step_worlds",
@@ -125,19 +136,97 @@ I_ONSETS, I_NEIGHBORS, I_DROPPED = range(len(OUTPUT_COUNTS))
 # ------------------------------------------------------------------------------ views
 
 
-@njit(cache=True)
-def _pairs(row, offsets, k, n):  # pragma: no cover - jitted
-    return row[offsets[k]:offsets[k + 1]].reshape((n, 2))
+class WorldState(NamedTuple):
+    """World b's state as views of its slab rows (:data:`~.layout.STATE_FIELDS`; ``scalars`` is
+    (time, min_separation), ``counts`` the episode counters, ``in_contact`` (n, n))."""
+
+    positions: np.ndarray
+    velocities: np.ndarray
+    commands: np.ndarray
+    true_wind: np.ndarray
+    uncertainty: np.ndarray
+    measurement_errors: np.ndarray
+    wind_estimates: np.ndarray
+    bias_directions: np.ndarray
+    position_bias_directions: np.ndarray
+    position_estimates: np.ndarray
+    wind_at_estimates: np.ndarray
+    estimate_cell_masses: np.ndarray
+    estimate_cell_centroids: np.ndarray
+    cell_masses: np.ndarray
+    cell_centroids: np.ndarray
+    coverage_costs: np.ndarray
+    scalars: np.ndarray
+    counts: np.ndarray
+    in_contact: np.ndarray
 
 
-@njit(cache=True)
-def _values(row, offsets, k):  # pragma: no cover - jitted
-    return row[offsets[k]:offsets[k + 1]]
+class StepRow(NamedTuple):
+    """World b's outputs of one call as views of its output rows (:data:`~.layout.OUTPUT_FLOATS`,
+    :data:`~.layout.OUTPUT_FLAGS`, :data:`~.layout.OUTPUT_COUNTS`; ``world`` the per-world counts
+    of :data:`~.layout.OUTPUT_WORLD_COUNTS`)."""
+
+    rewards: np.ndarray
+    min_separation: np.ndarray
+    max_violation: np.ndarray
+    correction: np.ndarray
+    u_prop: np.ndarray
+    v_prop: np.ndarray
+    v_pref: np.ndarray
+    v_new: np.ndarray
+    u_shield: np.ndarray
+    action_clipped: np.ndarray
+    boundary_contact: np.ndarray
+    collision: np.ndarray
+    proposal_clipped: np.ndarray
+    fallback: np.ndarray
+    saturated: np.ndarray
+    repaired: np.ndarray
+    intervened: np.ndarray
+    model_consistent: np.ndarray
+    collision_onsets: np.ndarray
+    n_neighbors: np.ndarray
+    dropped_pairs: np.ndarray
+    world: np.ndarray
 
 
-@njit(cache=True)
-def _flags(row, k, n):  # pragma: no cover - jitted
-    return row[k * n:(k + 1) * n]
+@njit(cache=True, inline="always")
+def _state_of(world, row, counts, in_contact):  # pragma: no cover - jitted
+    """World b's :class:`WorldState` (views of ``row`` (F,), ``counts`` (5,) and ``in_contact``)."""
+    n = world.radii.shape[0]
+    o = world.state_offsets
+    return WorldState(
+        row[o[S_POSITIONS]:o[S_POSITIONS + 1]].reshape((n, 2)), row[o[S_VELOCITIES]:o[S_VELOCITIES + 1]].reshape((n, 2)),
+        row[o[S_COMMANDS]:o[S_COMMANDS + 1]].reshape((n, 2)), row[o[S_TRUE_WIND]:o[S_TRUE_WIND + 1]].reshape((n, 2)),
+        row[o[S_UNCERTAINTY]:o[S_UNCERTAINTY + 1]].reshape((n, 2, 2)), row[o[S_ERRORS]:o[S_ERRORS + 1]].reshape((n, 2)),
+        row[o[S_ESTIMATES]:o[S_ESTIMATES + 1]].reshape((n, 2)), row[o[S_BIAS]:o[S_BIAS + 1]].reshape((n, 2)),
+        row[o[S_POSITION_BIAS]:o[S_POSITION_BIAS + 1]].reshape((n, 2)), row[o[S_X_HAT]:o[S_X_HAT + 1]].reshape((n, 2)),
+        row[o[S_WIND_AT_X_HAT]:o[S_WIND_AT_X_HAT + 1]].reshape((n, 2)), row[o[S_EST_MASSES]:o[S_EST_MASSES + 1]],
+        row[o[S_EST_CENTROIDS]:o[S_EST_CENTROIDS + 1]].reshape((n, 2)), row[o[S_MASSES]:o[S_MASSES + 1]],
+        row[o[S_CENTROIDS]:o[S_CENTROIDS + 1]].reshape((n, 2)), row[o[S_COSTS]:o[S_COSTS + 1]],
+        row[o[S_TIME]:o[S_MIN_SEPARATION + 1]], counts, in_contact,
+    )
+
+
+@njit(cache=True, inline="always")
+def _outputs_of(world, f, b, i):  # pragma: no cover - jitted
+    """World b's :class:`StepRow` (views of its rows of the three output slabs)."""
+    n = world.radii.shape[0]
+    o = world.output_offsets
+    return StepRow(
+        f[o[O_REWARDS]:o[O_REWARDS + 1]], f[o[O_MIN_SEPARATION]:o[O_MIN_SEPARATION + 1]],
+        f[o[O_MAX_VIOLATION]:o[O_MAX_VIOLATION + 1]], f[o[O_CORRECTION]:o[O_CORRECTION + 1]],
+        f[o[O_U_PROP]:o[O_U_PROP + 1]].reshape((n, 2)), f[o[O_V_PROP]:o[O_V_PROP + 1]].reshape((n, 2)),
+        f[o[O_V_PREF]:o[O_V_PREF + 1]].reshape((n, 2)), f[o[O_V_NEW]:o[O_V_NEW + 1]].reshape((n, 2)),
+        f[o[O_U_SHIELD]:o[O_U_SHIELD + 1]].reshape((n, 2)),
+        b[B_CLIPPED * n:(B_CLIPPED + 1) * n], b[B_OUTSIDE * n:(B_OUTSIDE + 1) * n],
+        b[B_TOUCHED * n:(B_TOUCHED + 1) * n], b[B_PROPOSAL_CLIPPED * n:(B_PROPOSAL_CLIPPED + 1) * n],
+        b[B_FALLBACK * n:(B_FALLBACK + 1) * n], b[B_SATURATED * n:(B_SATURATED + 1) * n],
+        b[B_REPAIRED * n:(B_REPAIRED + 1) * n], b[B_CHANGED * n:(B_CHANGED + 1) * n],
+        b[B_CONSISTENT * n:(B_CONSISTENT + 1) * n],
+        i[I_ONSETS * n:(I_ONSETS + 1) * n], i[I_NEIGHBORS * n:(I_NEIGHBORS + 1) * n],
+        i[I_DROPPED * n:(I_DROPPED + 1) * n], i[3 * n:],
+    )
 
 
 # ------------------------------------------------------------------------------ the batch
@@ -145,14 +234,14 @@ def _flags(row, k, n):  # pragma: no cover - jitted
 
 @njit(cache=True)
 def step_worlds(stages, world_f, world_i, shield_f, shield_i, state_f, state_i, contacts, counters, actions, others,
-                rng, out_f, out_b, out_i, observations):  # pragma: no cover - jitted
+                rng, units, out_f, out_b, out_i, observations):  # pragma: no cover - jitted
     """Run ``stages[b]`` for every world b with a non-zero entry (see the module docstring).
 
     Args:
         stages: (B,) int64 bits (:data:`RESET`, ...).
         world_f, world_i: the packed :class:`~.layout.WorldConstants`.
-        shield_f, shield_i: the packed :class:`~.layout.ShieldConstants` (empty arrays for a
-            bare world: no stage of the shield may then be asked for).
+        shield_f, shield_i: the packed :class:`~.layout.ShieldConstants` (a bare world's
+            batch passes :data:`~.layout.NO_SHIELD`, and asks for no stage of the shield).
         state_f: (B, F) float state (:data:`~.layout.STATE_FIELDS`); state_i: (B, 5) int
             counters (:data:`~.layout.STATE_COUNTERS`); contacts: (B, n, n) bool pairs in
             contact. Updated in place.
@@ -162,9 +251,9 @@ def step_worlds(stages, world_f, world_i, shield_f, shield_i, state_f, state_i, 
         others: (B, n, 2) what the others assume each agent prefers (the shield's ``"model"``
             mode), or (B, 0, 2) (``"proposed"``: the proposals' own preferences).
         rng: (B, 2) int64, world b's bit generator (:func:`~.draws.bit_generator_addresses`).
-        out_f, out_b, out_i: (B, .) the step's outputs (:data:`~.layout.OUTPUT_FLOATS`,
-            :data:`~.layout.OUTPUT_FLAGS`, :data:`~.layout.OUTPUT_COUNTS` then
-            :data:`~.layout.OUTPUT_WORLD_COUNTS`); out_i[b] ends with world b's outcome.
+        units: the addresses of :mod:`.units` (:func:`~.linking.unit_addresses`).
+        out_f, out_b, out_i: (B, .) the step's outputs (:class:`StepRow`); ``out_i[b]`` ends with
+            world b's per-world counts, the first of them its outcome.
         observations: (B, n, d) float32, written where :data:`MEASURE` completes.
 
     Returns:
@@ -172,37 +261,37 @@ def step_worlds(stages, world_f, world_i, shield_f, shield_i, state_f, state_i, 
         neighbour limits although they could meet within tau (empty in exact mode).
     """
     world = read_world(world_f, world_i)
-    n = world.radii.shape[0]
+    shield = read_shield(shield_f, shield_i)
     dropped = np.empty((0, 3), dtype=np.int64)
     for b in range(stages.shape[0]):
         stage = stages[b]
         if stage == 0:
             continue
-        row_f, row_b, row_i = out_f[b], out_b[b], out_i[b]
-        row_i[3 * n + W_OUTCOME] = DONE
+        st = _state_of(world, state_f[b], state_i[b], contacts[b])
+        out = _outputs_of(world, out_f[b], out_b[b], out_i[b])
+        out.world[W_OUTCOME] = DONE
         if stage & RESET:
-            _reset(world, state_f[b], state_i[b], contacts[b], rng[b], row_f, row_b, row_i)
+            _reset(world, st, rng[b], units, out)
         if stage & SHIELD_PASS:
-            outcome, pairs = _shield_pass(world, read_shield(shield_f, shield_i), state_f[b], actions[b], others[b],
-                                          row_f, row_b, row_i)
+            outcome, pairs = _shield_pass(world, shield, st, actions[b], others[b], units, out)
             if pairs.shape[0] > 0:
                 dropped = _with_pairs(dropped, b, pairs)
             if outcome != DONE:
-                row_i[3 * n + W_OUTCOME] = outcome
+                out.world[W_OUTCOME] = outcome
                 continue
         if stage & SHIELD_COMMANDS:
-            _shield_commands(world, read_shield(shield_f, shield_i), state_f[b], counters[b], row_f, row_b, row_i)
+            _shield_commands(world, shield, st, counters[b], out)
         if stage & ADVANCE:
             if not stage & SHIELD_COMMANDS and not _finite(actions[b]):
-                row_i[3 * n + W_OUTCOME] = NOT_FINITE
+                out.world[W_OUTCOME] = NOT_FINITE
                 continue
-            _advance(world, state_f[b], state_i[b], contacts[b], actions[b], stage, rng[b], row_f, row_b, row_i)
+            _advance(world, st, actions[b], stage, rng[b], units, out)
         if stage & MEASURE:
             if world.wind_field == WIND_CALLABLE and not stage & WIND_GIVEN:
-                row_i[3 * n + W_OUTCOME] = NEEDS_WIND
+                out.world[W_OUTCOME] = NEEDS_WIND
                 continue
-            _measure(world, state_f[b], rng[b], stage & WIND_GIVEN != 0)
-            _observe(world, state_f[b], observations[b])
+            _measure(world, st, rng[b], stage & WIND_GIVEN != 0)
+            _observe(world, st, units, observations[b])
     return dropped
 
 
@@ -221,7 +310,7 @@ def _with_pairs(dropped, b, pairs):  # pragma: no cover - jitted
     return grown
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _finite(rows):  # pragma: no cover - jitted
     for i in range(rows.shape[0]):
         if not (math.isfinite(rows[i, 0]) and math.isfinite(rows[i, 1])):
@@ -232,182 +321,154 @@ def _finite(rows):  # pragma: no cover - jitted
 # ------------------------------------------------------------------------------ reset
 
 
-@njit(cache=True)
-def _reset(world, row, counts, in_contact, rng, out_f, out_b, out_i):  # pragma: no cover - jitted
-    """A new episode from the positions in ``row``: zero velocities, commands and counters, the
+@njit(cache=True, inline="always")
+def _reset(world, st, rng, units, out):  # pragma: no cover - jitted
+    """A new episode from the positions in the state: zero velocities, commands and counters, the
     contacts at rest (their clearances are the reset's ``min_separation``), the bias directions
     of the wind error (4.9) and of the position error, the cells and the position measurement."""
     n = world.radii.shape[0]
-    off = world.state_offsets
-    for k in range(row.shape[0]):
-        if not (off[S_POSITIONS] <= k < off[S_POSITIONS + 1]):
-            row[k] = 0.0
-    for k in range(counts.shape[0]):
-        counts[k] = 0
+    for i in range(n):
+        for c in range(2):
+            st.velocities[i, c] = 0.0
+            st.commands[i, c] = 0.0
+    for k in range(st.counts.shape[0]):
+        st.counts[k] = 0
     for a in range(n):
         for c in range(n):
-            in_contact[a, c] = False
-    positions = _pairs(row, off, S_POSITIONS, n)
-    clearance = _contact_state(positions, world.radii, in_contact)
+            st.in_contact[a, c] = False
+    clearance = call_contacts_at_rest(units[AT_CONTACTS_AT_REST], st.positions, world.radii, st.in_contact)
     smallest = np.inf
     for i in range(n):
-        out_f[world.output_offsets[O_MIN_SEPARATION] + i] = clearance[i]
+        out.min_separation[i] = clearance[i]
         smallest = min(smallest, clearance[i])
-    for k in range(out_b.shape[0]):
-        out_b[k] = False
-    for k in range(3 * n):
-        out_i[k] = 0
-    row[off[S_MIN_SEPARATION]] = smallest if n > 1 else np.inf
-    draw_unit_disc(rng, _pairs(row, off, S_BIAS, n))
+        for flags in (out.action_clipped, out.boundary_contact, out.collision):
+            flags[i] = False
+        out.collision_onsets[i] = 0
+    st.scalars[0] = 0.0
+    st.scalars[1] = smallest if n > 1 else np.inf
+    draw_unit_disc(rng, st.bias_directions)
     if world.position_error:  # drawn only then: the stream is unchanged without one
-        draw_unit_disc(rng, _pairs(row, off, S_POSITION_BIAS, n))
-    _cells(world, positions, _values(row, off, S_MASSES), _pairs(row, off, S_CENTROIDS, n), _values(row, off, S_COSTS))
-    _measure_positions(world, row, rng)
+        draw_unit_disc(rng, st.position_bias_directions)
+    _cells(world, units, st.positions, st.cell_masses, st.cell_centroids, st.coverage_costs)
+    _measure_positions(world, st, rng, units)
 
 
 # ------------------------------------------------------------------------------ shield
 
 
-@njit(cache=True)
-def _shield_pass(world, shield, row, actions, others, out_f, out_b, out_i):  # pragma: no cover - jitted
+@njit(cache=True, inline="always")
+def _shield_pass(world, shield, st, actions, others, units, out):  # pragma: no cover - jitted
     """Algorithm 2 up to the ORCA velocities for one world: writes u_prop, proposal_clipped,
     v_prop, v_pref, v_new, fallback, saturated, repaired, max_violation, n_neighbors, dropped
     and model_consistent. Returns (outcome, the (p, 2) pairs a neighbour limit dropped)."""
     n = world.radii.shape[0]
     if not _finite(actions):
         return NOT_FINITE, np.empty((0, 2), dtype=np.int64)
-    off, oo = world.state_offsets, world.output_offsets
-    v_hat = _pairs(row, off, S_ESTIMATES, n)
-    u_prop, v_prop, v_pref = _pairs(out_f, oo, O_U_PROP, n), _pairs(out_f, oo, O_V_PROP, n), _pairs(out_f, oo, O_V_PREF, n)
-    proposal = _commands_from_actions(world, actions)
-    up, clipped = _clip_to_disc(proposal, world.max_thrusts)  # assumption 7
+    up, clipped = _clip_to_disc(_commands_from_actions(world, actions), world.max_thrusts)  # assumption 7
     for i in range(n):
-        u_prop[i, 0] = up[i, 0]
-        u_prop[i, 1] = up[i, 1]
-        out_b[B_PROPOSAL_CLIPPED * n + i] = clipped[i]
-        v_prop[i, 0] = up[i, 0] + v_hat[i, 0]  # inverse of (4.12)
-        v_prop[i, 1] = up[i, 1] + v_hat[i, 1]
-    pref, _ = _clip_to_disc(v_prop, world.max_speeds)
-    for i in range(n):
-        v_pref[i, 0] = pref[i, 0]
-        v_pref[i, 1] = pref[i, 1]
+        out.u_prop[i, 0] = up[i, 0]
+        out.u_prop[i, 1] = up[i, 1]
+        out.proposal_clipped[i] = clipped[i]
+        out.v_prop[i, 0] = up[i, 0] + st.wind_estimates[i, 0]  # inverse of (4.12)
+        out.v_prop[i, 1] = up[i, 1] + st.wind_estimates[i, 1]
+    pref, _ = _clip_to_disc(out.v_prop, world.max_speeds)
     assumed = pref if others.shape[0] == 0 else others
     for i in range(n):
-        out_b[B_CONSISTENT * n + i] = assumed[i, 0] == pref[i, 0] and assumed[i, 1] == pref[i, 1]
-    pairs, infeasible = _first_pass(world, shield, row, pref, assumed, out_f, out_b, out_i)
-    if shield.joint_repair and infeasible:
-        if not _repair(world, shield, row, pref, out_f, out_b):
-            return DEFERRED, pairs
-    return DONE, pairs
-
-
-@njit(cache=True)
-def _first_pass(world, shield, row, pref, assumed, out_f, out_b, out_i):  # pragma: no cover - jitted
-    """The per-agent ORCA LP of every agent (thesis Algorithm 1 / 2, lines 3-22). Returns (the
-    dropped pairs, whether some agent's LP was infeasible or saturated)."""
-    n = world.radii.shape[0]
-    off, oo = world.state_offsets, world.output_offsets
-    v_new = _pairs(out_f, oo, O_V_NEW, n)
-    fallback, saturated = _flags(out_b, B_FALLBACK, n), _flags(out_b, B_SATURATED, n)
-    pairs = _solve_scene(
-        _pairs(row, off, S_X_HAT, n), shield.plan_radii, pref, assumed, world.max_speeds,
-        _ellipses(world, shield, row), shield.area_normals, shield.area_offsets, _pairs(row, off, S_ESTIMATES, n),
-        world.max_thrusts, shield.polygon_normals, shield.apothem, shield.time_horizon, world.dt, shield.radius_margin,
-        shield.safety_buffer, shield.search, shield.neighbor_dist, shield.max_neighbors, shield.position_bounds,
-        shield.extra_velocity_errors, v_new, fallback, saturated, _values(out_f, oo, O_MAX_VIOLATION),
-        out_i[I_NEIGHBORS * n:(I_NEIGHBORS + 1) * n], np.empty(0), np.empty(0, dtype=np.int64),
+        out.v_pref[i, 0] = pref[i, 0]
+        out.v_pref[i, 1] = pref[i, 1]
+        out.model_consistent[i] = assumed[i, 0] == pref[i, 0] and assumed[i, 1] == pref[i, 1]
+    S = _ellipses(shield, st)
+    pairs = call_orca_first_pass(
+        units[AT_ORCA_FIRST_PASS], st.position_estimates, shield.plan_radii, pref, assumed, world.max_speeds, S,
+        shield.area_normals, shield.area_offsets, st.wind_estimates, world.max_thrusts, shield.polygon_normals,
+        shield.apothem, shield.time_horizon, world.dt, shield.radius_margin, shield.safety_buffer, shield.search,
+        shield.neighbor_dist, shield.max_neighbors, shield.position_bounds, shield.extra_velocity_errors, out.v_new,
+        out.fallback, out.saturated, out.max_violation, out.n_neighbors, np.empty(0), np.empty(0, dtype=np.int64),
     )
     infeasible = False
     for i in range(n):
-        out_b[B_REPAIRED * n + i] = False
-        out_i[I_DROPPED * n + i] = 0
-        infeasible = infeasible or fallback[i] or saturated[i]
+        out.repaired[i] = False
+        out.dropped_pairs[i] = 0
+        infeasible = infeasible or out.fallback[i] or out.saturated[i]
     for p in range(pairs.shape[0]):
-        out_i[I_DROPPED * n + pairs[p, 0]] += 1  # row (i, j): agent i ignored j
-    out_i[3 * n + W_DROPPED] = pairs.shape[0]
-    return pairs, infeasible
+        out.dropped_pairs[pairs[p, 0]] += 1  # row (i, j): agent i ignored j
+    out.world[W_DROPPED] = pairs.shape[0]
+    if shield.joint_repair and infeasible and not _repair(world, shield, st, pref, S, units, out):
+        return DEFERRED, pairs
+    return DONE, pairs
 
 
-@njit(cache=True)
-def _ellipses(world, shield, row):  # pragma: no cover - jitted
+@njit(cache=True, inline="always")
+def _ellipses(shield, st):  # pragma: no cover - jitted
     """The wind-error ellipses S the shield plans with: none (0, 2, 2) in a calm world."""
     if shield.calm:
         return np.zeros((0, 2, 2))
-    n = world.radii.shape[0]
-    off = world.state_offsets
-    return row[off[S_UNCERTAINTY]:off[S_UNCERTAINTY + 1]].reshape((n, 2, 2))
+    return st.uncertainty
 
 
-@njit(cache=True)
-def _repair(world, shield, row, pref, out_f, out_b):  # pragma: no cover - jitted
+@njit(cache=True, inline="always")
+def _repair(world, shield, st, pref, S, units, out):  # pragma: no cover - jitted
     """The joint repair of the clusters tied to an infeasible or saturated agent (the saturated
     ones fixed), as ``safe_velocities(..., joint_repair=True)`` does it: writes v_new, fallback
     (``fallback & ~repaired``) and repaired, and returns True; False where a cluster is too
     large or uncertain for the compiled solver (the outputs then stay the first pass's)."""
     n = world.radii.shape[0]
-    off, oo = world.state_offsets, world.output_offsets
-    v_new = _pairs(out_f, oo, O_V_NEW, n)
-    fallback, saturated = _flags(out_b, B_FALLBACK, n), _flags(out_b, B_SATURATED, n)
     seeds = np.empty(n, dtype=np.bool_)
     movable = np.empty(n, dtype=np.bool_)
     any_seed = False
     for i in range(n):
-        seeds[i] = fallback[i] or saturated[i]
-        movable[i] = not saturated[i]
+        seeds[i] = out.fallback[i] or out.saturated[i]
+        movable[i] = not out.saturated[i]
         any_seed = any_seed or (seeds[i] and movable[i])
     if not any_seed:  # nothing to repair: the first pass as it is
         return True
-    out = v_new.copy()
+    velocities = out.v_new.copy()
     repaired = np.zeros(n, dtype=np.bool_)
     still_fallback = np.zeros(n, dtype=np.bool_)
     cluster = np.full(n, -1, dtype=np.int64)
-    if not repair_clusters(_pairs(row, off, S_X_HAT, n), shield.plan_radii, pref, world.max_speeds,
-                           _ellipses(world, shield, row), shield.position_bounds, shield.extra_velocity_errors,
-                           shield.time_horizon, world.dt, shield.radius_margin, shield.safety_buffer, seeds, movable,
-                           shield.area_normals, shield.area_offsets, _pairs(row, off, S_ESTIMATES, n),
-                           world.max_thrusts, shield.repair_gate, out, repaired, still_fallback, cluster):
+    if not call_joint_repair(units[AT_JOINT_REPAIR], st.position_estimates, shield.plan_radii, pref,
+                             world.max_speeds, S, shield.position_bounds, shield.extra_velocity_errors,
+                             shield.time_horizon, world.dt, shield.radius_margin, shield.safety_buffer, seeds, movable,
+                             shield.area_normals, shield.area_offsets, st.wind_estimates, world.max_thrusts,
+                             shield.repair_gate, velocities, repaired, still_fallback, cluster):
         return False
     for i in range(n):
-        v_new[i, 0] = out[i, 0]
-        v_new[i, 1] = out[i, 1]
-        fallback[i] = fallback[i] and not repaired[i]
-        out_b[B_REPAIRED * n + i] = repaired[i]
+        out.v_new[i, 0] = velocities[i, 0]
+        out.v_new[i, 1] = velocities[i, 1]
+        out.fallback[i] = out.fallback[i] and not repaired[i]
+        out.repaired[i] = repaired[i]
     return True
 
 
-@njit(cache=True)
-def _shield_commands(world, shield, row, counters, out_f, out_b, out_i):  # pragma: no cover - jitted
+@njit(cache=True, inline="always")
+def _shield_commands(world, shield, st, counters, out):  # pragma: no cover - jitted
     """Algorithm 2, line 23: ``u = v_new - v_hat`` where the shield changed the velocity (the
     proposal itself elsewhere), the correction ``||u - u_prop||``; then whether every condition
     of the guarantee held this step (docs/safety.md) and the shield's counters."""
     n = world.radii.shape[0]
-    off, oo = world.state_offsets, world.output_offsets
-    shielded_commands_into(_pairs(out_f, oo, O_U_PROP, n), _pairs(out_f, oo, O_V_PROP, n),
-                           _pairs(out_f, oo, O_V_NEW, n), _pairs(row, off, S_ESTIMATES, n),
-                           _pairs(out_f, oo, O_U_SHIELD, n), _flags(out_b, B_CHANGED, n),
-                           _values(out_f, oo, O_CORRECTION))
-    holds = shield.horizon_covers_step and out_i[3 * n + W_DROPPED] == 0
+    shielded_commands_into(out.u_prop, out.v_prop, out.v_new, st.wind_estimates, out.u_shield, out.intervened,
+                           out.correction)
+    holds = shield.horizon_covers_step and out.world[W_DROPPED] == 0
     n_changed = n_clipped = n_fallback = n_saturated = n_repaired = 0
     for i in range(n):
-        holds = holds and out_b[B_CONSISTENT * n + i] and not out_b[B_FALLBACK * n + i]
-        holds = holds and not out_b[B_SATURATED * n + i]
-        n_changed += out_b[B_CHANGED * n + i]
-        n_clipped += out_b[B_PROPOSAL_CLIPPED * n + i]
-        n_fallback += out_b[B_FALLBACK * n + i]
-        n_saturated += out_b[B_SATURATED * n + i]
-        n_repaired += out_b[B_REPAIRED * n + i]
+        holds = holds and out.model_consistent[i] and not out.fallback[i] and not out.saturated[i]
+        n_changed += out.intervened[i]
+        n_clipped += out.proposal_clipped[i]
+        n_fallback += out.fallback[i]
+        n_saturated += out.saturated[i]
+        n_repaired += out.repaired[i]
     if world.position_error:  # docs/safety.md, section 8: the pairs are known to be apart
         holds = holds and shield.position_aware and shield.wind_shift_known
         if holds:
-            holds = known_apart(_pairs(row, off, S_X_HAT, n), shield.known_apart_radii)
-    out_i[3 * n + W_HOLDS] = holds
+            holds = known_apart(st.position_estimates, shield.known_apart_radii)
+    out.world[W_HOLDS] = holds
     counters[0] += 1
     counters[1] += n_changed
     counters[2] += n_clipped
     counters[3] += n_fallback
     counters[4] += n_saturated
     counters[5] += n_repaired
-    counters[6] += out_i[3 * n + W_DROPPED]
+    counters[6] += out.world[W_DROPPED]
     counters[7] += 0 if holds else 1
 
 
@@ -428,7 +489,7 @@ def known_apart(positions, radii):  # pragma: no cover - jitted
 # ------------------------------------------------------------------------------ the world's step
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _commands_from_actions(world, actions):  # pragma: no cover - jitted
     """The env's control inputs: ``a * u_max`` row by row with normalised actions, else the
     actions (a copy)."""
@@ -440,86 +501,77 @@ def _commands_from_actions(world, actions):  # pragma: no cover - jitted
     return out
 
 
-@njit(cache=True)
-def _shield_to_commands(world, u):  # pragma: no cover - jitted
-    """The shield's commands as the env receives them: with normalised actions the shield hands
-    the env ``u / u_max`` and the env multiplies back, ``(u / u_max) u_max`` (not always u)."""
-    out = u.copy()
-    if world.normalized:
-        for i in range(u.shape[0]):
-            out[i, 0] = (u[i, 0] / world.action_scales[i]) * world.action_scales[i]
-            out[i, 1] = (u[i, 1] / world.action_scales[i]) * world.action_scales[i]
-    return out
-
-
-@njit(cache=True)
-def _advance(world, row, counts, in_contact, actions, stage, rng, out_f, out_b, out_i):  # pragma: no cover
-    """One step of the world's physics (:func:`.physics.advance_positions`), its cells, the
-    position measurement, the rewards and the episode counters; the commands are the shield's
-    (``stage`` has :data:`SHIELD_COMMANDS`), ``actions`` themselves (:data:`COMMANDS_GIVEN`)
-    or the env's actions in its units."""
-    n = world.radii.shape[0]
-    off, oo = world.state_offsets, world.output_offsets
+@njit(cache=True, inline="always")
+def _commands_of(world, stage, actions, out):  # pragma: no cover - jitted
+    """The commands of an :data:`ADVANCE`: the shield's (``stage`` has :data:`SHIELD_COMMANDS`;
+    with normalised actions the shield hands the env ``u / u_max`` and the env multiplies back,
+    ``(u / u_max) u_max``, not always u), ``actions`` themselves (:data:`COMMANDS_GIVEN`), or
+    the env's actions in its units."""
     if stage & SHIELD_COMMANDS:
-        commands = _shield_to_commands(world, _pairs(out_f, oo, O_U_SHIELD, n))
-    elif stage & COMMANDS_GIVEN:
-        commands = actions.copy()
-    else:
-        commands = _commands_from_actions(world, actions)
-    u, clipped = _clip_to_disc(commands, world.max_thrusts)  # assumption 7
-    positions = _pairs(row, off, S_POSITIONS, n)
-    start = positions.copy()
-    costs = _values(row, off, S_COSTS)
-    previous_costs = costs.copy()
-    min_clear, touched, onsets, n_onsets, n_pairs, n_outside = advance_positions(
-        u, start, _pairs(row, off, S_TRUE_WIND, n), world.dt, world.area, world.area_normals, world.area_offsets,
-        world.radii, in_contact, positions, _pairs(row, off, S_VELOCITIES, n), _flags(out_b, B_OUTSIDE, n))
-    applied = _pairs(row, off, S_COMMANDS, n)
+        commands = out.u_shield.copy()
+        if world.normalized:
+            for i in range(commands.shape[0]):
+                commands[i, 0] = (commands[i, 0] / world.action_scales[i]) * world.action_scales[i]
+                commands[i, 1] = (commands[i, 1] / world.action_scales[i]) * world.action_scales[i]
+        return commands
+    if stage & COMMANDS_GIVEN:
+        return actions.copy()
+    return _commands_from_actions(world, actions)
+
+
+@njit(cache=True, inline="always")
+def _advance(world, st, actions, stage, rng, units, out):  # pragma: no cover - jitted
+    """One step of the world's physics: the actuator disc (assumption 7), forward Euler (4.1),
+    the wall, the contacts over the step (2.20); then its cells, the position measurement, the
+    rewards and the episode counters."""
+    n = world.radii.shape[0]
+    u, clipped = _clip_to_disc(_commands_of(world, stage, actions, out), world.max_thrusts)
+    start = st.positions.copy()
+    previous_costs = st.coverage_costs.copy()
+    for i in range(n):
+        st.positions[i, 0] = start[i, 0] + world.dt * (u[i, 0] + st.true_wind[i, 0])  # (4.1)
+        st.positions[i, 1] = start[i, 1] + world.dt * (u[i, 1] + st.true_wind[i, 1])
+    n_outside = onto_area(st.positions, world.area, world.area_normals, world.area_offsets, out.boundary_contact)
+    min_clear, touched, onsets, n_onsets, n_pairs = call_contacts_step(
+        units[AT_CONTACTS_STEP], start, st.positions, world.radii, st.in_contact)
     n_clipped = 0
     for i in range(n):
-        applied[i, 0] = u[i, 0]
-        applied[i, 1] = u[i, 1]
-        out_b[B_CLIPPED * n + i] = clipped[i]
-        out_b[B_TOUCHED * n + i] = touched[i]
-        out_i[I_ONSETS * n + i] = onsets[i]
-        out_f[oo[O_MIN_SEPARATION] + i] = min_clear[i]
+        st.velocities[i, 0] = (st.positions[i, 0] - start[i, 0]) / world.dt
+        st.velocities[i, 1] = (st.positions[i, 1] - start[i, 1]) / world.dt
+        st.commands[i, 0] = u[i, 0]
+        st.commands[i, 1] = u[i, 1]
+        out.action_clipped[i] = clipped[i]
+        out.collision[i] = touched[i]
+        out.collision_onsets[i] = onsets[i]
+        out.min_separation[i] = min_clear[i]
         n_clipped += clipped[i]
-    masses, centroids = _values(row, off, S_MASSES), _pairs(row, off, S_CENTROIDS, n)
-    _cells(world, positions, masses, centroids, costs)  # 5. (2.5), (2.6), (2.3)
-    counts[C_STEPS] += 1
-    row[off[S_TIME]] = counts[C_STEPS] * world.dt
-    _measure_positions(world, row, rng)
-    _step_rewards(world, masses, positions, centroids, u, previous_costs, costs, touched, _values(out_f, oo, O_REWARDS))
-    _count(world, row, counts, min_clear, n_onsets, n_pairs, n_outside, n_clipped, out_i)
-
-
-@njit(cache=True)
-def _count(world, row, counts, min_clear, n_onsets, n_pairs, n_outside, n_clipped, out_i):  # pragma: no cover
-    """The step's counts into the episode counters (``SwarmWorld.metrics``) and the outputs."""
-    n = world.radii.shape[0]
-    counts[C_COLLISIONS] += n_onsets
-    counts[C_CONTACT_STEPS] += n_pairs
-    counts[C_BOUNDARY] += n_outside
-    counts[C_CLIPPED] += n_clipped
-    at = world.state_offsets[S_MIN_SEPARATION]
+    _cells(world, units, st.positions, st.cell_masses, st.cell_centroids, st.coverage_costs)  # (2.5), (2.6), (2.3)
+    st.counts[C_STEPS] += 1
+    st.scalars[0] = st.counts[C_STEPS] * world.dt
+    _measure_positions(world, st, rng, units)
+    _step_rewards(world, st, u, previous_costs, touched, out.rewards)
+    st.counts[C_COLLISIONS] += n_onsets
+    st.counts[C_CONTACT_STEPS] += n_pairs
+    st.counts[C_BOUNDARY] += n_outside
+    st.counts[C_CLIPPED] += n_clipped
     for i in range(n if n > 1 else 0):
-        if min_clear[i] < row[at]:
-            row[at] = min_clear[i]
-    w = 3 * n
-    out_i[w + W_ONSETS] = n_onsets
-    out_i[w + W_PAIRS] = n_pairs
-    out_i[w + W_OUTSIDE] = n_outside
-    out_i[w + W_CLIPPED] = n_clipped
-    out_i[w + W_TRUNCATED] = counts[C_STEPS] >= world.max_cycles
+        if min_clear[i] < st.scalars[1]:
+            st.scalars[1] = min_clear[i]
+    out.world[W_ONSETS] = n_onsets
+    out.world[W_PAIRS] = n_pairs
+    out.world[W_OUTSIDE] = n_outside
+    out.world[W_CLIPPED] = n_clipped
+    out.world[W_TRUNCATED] = st.counts[C_STEPS] >= world.max_cycles
 
 
-@njit(cache=True)
-def _cells(world, positions, masses, centroids, costs):  # pragma: no cover - jitted
+@njit(cache=True, inline="always")
+def _cells(world, units, positions, masses, centroids, costs):  # pragma: no cover - jitted
     """Each swarm's Voronoi cells (2.1) at ``positions``: their masses (2.5) and centroids (2.6),
     and each swarm's coverage cost (2.3), summed in agent order (``np.bincount``'s)."""
-    m, c, per_agent = _moments_core(positions, world.swarm_ids, world.area, world.density_kind, world.density_means,
-                                    world.density_precisions, world.density_scales, world.density_base,
-                                    world.density_bary, world.density_weights)
+    m, c, per_agent = call_cell_moments(units[AT_CELL_MOMENTS], positions, world.swarm_ids, world.area,
+                                        world.density_kind, world.density_means, world.density_precisions,
+                                        world.density_scales, world.density_base, world.density_bary,
+                                        world.density_weights)
     for j in range(costs.shape[0]):
         costs[j] = 0.0
     for i in range(positions.shape[0]):
@@ -529,32 +581,29 @@ def _cells(world, positions, masses, centroids, costs):  # pragma: no cover - ji
         costs[world.swarm_ids[i]] += per_agent[i]
 
 
-@njit(cache=True)
-def _measure_positions(world, row, rng):  # pragma: no cover - jitted
+@njit(cache=True, inline="always")
+def _measure_positions(world, st, rng, units):  # pragma: no cover - jitted
     """The position estimates ``x_hat = P_Q(x + zeta)``, ``||zeta|| <= rho`` (drawn as the wind
     error is, :func:`_errors`), and the cells each swarm computes from them; without a position
     error, copies of the true rows (nothing is drawn)."""
     n = world.radii.shape[0]
-    off = world.state_offsets
-    x, x_hat = _pairs(row, off, S_POSITIONS, n), _pairs(row, off, S_X_HAT, n)
-    est_masses, est_centroids = _values(row, off, S_EST_MASSES), _pairs(row, off, S_EST_CENTROIDS, n)
+    x, x_hat = st.positions, st.position_estimates
     if not world.position_error:
-        masses, centroids = _values(row, off, S_MASSES), _pairs(row, off, S_CENTROIDS, n)
         for i in range(n):
             x_hat[i, 0], x_hat[i, 1] = x[i, 0], x[i, 1]
-            est_masses[i] = masses[i]
-            est_centroids[i, 0], est_centroids[i, 1] = centroids[i, 0], centroids[i, 1]
+            st.estimate_cell_masses[i] = st.cell_masses[i]
+            st.estimate_cell_centroids[i, 0] = st.cell_centroids[i, 0]
+            st.estimate_cell_centroids[i, 1] = st.cell_centroids[i, 1]
         return
-    zeta = _errors(world.position_discs, x, world.position_mode, _pairs(row, off, S_POSITION_BIAS, n),
-                   world.position_mix, rng)
+    zeta = _errors(world.position_discs, x, world.position_mode, st.position_bias_directions, world.position_mix, rng)
     for i in range(n):
         x_hat[i, 0] = x[i, 0] + zeta[i, 0]
         x_hat[i, 1] = x[i, 1] + zeta[i, 1]
     onto_area(x_hat, world.area, world.area_normals, world.area_offsets, np.empty(n, dtype=np.bool_))
-    _cells(world, x_hat, est_masses, est_centroids, np.empty(world.n_swarms))
+    _cells(world, units, x_hat, st.estimate_cell_masses, st.estimate_cell_centroids, np.empty(world.n_swarms))
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _errors(S, positions, mode, bias, mix, rng):  # pragma: no cover - jitted
     """Measurement errors in the ellipses (or discs) S (4.9): toward each agent's nearest other
     (``adversarial``, nothing drawn), else ``E (mix beta + (1 - mix) eta_t)`` with eta_t from
@@ -566,7 +615,7 @@ def _errors(S, positions, mode, bias, mix, rng):  # pragma: no cover - jitted
     return _combine(S, bias, uniforms, mix, mode == ERROR_BOUNDARY)
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _wind_at(world, points, into):  # pragma: no cover - jitted
     """v_d of a built-in field at (m, 2) points, into ``into``."""
     if world.wind_field == WIND_THESIS:
@@ -574,62 +623,60 @@ def _wind_at(world, points, into):  # pragma: no cover - jitted
         for i in range(points.shape[0]):
             into[i, 0], into[i, 1] = v[i, 0], v[i, 1]
         return
+    uniform = world.wind_field == WIND_UNIFORM
     for i in range(points.shape[0]):
-        into[i, 0] = world.wind_velocity[0] if world.wind_field == WIND_UNIFORM else 0.0
-        into[i, 1] = world.wind_velocity[1] if world.wind_field == WIND_UNIFORM else 0.0
+        into[i, 0] = world.wind_velocity[0] if uniform else 0.0
+        into[i, 1] = world.wind_velocity[1] if uniform else 0.0
 
 
-@njit(cache=True)
-def _measure(world, row, rng, wind_given):  # pragma: no cover - jitted
+@njit(cache=True, inline="always")
+def _measure(world, st, rng, wind_given):  # pragma: no cover - jitted
     """The wind at the agents, its ellipses (4.71)-(4.72) at the reading, this step's error xi
     (4.9) and estimate ``v_hat = v_d(x_hat) + xi`` (4.10). ``wind_given``: Python wrote v_d at
     the true positions and at the estimates (a wind callable)."""
     n = world.radii.shape[0]
-    off = world.state_offsets
-    x, x_hat = _pairs(row, off, S_POSITIONS, n), _pairs(row, off, S_X_HAT, n)
-    v_d, read = _pairs(row, off, S_TRUE_WIND, n), _pairs(row, off, S_WIND_AT_X_HAT, n)
+    v_d, read = st.true_wind, st.wind_at_estimates
     if not wind_given:
-        _wind_at(world, x, v_d)
+        _wind_at(world, st.positions, v_d)
         if world.position_error:
-            _wind_at(world, x_hat, read)
+            _wind_at(world, st.position_estimates, read)
         else:
             for i in range(n):
                 read[i, 0], read[i, 1] = v_d[i, 0], v_d[i, 1]
     S = _uncertainty_ellipses_unchecked(read, world.wind_along, world.wind_across, world.wind_floor)
-    xi = _errors(S, x, world.wind_error, _pairs(row, off, S_BIAS, n), world.wind_mix, rng)
-    S_row = row[off[S_UNCERTAINTY]:off[S_UNCERTAINTY + 1]]
-    errors, v_hat = _pairs(row, off, S_ERRORS, n), _pairs(row, off, S_ESTIMATES, n)
+    xi = _errors(S, st.positions, world.wind_error, st.bias_directions, world.wind_mix, rng)
     for i in range(n):
-        S_row[4 * i], S_row[4 * i + 1], S_row[4 * i + 2], S_row[4 * i + 3] = S[i, 0, 0], S[i, 0, 1], S[i, 1, 0], S[i, 1, 1]
-        errors[i, 0], errors[i, 1] = xi[i, 0], xi[i, 1]
-        v_hat[i, 0] = read[i, 0] + xi[i, 0]  # (4.10)
-        v_hat[i, 1] = read[i, 1] + xi[i, 1]
+        for r in range(2):
+            st.uncertainty[i, r, 0] = S[i, r, 0]
+            st.uncertainty[i, r, 1] = S[i, r, 1]
+        st.measurement_errors[i, 0], st.measurement_errors[i, 1] = xi[i, 0], xi[i, 1]
+        st.wind_estimates[i, 0] = read[i, 0] + xi[i, 0]  # (4.10)
+        st.wind_estimates[i, 1] = read[i, 1] + xi[i, 1]
 
 
-@njit(cache=True)
-def _observe(world, row, into):  # pragma: no cover - jitted
+@njit(cache=True, inline="always")
+def _observe(world, st, units, into):  # pragma: no cover - jitted
     """Every agent's observation row (:func:`~swarm_cov_env.observations.observation_rows`) from
     what the agents know: the estimates, the cells of the estimates, the wind estimates."""
-    n = world.radii.shape[0]
-    off = world.state_offsets
-    rows = observation_rows(_pairs(row, off, S_X_HAT, n), _pairs(row, off, S_VELOCITIES, n), world.swarm_ids,
-                            _pairs(row, off, S_ESTIMATES, n), _pairs(row, off, S_EST_CENTROIDS, n),
-                            _values(row, off, S_EST_MASSES), world.n_neighbors, world.observation_offsets,
-                            world.observation_low, world.observation_high)
-    for i in range(n):
+    rows = call_observations(units[AT_OBSERVATIONS], st.position_estimates, st.velocities, world.swarm_ids,
+                             st.wind_estimates, st.estimate_cell_centroids, st.estimate_cell_masses,
+                             world.n_neighbors, world.observation_offsets, world.observation_low,
+                             world.observation_high)
+    for i in range(rows.shape[0]):
         for c in range(rows.shape[1]):
             into[i, c] = rows[i, c]
 
 
-@njit(cache=True)
-def _step_rewards(world, masses, end, centroids, u, previous_costs, costs, touched, rewards):  # pragma: no cover
+@njit(cache=True, inline="always")
+def _step_rewards(world, st, u, previous_costs, touched, rewards):  # pragma: no cover - jitted
     """Every agent's reward of the step into ``rewards`` (n,): ``scale (value - penalty
     [touched])``, ``value`` the step's ``-dt`` (2.10) (energy), ``-dt H_j`` (2.3) (swarm cost)
-    or ``H_j(t) - H_j(t + dt)`` (coverage progress); ``costs`` the H_j after the step."""
+    or ``H_j(t) - H_j(t + dt)`` (coverage progress)."""
     n = rewards.shape[0]
-    scale, penalty, dt = world.reward_scale, world.reward_penalty, world.dt
+    scale, penalty, dt, costs = world.reward_scale, world.reward_penalty, world.dt, st.coverage_costs
     if world.reward_kind == REWARD_ENERGY:
-        rates = energy_criterion_rates(masses, end, centroids, u, world.coverage_weights, world.energy_weights)
+        rates = energy_criterion_rates(st.cell_masses, st.positions, st.cell_centroids, u, world.coverage_weights,
+                                       world.energy_weights)
         for i in range(n):
             value = -dt * rates[i]  # (2.10) over one step
             rewards[i] = scale * (value - penalty * (1.0 if touched[i] else 0.0))

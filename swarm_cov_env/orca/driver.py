@@ -358,14 +358,14 @@ def _core_into(positions, radii, prefs, others, max_speeds, S, area_n, area_b, a
         code, k = _validate_values(positions, radii, prefs, others, max_speeds, S, area_n, act_c, act_l)
         if code != _OK:
             return code, k, np.empty((0, 2), dtype=np.int64)
-    return _OK, -1, _solve_scene(positions, radii, prefs, others, max_speeds, S, area_n, area_b, act_c, act_l,
+    return _OK, -1, solve_scene(positions, radii, prefs, others, max_speeds, S, area_n, area_b, act_c, act_l,
                                  poly_n, apothem_factor, time_horizon, time_step, radius_margin, clearance, search,
                                  neighbor_dist, max_neighbors, pos_err, vel_err, velocities, fallback, saturated,
                                  max_violation, n_neighbors, work_f, work_i)
 
 
 @numba.njit(cache=True)
-def _solve_scene(positions, radii, prefs, others, max_speeds, S, area_n, area_b, act_c, act_l, poly_n,
+def solve_scene(positions, radii, prefs, others, max_speeds, S, area_n, area_b, act_c, act_l, poly_n,
                  apothem_factor, time_horizon, time_step, radius_margin, clearance, search, neighbor_dist,
                  max_neighbors, pos_err, vel_err, velocities, fallback, saturated, max_violation, n_neighbors,
                  work_f, work_i):
@@ -451,7 +451,7 @@ def _core_packed(fixed_f, fixed_i, positions, prefs, others, S, act_c, out_f, ou
             code, bad = _validate_values(positions, empty, prefs, others, empty, S, area_n[:0], act_c, empty)
             if code != _OK:
                 return code, bad, 0
-    dropped = _solve_scene(positions, radii, prefs, others, max_speeds, S, area_n, area_b, act_c, act_l, poly_n,
+    dropped = solve_scene(positions, radii, prefs, others, max_speeds, S, area_n, area_b, act_c, act_l, poly_n,
                            fixed_f[at + FF_APOTHEM], fixed_f[at + FF_HORIZON], fixed_f[at + FF_STEP],
                            fixed_f[at + FF_MARGIN], fixed_f[at + FF_CLEARANCE], fixed_i[FI_SEARCH],
                            fixed_f[at + FF_NEIGHBOR_DIST], fixed_i[FI_MAX_NEIGHBORS], pos_err, vel_err,

@@ -240,18 +240,20 @@ class OrcaShield(BaseParallelWrapper):
         everyone = len(actions) == len(base.possible_agents)
         stacked = base.actions_to_array(actions, check_finite=False)  # the compiled step checks finiteness
         direct = self._direct and everyone
+        others = None if self._model is None else self._modelled_preferences()
         out = world.advance(stacked, base.np_random, stage=SHIELDED_STEP if direct else SHIELD_ONLY,
-                            shield=self.plan, counters=self._counters, others=self._modelled_preferences())
+                            shield=self.plan, counters=self._counters, others=others)
         if world.outcome(out) == kernel.NOT_FINITE:
             base.actions_to_array(actions)  # raises, naming the action; nothing was changed
         self._last = out
         reports = report_dicts(*self._report_columns(out))
         if direct:
-            step = base.finish_step(out, {"shield": reports})
+            step = base.finish_step(out, ("shield", reports))
         else:
             step = self._step_inner(actions, out, reports)
         self._last_observations = step[0]
-        apply_correction_penalty(step[1], step[4], self._correction_penalty)
+        if self._correction_penalty:
+            apply_correction_penalty(step[1], step[4], self._correction_penalty)
         return step
 
     def _step_inner(self, actions, out, reports):
@@ -274,11 +276,13 @@ class OrcaShield(BaseParallelWrapper):
     def _report_columns(self, out) -> tuple:
         """The step's ``infos[a]["shield"]`` columns as Python lists (one ``tolist`` per slab)
         and its ``guarantee_holds``."""
-        flags, counts = out.flags[0].tolist(), out.counts[0].tolist()
-        clipped, intervened, fallback, saturated, repaired, consistent = (flags[c] for c in self._flag_columns)
-        floats = out.floats[0]
-        correction, violation = (floats[c].tolist() for c in self._float_columns)
-        neighbors, dropped = (counts[c] for c in self._count_columns)
+        flags, counts, floats = out.flags[0].tolist(), out.counts[0].tolist(), out.floats[0]
+        c_clip, c_int, c_fb, c_sat, c_rep, c_mc = self._flag_columns
+        c_corr, c_viol = self._float_columns
+        c_nn, c_drop = self._count_columns
+        clipped, intervened, fallback, saturated = flags[c_clip], flags[c_int], flags[c_fb], flags[c_sat]
+        repaired, consistent, neighbors, dropped = flags[c_rep], flags[c_mc], counts[c_nn], counts[c_drop]
+        correction, violation = floats[c_corr].tolist(), floats[c_viol].tolist()
         columns = (clipped, intervened, correction, fallback, saturated, repaired, neighbors, violation, dropped,
                    consistent)
         return columns, bool(counts[self._holds_column])
