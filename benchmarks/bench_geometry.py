@@ -62,17 +62,17 @@ def main() -> None:
         ("swarm_cell_moments, 1x100 (validated)", us_per_call(swarm_cell_moments, many, many_ids, THESIS_AREA, repeats=r)),
         ("_swarm_cell_moments_unchecked, thesis 2x4, Gaussian, order 5", us_per_call(_swarm_cell_moments_unchecked, THESIS_POSITIONS, THESIS_IDS, THESIS_AREA, gauss, 5, repeats=r)),
     ]
-    v = wind._thesis_wind_unchecked(THESIS_POSITIONS)
-    S = wind._uncertainty_ellipses_unchecked(v, 0.025, 0.01, 0.0)
+    v = wind.thesis_wind_unchecked(THESIS_POSITIONS)
+    S = wind.uncertainty_ellipses_unchecked(v, 0.025, 0.01, 0.0)
     beta = wind.draw_bias_directions(rng, 8)
-    g = wind._nearest_other_unchecked(THESIS_POSITIONS)
+    g = wind.nearest_other_unchecked(THESIS_POSITIONS)
     rows += [
         ("thesis_wind (validated), 8 agents", us_per_call(wind.thesis_wind, THESIS_POSITIONS, 0.0, repeats=r)),
         ("uncertainty_ellipses (validated), 8", us_per_call(wind.uncertainty_ellipses, v, repeats=r)),
-        ("_uncertainty_ellipses_unchecked, 8", us_per_call(wind._uncertainty_ellipses_unchecked, v, 0.025, 0.01, 0.0, repeats=r)),
+        ("uncertainty_ellipses_unchecked, 8", us_per_call(wind.uncertainty_ellipses_unchecked, v, 0.025, 0.01, 0.0, repeats=r)),
         ("_sample_unchecked uniform, 8", us_per_call(wind._sample_unchecked, rng, S, "uniform", beta, 0.5, repeats=r)),
         ("sample_measurement_errors uniform (validated), 8", us_per_call(lambda: wind.sample_measurement_errors(rng, S, bias_directions=beta), repeats=r)),
-        ("_adversarial_unchecked + _nearest_other_unchecked, 8", us_per_call(lambda: wind._adversarial_unchecked(S, wind._nearest_other_unchecked(THESIS_POSITIONS)), repeats=r)),
+        ("adversarial_unchecked + nearest_other_unchecked, 8", us_per_call(lambda: wind.adversarial_unchecked(S, wind.nearest_other_unchecked(THESIS_POSITIONS)), repeats=r)),
         ("ellipse_support (validated), 8", us_per_call(wind.ellipse_support, S, g, repeats=r)),
     ]
     print(describe_machine())

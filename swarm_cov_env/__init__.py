@@ -8,118 +8,86 @@ Coverage Control with Measurement Uncertainty").
     from swarm_cov_env import multiswarm_coverage_v0 as msc
     from swarm_cov_env.wrappers import OrcaShield
     from swarm_cov_env.policies import LloydPolicy
+
+The package's folders are its layers (``docs/architecture.md``): ``kernels/``, ``geometry/`` and
+``orca/`` (compiled pure functions on arrays), ``core/`` (the world, the env, the batch),
+``shield/``, ``wrappers/``, ``integrations/`` (RL libraries), ``tools/`` (experiments, the command
+line, figures). The modules that lived at the top level before the layers had folders keep their
+import paths (:data:`MOVED_MODULES`).
 """
 
+import importlib.abc
+import importlib.util
 import os
 import sys
 from importlib import import_module
 
 __version__ = "0.1.0"
-# The package folders that hold @njit(cache=True) kernels; numba keeps one cache subfolder each.
-_KERNEL_FOLDERS = ("", "geometry", "orca", "kernels")
+
+#: Import paths of modules that moved into a layer's folder, and where they live now: each old
+#: path is the module itself (``swarm_cov_env.wind is swarm_cov_env.kernels.wind``).
+MOVED_MODULES = {
+    "wind": "kernels.wind", "position": "kernels.position", "collisions": "kernels.collisions",
+    "coverage": "kernels.coverage", "observations": "kernels.observations",
+    "world": "core.world", "vector": "core.vector", "policies": "core.policies", "render": "core.render",
+    "sb3": "integrations.sb3", "vector_sb3": "integrations.vector_sb3", "rllib": "integrations.rllib",
+    "experiments": "tools.experiments", "cli": "tools.cli", "figures": "tools.figures",
+    "wrappers.shield": "shield.wrapper",
+}
 
 
-def _kernel_source_hash(package: str | None = None) -> str:
-    """12 hex digits of a SHA-1 over the package's kernel sources (the ``.py`` files of the
-    folders in ``_KERNEL_FOLDERS``, in name order, under ``package``, by default this one's
-    folder): under a millisecond at import."""
-    import hashlib
+class _MovedModuleFinder(importlib.abc.MetaPathFinder, importlib.abc.Loader):
+    """Resolves an old import path of :data:`MOVED_MODULES` to the module at its new path."""
 
-    digest = hashlib.sha1()
-    package = package or os.path.dirname(os.path.abspath(__file__))
-    for folder in _KERNEL_FOLDERS:
-        source = os.path.join(package, folder) if folder else package
-        try:
-            names = sorted(n for n in os.listdir(source) if n.endswith(".py"))
-        except OSError:
-            continue
-        for name in names:
-            digest.update(f"{folder}/{name}\0".encode())
-            with open(os.path.join(source, name), "rb") as f:
-                digest.update(f.read())
-    return digest.hexdigest()[:12]
+    def find_spec(self, fullname, path=None, target=None):
+        prefix = __name__ + "."
+        if fullname.startswith(prefix) and fullname[len(prefix):] in MOVED_MODULES:
+            return importlib.util.spec_from_loader(fullname, self)
+        return None
+
+    def create_module(self, spec):
+        module = import_module(f"{__name__}.{MOVED_MODULES[spec.name[len(__name__) + 1:]]}")
+        sys.modules[spec.name] = module
+        return module
+
+    def exec_module(self, module):
+        pass  # already executed under its own name
+
+    def get_code(self, fullname):
+        """The moved module's code (``python -m swarm_cov_env.cli`` runs it as ``__main__``)."""
+        target = f"{__name__}.{MOVED_MODULES[fullname[len(__name__) + 1:]]}"
+        return importlib.util.find_spec(target).loader.get_code(target)
 
 
-def _numba_cache_dir():
-    """Where numba's ``cache=True`` machine code goes: never inside the installed package.
-
-    numba's default writes ``.nbi``/``.nbc`` files into ``__pycache__`` beside the source, that
-    is into ``site-packages/swarm_cov_env``. ``pip uninstall`` leaves them there, and the folder
-    then imports as an empty namespace package that shadows a later (editable) install. So the
-    cache lives in the user cache dir, one folder per package version and kernel source:
-    ``$XDG_CACHE_HOME/swarm_cov_env/numba/<version>-<hash>`` (``~/.cache`` on Linux),
-    ``~/Library/Caches`` on macOS, ``%LOCALAPPDATA%`` on Windows. A user's own
-    ``NUMBA_CACHE_DIR`` wins.
-
-    ``<hash>`` covers the source of every kernel file (:func:`_kernel_source_hash`): numba
-    checks a cached function only against its own file, so a kernel that calls (and inlines) a
-    kernel of another file would otherwise load stale machine code after that other file
-    changed, for example between two installs of the same version from a repository.
-    """
-    if sys.platform == "win32":
-        base = os.environ.get("LOCALAPPDATA") or os.path.expanduser(r"~\AppData\Local")
-    elif sys.platform == "darwin":
-        base = os.path.expanduser("~/Library/Caches")
-    else:
-        base = os.environ.get("XDG_CACHE_HOME") or os.path.expanduser("~/.cache")
-    folder = f"{__version__}-{_kernel_source_hash()}"
-    path = os.path.join(base, "swarm_cov_env", "numba", folder)
-    try:
-        os.makedirs(path, exist_ok=True)
-    except OSError:  # no writable home: a per-user temp folder, still outside the package
-        import tempfile
-
-        user = os.environ.get("USER") or os.environ.get("USERNAME") or str(os.getpid())
-        path = os.path.join(tempfile.gettempdir(), f"swarm_cov_env-{user}", "numba", folder)
-    return path
+if not any(isinstance(finder, _MovedModuleFinder) for finder in sys.meta_path):
+    sys.meta_path.insert(0, _MovedModuleFinder())
 
 
 def _configure_numba_cache():
-    # Must run before any submodule's @njit(cache=True) decorator: numba picks the cache
-    # locator at decoration time, from numba.config.CACHE_DIR (read from NUMBA_CACHE_DIR when
-    # numba is imported and again whenever a NUMBA_* variable changes).
-    if os.environ.get("NUMBA_CACHE_DIR"):
-        return
+    """The package's kernels are cached by :class:`swarm_cov_env.kernels.cache.PackageCacheLocator`
+    (keyed by their sources' content; never inside the installed package). Must run before any
+    submodule's ``@njit(cache=True)`` decorator: numba picks a function's locator when it is
+    decorated. The setting also reaches worker processes; numba's own locators still serve every
+    other file."""
+    from swarm_cov_env.kernels.cache import locator_classes_setting
+
+    setting = locator_classes_setting(os.environ.get("NUMBA_CACHE_LOCATOR_CLASSES"))
+    os.environ["NUMBA_CACHE_LOCATOR_CLASSES"] = setting
     numba = sys.modules.get("numba")
-    if numba is not None and numba.config.CACHE_DIR:
-        return  # set by the user in code
-    path = _numba_cache_dir()
-    os.environ["NUMBA_CACHE_DIR"] = path  # also reaches worker processes
-    if numba is not None:  # imported already: the variable is read only at the next compile
-        numba.config.CACHE_DIR = path
+    if numba is not None:  # imported already: numba reads the variable only at import
+        numba.config.CACHE_LOCATOR_CLASSES = setting
 
 
 _configure_numba_cache()
 
-COMPILE_MESSAGE = "swarm_cov_env: compiling kernels (first run only, one to two minutes)\u2026"
+COMPILE_MESSAGE = "swarm_cov_env: compiling kernels (first run only, about a minute)\u2026"
 
 
 def _cache_is_cold():
-    """Whether some kernel folder of this package has no cache index (``.nbi``) file yet.
+    """Whether the package's cache folder has no compiled kernel yet (a file-system check only)."""
+    from swarm_cov_env.kernels.cache import is_cold
 
-    numba's cache for a source folder ``d`` is ``<NUMBA_CACHE_DIR>/<basename(d)>_<sha1(d)>``
-    (``numba.core.caching.UserProvidedCacheLocator``); an empty or missing one means the
-    kernels of that folder compile at their first call. A file-system check only, so that a
-    warm start does not import numba here.
-    """
-    import hashlib
-
-    root = os.environ.get("NUMBA_CACHE_DIR")
-    numba = sys.modules.get("numba")
-    if numba is not None and numba.config.CACHE_DIR:
-        root = numba.config.CACHE_DIR
-    if not root:
-        return False  # no cache at all: numba compiles every run, and says nothing about it
-    package = os.path.dirname(os.path.abspath(__file__))
-    for folder in _KERNEL_FOLDERS:
-        source = os.path.join(package, folder) if folder else package
-        cache = os.path.join(root, f"{os.path.basename(source)}_{hashlib.sha1(source.encode()).hexdigest()}")
-        try:
-            if not any(name.endswith(".nbi") for name in os.listdir(cache)):
-                return True
-        except OSError:
-            return True
-    return False
+    return is_cold()
 
 
 def _announce_first_compile():
@@ -146,7 +114,7 @@ def _announce_first_compile():
     event.register("numba:compile", _FirstCompile())
 
 
-if _cache_is_cold():
+if _cache_is_cold() and not os.environ.get("SWARM_COV_COMPILE_WORKER"):
     _announce_first_compile()
 
 _SUBMODULES = (

@@ -373,7 +373,7 @@ class RewardConfig:
 
     def resolve(self, area_spread: float) -> tuple[float, float]:
         """``(scale, collision_penalty)`` with the ``None`` defaults filled in, given ``J_Q``
-        (:meth:`swarm_cov_env.world.SwarmWorld.area_spread`)."""
+        (:meth:`swarm_cov_env.core.world.SwarmWorld.area_spread`)."""
         normalised = self.kind == "coverage_progress"
         scale = self.scale if self.scale is not None else (10.0 / area_spread if normalised else 1.0)
         penalty = (
@@ -433,7 +433,7 @@ class EnvConfig:
             ``Box(-u_max, u_max)``. ``True``: the action is ``u / u_max`` with each agent's own
             u_max, ``Box(-1, 1)`` for every agent, the unit disc its actuator limit; one shared
             policy can then serve swarms with different limits. The RL adapters
-            (:func:`swarm_cov_env.sb3.make_vec_env`, :mod:`swarm_cov_env.rllib`) turn it on.
+            (:func:`swarm_cov_env.integrations.sb3.make_vec_env`, :mod:`swarm_cov_env.integrations.rllib`) turn it on.
         name: scenario name (recorded in metrics).
     """
 

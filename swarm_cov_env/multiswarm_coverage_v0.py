@@ -20,7 +20,7 @@ from pettingzoo.utils.conversions import parallel_to_aec, parallel_to_aec_wrappe
 
 from swarm_cov_env.config import EnvConfig
 from swarm_cov_env.core.env import MultiSwarmCoverageEnv
-from swarm_cov_env.observations import observation_layout
+from swarm_cov_env.kernels.observations import observation_layout
 
 __all__ = ["MultiSwarmCoverageEnv", "parallel_env", "env", "raw_env", "observation_layout"]
 

@@ -2,7 +2,7 @@
 
 :class:`WorldBatch` is the only caller of :func:`swarm_cov_env.kernels.step.step_worlds`. The
 single env's world (:class:`~swarm_cov_env.core.world.SwarmWorld`) is a batch of one, the
-batched env (:class:`~swarm_cov_env.vector.VectorMultiSwarmEnv`) a batch of B, and the shield
+batched env (:class:`~swarm_cov_env.core.vector.VectorMultiSwarmEnv`) a batch of B, and the shield
 asks the same call for its part of the step. The two seams where the compiled step hands work
 to Python are driven here and nowhere else:
 
@@ -21,6 +21,7 @@ import numpy as np
 from swarm_cov_env.kernels import step as kernel
 from swarm_cov_env.kernels.draws import bit_generator_addresses
 from swarm_cov_env.kernels.linking import unit_addresses
+from swarm_cov_env.kernels.warmup import ensure_compiled
 from swarm_cov_env.kernels.layout import (
     NO_SHIELD,
     OUTPUT_COUNTS,
@@ -78,6 +79,7 @@ class WorldBatch:
     """
 
     def __init__(self, setup: WorldSetup, num_worlds: int):
+        ensure_compiled()  # the first use in a process: compile or load the step, once
         self.setup = setup
         B, n = int(num_worlds), setup.n_agents
         self.num_worlds, self.n_agents = B, n

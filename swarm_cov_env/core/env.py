@@ -21,7 +21,7 @@ from pettingzoo import ParallelEnv
 from swarm_cov_env import scenarios
 from swarm_cov_env.config import EnvConfig
 from swarm_cov_env.kernels.layout import OUTPUT_COUNTS, OUTPUT_FLOATS, OUTPUT_WORLD_COUNTS
-from swarm_cov_env.observations import observation_layout
+from swarm_cov_env.kernels.observations import observation_layout
 
 from .setup import WorldSetup
 from .world import SwarmWorld
@@ -113,7 +113,7 @@ class MultiSwarmCoverageEnv(ParallelEnv, EzPickle):
     =========  ==========================  ============================================
 
     ``observation_layout(N, K)`` returns the slices by name.
-    :class:`~swarm_cov_env.policies.LloydPolicy` acts on exactly these observations.
+    :class:`~swarm_cov_env.core.policies.LloydPolicy` acts on exactly these observations.
 
     ## Rewards
     Per agent (swarms do not cooperate), ``RewardConfig``:
@@ -488,7 +488,7 @@ class MultiSwarmCoverageEnv(ParallelEnv, EzPickle):
             gymnasium.logger.warn("render() called with render_mode=None; pass render_mode='rgb_array' or 'human'")
             return None
         if self._renderer is None:
-            from swarm_cov_env.render import Renderer
+            from swarm_cov_env.core.render import Renderer
 
             self._renderer = Renderer(self)
         return self._renderer.render(self.render_mode)

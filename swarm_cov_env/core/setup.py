@@ -34,9 +34,9 @@ from swarm_cov_env.kernels.step import (
     WIND_THESIS,
     WIND_UNIFORM,
 )
-from swarm_cov_env.observations import observation_bounds, observation_layout, observation_offsets
-from swarm_cov_env.position import disc_shape_matrices, wind_lipschitz
-from swarm_cov_env.wind import wind_field
+from swarm_cov_env.kernels.observations import observation_bounds, observation_layout, observation_offsets
+from swarm_cov_env.kernels.position import disc_shape_matrices, wind_lipschitz
+from swarm_cov_env.kernels.wind import wind_field
 
 from .starts import StartSampler
 
@@ -58,13 +58,13 @@ class WorldSetup:
         area: (k, 2) counter-clockwise; area_normals (k, 2), area_offsets (k,): its
             half-planes ``normals . x <= offsets``.
         dt, density, wind (the configs), wind_at (v_d(points, t), the one dispatcher
-            :func:`swarm_cov_env.wind.wind_field`), position_error, position_radii (rho per
+            :func:`swarm_cov_env.kernels.wind.wind_field`), position_error, position_radii (rho per
             agent), wind_lipschitz (L; 0 without a position error).
         area_mass, area_spread: the mass of Q and J_Q (the cost of one agent at Q's centre of
             mass, :meth:`area_spread`'s definition); wind_bound: a bound of ``||v_hat||`` over Q.
-        reward_scale, reward_collision_penalty: the resolved :class:`~swarm_cov_env.config.RewardConfig`.
+        reward_kind, reward_scale, reward_collision_penalty: the resolved :class:`~swarm_cov_env.config.RewardConfig`.
         n_neighbors, observation_layout, observation_low, observation_high (float32): the
-            observation (:mod:`swarm_cov_env.observations`); relative_speed: its bound of the
+            observation (:mod:`swarm_cov_env.kernels.observations`); relative_speed: its bound of the
             relative-velocity entries.
         action_scales: u_max per agent with normalised actions, else None; action_limits: the
             action Box's bound per agent.
@@ -135,7 +135,7 @@ class WorldSetup:
         self.wind_lipschitz = 0.0 if pe is None else wind_lipschitz(self.wind, pe.wind_lipschitz)
 
     def _wind_function(self):
-        """v_d(points, t), from the one dispatcher (:func:`swarm_cov_env.wind.wind_field`)."""
+        """v_d(points, t), from the one dispatcher (:func:`swarm_cov_env.kernels.wind.wind_field`)."""
         velocity = self.wind.velocity if self.wind.field == "uniform" else None
         return wind_field(self.wind.field, velocity=velocity, validate=False)
 
@@ -154,6 +154,7 @@ class WorldSetup:
         return speed * (1.0 + max(w.along, w.across)) + w.uncertainty_floor + 1e-6 * (1 + speed)
 
     def _reward_and_observation(self, config: EnvConfig) -> None:
+        self.reward_kind = config.reward.kind
         self.reward_scale, self.reward_collision_penalty = config.reward.resolve(self.area_spread)
         self.n_neighbors = config.observation.neighbor_count(self.n_agents)
         self.area_low, self.area_high = self.area.min(axis=0), self.area.max(axis=0)
@@ -200,13 +201,16 @@ class WorldSetup:
             n_neighbors=int(self.n_neighbors),
         )
 
-    def with_reward(self, scale: float, collision_penalty: float) -> "WorldSetup":
+    def with_reward(self, scale: float, collision_penalty: float, kind: str | None = None) -> "WorldSetup":
         """This setup with another resolved reward scale and collision penalty (the env's
-        ``reward_scale`` and ``reward_collision_penalty`` set by hand)."""
+        ``reward_scale`` and ``reward_collision_penalty`` set by hand) and, given ``kind``, another
+        :class:`~swarm_cov_env.config.RewardConfig` kind."""
         other = object.__new__(type(self))
         other.__dict__.update(self.__dict__)
         other.reward_scale, other.reward_collision_penalty = float(scale), float(collision_penalty)
-        other.constants = self.constants._replace(reward_scale=float(scale), reward_penalty=float(collision_penalty))
+        other.reward_kind = self.reward_kind if kind is None else kind
+        other.constants = self.constants._replace(reward_scale=float(scale), reward_penalty=float(collision_penalty),
+                                                  reward_kind=REWARD_KINDS[other.reward_kind])
         other.packed = pack_record(other.constants)
         return other
 

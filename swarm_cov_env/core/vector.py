@@ -10,14 +10,14 @@ auto-reset rule and measured rates.
 
 ::
 
-    from swarm_cov_env.vector import VectorMultiSwarmEnv
+    from swarm_cov_env.core.vector import VectorMultiSwarmEnv
 
     venv = VectorMultiSwarmEnv("thesis_wind", num_envs=256)
     obs, infos = venv.reset(seed=0)                   # obs (256, 8, d) float32
     obs, rewards, terminations, truncations, infos = venv.step(actions)   # actions (256, 8, 2)
 
-:func:`swarm_cov_env.vector_sb3.make_vector_vec_env` is a stable-baselines3 ``VecEnv`` of
-B * n agents over it, as :func:`swarm_cov_env.sb3.make_vec_env` is over single envs.
+:func:`swarm_cov_env.integrations.vector_sb3.make_vector_vec_env` is a stable-baselines3 ``VecEnv`` of
+B * n agents over it, as :func:`swarm_cov_env.integrations.sb3.make_vec_env` is over single envs.
 """
 
 from __future__ import annotations

@@ -33,7 +33,7 @@ from typing import NamedTuple
 import numpy as np
 
 from swarm_cov_env.config import EnvConfig
-from swarm_cov_env.coverage import clip_to_disc
+from swarm_cov_env.kernels.coverage import clip_to_disc
 from swarm_cov_env.kernels import step as kernel
 from swarm_cov_env.kernels.layout import STATE_COUNTERS
 
@@ -214,10 +214,11 @@ class SwarmWorld:
         """An upper bound of ``||v_hat||`` over Q (``inf`` for a callable without ``max_speed``)."""
         return self.setup.wind_bound
 
-    def set_reward(self, scale: float, collision_penalty: float) -> None:
+    def set_reward(self, scale: float, collision_penalty: float, kind: str | None = None) -> None:
         """Give the step's rewards another resolved scale and collision penalty from now on
-        (the env's settable ``reward_scale`` and ``reward_collision_penalty``)."""
-        self.setup = self.batch.setup = self.setup.with_reward(scale, collision_penalty)
+        (the env's settable ``reward_scale`` and ``reward_collision_penalty``) and, given
+        ``kind``, another reward kind (:class:`~swarm_cov_env.wrappers.CoverageProgressReward`)."""
+        self.setup = self.batch.setup = self.setup.with_reward(scale, collision_penalty, kind)
 
     # ------------------------------------------------------------------ starts
 

@@ -312,14 +312,14 @@ def project_onto_convex_polygon(points, vertices, *, validate: bool = True) -> n
         (m, 2) float64, a new array.
     """
     if not validate:
-        return _project_unchecked(points, vertices)
+        return project_unchecked(points, vertices)
     p = as_points(points, "points")
     v = as_convex_polygon(vertices, name="vertices")
-    return _project_unchecked(p, v)
+    return project_unchecked(p, v)
 
 
 @njit(cache=True)
-def _project_unchecked(points, area):  # pragma: no cover - jitted
+def project_unchecked(points, area):  # pragma: no cover - jitted
     """Projection onto a CCW convex polygon (no validation)."""
     m = points.shape[0]
     k = area.shape[0]

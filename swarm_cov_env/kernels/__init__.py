@@ -6,13 +6,4 @@ imports gymnasium, pettingzoo, matplotlib or a layer above.
 """
 
 #: Package-relative paths (files, or folders of them) whose functions numba compiles.
-KERNEL_SOURCES = (
-    "kernels",
-    "geometry",
-    "orca",
-    "wind.py",
-    "position.py",
-    "collisions.py",
-    "coverage.py",
-    "observations.py",
-)
+KERNEL_SOURCES = ("kernels", "geometry", "orca")

@@ -24,6 +24,8 @@ from numba.core import cgutils
 from numba.core.errors import TypingError
 from numba.extending import intrinsic
 
+from .cache import compile_lock
+
 __all__ = ["Unit", "unit_addresses", "UNITS"]
 
 #: Every unit, in the order of :func:`unit_addresses` (a unit's ``index`` is its position).
@@ -34,28 +36,35 @@ class Unit:
     """A compiled kernel with one signature, called from compiled code by address.
 
     Args:
-        name: the unit's name (for messages).
+        name: the unit's name (for messages and its lock).
         dispatcher: the ``numba.njit`` function.
         argtypes: its numba argument types, exactly as every call site passes them.
+        return_type: its numba return type.
 
     ``unit.call(units[unit.index], *args)`` inside compiled code calls it (``units`` the array
     of :func:`unit_addresses`); ``unit.address()`` compiles or loads it and returns the address.
     """
 
-    def __init__(self, name: str, dispatcher, argtypes: tuple):
+    def __init__(self, name: str, dispatcher, argtypes: tuple, return_type):
         self.name, self.dispatcher, self.argtypes = name, dispatcher, tuple(argtypes)
+        #: Declared, so that a caller can be compiled before (or beside) the unit itself;
+        #: :meth:`compile_result` checks it against what the unit compiles to.
+        self.return_type = return_type
         self.index = len(UNITS)
         UNITS.append(self)
         self.call = _caller(self)
 
     def compile_result(self):
-        """The dispatcher's compile result for the unit's signature (compiled or loaded once)."""
-        self.dispatcher.compile(self.argtypes)
-        return self.dispatcher.overloads[self.argtypes]
-
-    @property
-    def return_type(self):
-        return self.compile_result().signature.return_type
+        """The dispatcher's compile result for the unit's signature: compiled, or loaded from the
+        cache, once per process, under the unit's lock across processes."""
+        cres = self.dispatcher.overloads.get(self.argtypes)
+        if cres is None:
+            with compile_lock(f"unit-{self.name}"):
+                self.dispatcher.compile(self.argtypes)
+            cres = self.dispatcher.overloads[self.argtypes]
+            if cres.signature.return_type != self.return_type:
+                raise TypeError(f"unit {self.name} returns {cres.signature.return_type}, declared {self.return_type}")
+        return cres
 
     def address(self) -> int:
         """The address of the unit's native function in this process."""
@@ -104,6 +113,6 @@ def unit_addresses() -> np.ndarray:
 
 # Numba types of the units' arguments.
 F1, F2, F3 = types.float64[::1], types.float64[:, ::1], types.float64[:, :, ::1]
-I1, B1, B2 = types.int64[::1], types.boolean[::1], types.boolean[:, ::1]
+I1, I2, B1, B2 = types.int64[::1], types.int64[:, ::1], types.boolean[::1], types.boolean[:, ::1]
 F32_2 = types.float32[:, ::1]
 F, I = types.float64, types.int64

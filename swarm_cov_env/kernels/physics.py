@@ -17,8 +17,8 @@ from llvmlite import ir
 from numba import njit, types
 from numba.extending import intrinsic
 
-from swarm_cov_env.collisions import update_contacts
-from swarm_cov_env.geometry.polygon import _project_unchecked
+from swarm_cov_env.kernels.collisions import update_contacts
+from swarm_cov_env.geometry.polygon import project_unchecked
 
 __all__ = ["fused_multiply_add", "edge_value", "onto_area", "advance_positions"]
 
@@ -62,7 +62,7 @@ def onto_area(points, area, normals, offsets, moved):  # pragma: no cover - jitt
             away[q, 0] = points[i, 0]
             away[q, 1] = points[i, 1]
             q += 1
-    back = _project_unchecked(away, area)
+    back = project_unchecked(away, area)
     q = 0
     for i in range(points.shape[0]):
         if moved[i]:
@@ -78,7 +78,7 @@ def advance_positions(u, start, true_wind, dt, area, normals, offsets, radii, in
 
     Writes ``end`` and ``velocities`` ``(end - start) / dt`` (n, 2) and ``outside`` (n,) bool
     (the wall put the agent back); ``in_contact`` (n, n) is updated in place
-    (:func:`swarm_cov_env.collisions.update_contacts`). Returns (min_clearance (n,), touched
+    (:func:`swarm_cov_env.kernels.collisions.update_contacts`). Returns (min_clearance (n,), touched
     (n,) bool, onsets (n,) int, n_onsets, n_contact_pairs, n_outside).
     """  # pragma: no cover - jitted
     n = start.shape[0]

@@ -1,7 +1,7 @@
 """The world step, written once (thesis sections 2.1-2.6 and 4.1-4.3).
 
 :func:`step_worlds` is the only compiled step of the package: the single env is a batch of one
-world, :class:`~swarm_cov_env.vector.VectorMultiSwarmEnv` a batch of B, and the shield's step
+world, :class:`~swarm_cov_env.core.vector.VectorMultiSwarmEnv` a batch of B, and the shield's step
 is a part of the same call. Each world of the batch does what its ``stages[b]`` asks, in the
 order the physics happens:
 
@@ -40,13 +40,13 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit
 
-from swarm_cov_env.coverage import _clip_to_disc, energy_criterion_rates, shielded_commands_into
-from swarm_cov_env.wind import (
-    _adversarial_unchecked,
-    _combine,
-    _nearest_other_unchecked,
-    _thesis_wind_unchecked,
-    _uncertainty_ellipses_unchecked,
+from swarm_cov_env.kernels.coverage import clip_rows_to_disc, energy_criterion_rates, shielded_commands_into
+from swarm_cov_env.kernels.wind import (
+    adversarial_unchecked,
+    combine_errors,
+    nearest_other_unchecked,
+    thesis_wind_unchecked,
+    uncertainty_ellipses_unchecked,
 )
 
 from .draws import draw_uniforms, draw_unit_disc
@@ -364,14 +364,14 @@ def _shield_pass(world, shield, st, actions, others, units, out):  # pragma: no 
     n = world.radii.shape[0]
     if not _finite(actions):
         return NOT_FINITE, np.empty((0, 2), dtype=np.int64)
-    up, clipped = _clip_to_disc(_commands_from_actions(world, actions), world.max_thrusts)  # assumption 7
+    up, clipped = clip_rows_to_disc(_commands_from_actions(world, actions), world.max_thrusts)  # assumption 7
     for i in range(n):
         out.u_prop[i, 0] = up[i, 0]
         out.u_prop[i, 1] = up[i, 1]
         out.proposal_clipped[i] = clipped[i]
         out.v_prop[i, 0] = up[i, 0] + st.wind_estimates[i, 0]  # inverse of (4.12)
         out.v_prop[i, 1] = up[i, 1] + st.wind_estimates[i, 1]
-    pref, _ = _clip_to_disc(out.v_prop, world.max_speeds)
+    pref, _ = clip_rows_to_disc(out.v_prop, world.max_speeds)
     assumed = pref if others.shape[0] == 0 else others
     for i in range(n):
         out.v_pref[i, 0] = pref[i, 0]
@@ -525,7 +525,7 @@ def _advance(world, st, actions, stage, rng, units, out):  # pragma: no cover - 
     the wall, the contacts over the step (2.20); then its cells, the position measurement, the
     rewards and the episode counters."""
     n = world.radii.shape[0]
-    u, clipped = _clip_to_disc(_commands_of(world, stage, actions, out), world.max_thrusts)
+    u, clipped = clip_rows_to_disc(_commands_of(world, stage, actions, out), world.max_thrusts)
     start = st.positions.copy()
     previous_costs = st.coverage_costs.copy()
     for i in range(n):
@@ -609,17 +609,17 @@ def _errors(S, positions, mode, bias, mix, rng):  # pragma: no cover - jitted
     (``adversarial``, nothing drawn), else ``E (mix beta + (1 - mix) eta_t)`` with eta_t from
     two doubles per agent (on the edge for ``boundary``)."""
     if mode == ERROR_ADVERSARIAL:
-        return _adversarial_unchecked(S, _nearest_other_unchecked(positions))
+        return adversarial_unchecked(S, nearest_other_unchecked(positions))
     uniforms = np.empty((positions.shape[0], 2))
     draw_uniforms(rng, uniforms)
-    return _combine(S, bias, uniforms, mix, mode == ERROR_BOUNDARY)
+    return combine_errors(S, bias, uniforms, mix, mode == ERROR_BOUNDARY)
 
 
 @njit(cache=True, inline="always")
 def _wind_at(world, points, into):  # pragma: no cover - jitted
     """v_d of a built-in field at (m, 2) points, into ``into``."""
     if world.wind_field == WIND_THESIS:
-        v = _thesis_wind_unchecked(points)
+        v = thesis_wind_unchecked(points)
         for i in range(points.shape[0]):
             into[i, 0], into[i, 1] = v[i, 0], v[i, 1]
         return
@@ -643,7 +643,7 @@ def _measure(world, st, rng, wind_given):  # pragma: no cover - jitted
         else:
             for i in range(n):
                 read[i, 0], read[i, 1] = v_d[i, 0], v_d[i, 1]
-    S = _uncertainty_ellipses_unchecked(read, world.wind_along, world.wind_across, world.wind_floor)
+    S = uncertainty_ellipses_unchecked(read, world.wind_along, world.wind_across, world.wind_floor)
     xi = _errors(S, st.positions, world.wind_error, st.bias_directions, world.wind_mix, rng)
     for i in range(n):
         for r in range(2):
@@ -656,7 +656,7 @@ def _measure(world, st, rng, wind_given):  # pragma: no cover - jitted
 
 @njit(cache=True, inline="always")
 def _observe(world, st, units, into):  # pragma: no cover - jitted
-    """Every agent's observation row (:func:`~swarm_cov_env.observations.observation_rows`) from
+    """Every agent's observation row (:func:`~swarm_cov_env.kernels.observations.observation_rows`) from
     what the agents know: the estimates, the cells of the estimates, the wind estimates."""
     rows = call_observations(units[AT_OBSERVATIONS], st.position_estimates, st.velocities, world.swarm_ids,
                              st.wind_estimates, st.estimate_cell_centroids, st.estimate_cell_masses,

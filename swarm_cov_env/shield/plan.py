@@ -1,7 +1,7 @@
 """A :class:`~swarm_cov_env.config.ShieldConfig` resolved for one world: the shield's constants.
 
 :class:`ShieldPlan` is built once per shielded world setup, by :class:`~swarm_cov_env.shield.OrcaShield`
-and by :class:`~swarm_cov_env.vector.VectorMultiSwarmEnv` alike: the ORCA settings as the compiled
+and by :class:`~swarm_cov_env.core.vector.VectorMultiSwarmEnv` alike: the ORCA settings as the compiled
 step takes them (:class:`~swarm_cov_env.kernels.layout.ShieldConstants`, packed), and the
 Python side of the step's one shield seam, :meth:`ShieldPlan.repair`, which repairs a cluster
 that the compiled solver deferred (too large or uncertain for it) with Clarabel.

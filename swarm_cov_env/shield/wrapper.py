@@ -23,7 +23,7 @@ from pettingzoo.utils.wrappers import BaseParallelWrapper
 from swarm_cov_env.config import ShieldConfig
 from swarm_cov_env.core.batch import SHIELD_ONLY, SHIELDED_STEP
 from swarm_cov_env.core.env import MultiSwarmCoverageEnv
-from swarm_cov_env.coverage import clip_to_disc
+from swarm_cov_env.kernels.coverage import clip_to_disc
 from swarm_cov_env.kernels import step as kernel
 from swarm_cov_env.orca import SafeVelocities
 
@@ -160,7 +160,7 @@ class OrcaShield(BaseParallelWrapper):
         self._last_observations = None
         self._model = None
         if config.others == "model":
-            from swarm_cov_env.policies import LloydPolicy
+            from swarm_cov_env.core.policies import LloydPolicy
 
             self._model = LloydPolicy(base, energy_efficient=config.energy_efficient)
         self._counters = np.zeros((1, len(kernel.SHIELD_COUNTERS)), dtype=np.int64)

@@ -10,7 +10,7 @@
 
 from swarm_cov_env.wrappers.flat_infos import FlatInfos
 from swarm_cov_env.wrappers.rewards import CorrectionPenalty, CoverageProgressReward
-from swarm_cov_env.wrappers.shield import OrcaShield
+from swarm_cov_env.shield.wrapper import OrcaShield
 from swarm_cov_env.wrappers.single_agent import SingleAgentEnv
 
 __all__ = ["OrcaShield", "CoverageProgressReward", "CorrectionPenalty", "FlatInfos", "SingleAgentEnv"]

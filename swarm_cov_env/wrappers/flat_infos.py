@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from pettingzoo.utils.wrappers import BaseParallelWrapper
 
-from swarm_cov_env.wrappers.shield import SHIELD_REPORT_AT_RESET, OrcaShield
+from swarm_cov_env.shield.wrapper import SHIELD_REPORT_AT_RESET, OrcaShield
 
 __all__ = ["FlatInfos"]
 
@@ -20,7 +20,7 @@ class FlatInfos(BaseParallelWrapper):
     - the shield's nested report ``shield`` into ``shield_<key>`` (``shield_intervened``,
       ``shield_correction``, ``shield_repaired``, ``shield_guarantee_holds``, ...), present
       already at reset with the values of a step in which nothing happened
-      (:data:`~swarm_cov_env.wrappers.shield.SHIELD_REPORT_AT_RESET`);
+      (:data:`~swarm_cov_env.shield.wrapper.SHIELD_REPORT_AT_RESET`);
 
     and keeps every other entry (bools, ints and floats) as it is. Wrap it outermost, over
     :class:`~swarm_cov_env.wrappers.OrcaShield` if there is one.

@@ -28,39 +28,21 @@ class CoverageProgressReward(BaseParallelWrapper):
     learn to well below a percent before the effect of one action shows) it is zero while the
     swarm stands still (``docs/training.md``).
 
-    Put it under :class:`~swarm_cov_env.wrappers.OrcaShield`, or over it: it reads only the
-    world's coverage costs and the env's ``collision`` infos.
+    The reward is the world step's own (its one definition, :mod:`swarm_cov_env.kernels.step`):
+    the wrapper switches the wrapped env's world to this kind, scale and penalty, so it may sit
+    under :class:`~swarm_cov_env.wrappers.OrcaShield` or over it, and the env beneath it returns
+    the same rewards (``env.unwrapped.reward_scale`` is this scale).
     """
 
     def __init__(self, env):
         super().__init__(env)
         world = getattr(env.unwrapped, "world", None)
-        if world is None or not hasattr(world, "coverage_costs"):
+        if world is None or not hasattr(world, "set_reward"):
             raise ValueError(f"CoverageProgressReward wraps a multiswarm_coverage_v0 env, got {type(env.unwrapped).__name__}")
         self.metadata = env.metadata
-        self._world = world
-        self._previous_costs = world.coverage_costs.copy()
-        r = world.config.reward
-        progress = dataclasses.replace(r, kind="coverage_progress")
+        progress = dataclasses.replace(world.config.reward, kind="coverage_progress")
         self.reward_scale, self.reward_collision_penalty = progress.resolve(world.area_spread())
-
-    def reset(self, seed=None, options=None):
-        observations, infos = self.env.reset(seed=seed, options=options)
-        self._previous_costs = self._world.coverage_costs.copy()
-        return observations, infos
-
-    def step(self, actions):
-        observations, rewards, terminations, truncations, infos = self.env.step(actions)
-        world = self._world
-        costs = world.coverage_costs.copy()
-        progress = (self._previous_costs - costs)[world.swarm_ids]
-        self._previous_costs = costs
-        scale, penalty = self.reward_scale, self.reward_collision_penalty
-        for i, a in enumerate(self.env.unwrapped.possible_agents):
-            if a in rewards:
-                touched = bool(infos[a]["collision"])
-                rewards[a] = scale * (float(progress[i]) - penalty * touched)
-        return observations, rewards, terminations, truncations, infos
+        world.set_reward(self.reward_scale, self.reward_collision_penalty, kind="coverage_progress")
 
     def render(self, *args, **kwargs):
         return self.env.render()

@@ -21,9 +21,9 @@ class SingleAgentEnv(gymnasium.Env):
         env: a :mod:`~swarm_cov_env.multiswarm_coverage_v0` ParallelEnv or a wrapper of one.
         agent: the learner's name; default the first of ``possible_agents``.
         others: what drives the other agents: a policy class taking the env
-            (default :class:`~swarm_cov_env.policies.LloydPolicy`), or a callable
+            (default :class:`~swarm_cov_env.core.policies.LloydPolicy`), or a callable
             ``observations dict -> actions dict`` (e.g. a ``LloydPolicy`` instance or a trained
-            :class:`~swarm_cov_env.sb3.SB3Policy`).
+            :class:`~swarm_cov_env.integrations.sb3.SB3Policy`).
     """
 
     def __init__(self, env, agent: str | None = None, others: Callable | type | None = None):
@@ -32,7 +32,7 @@ class SingleAgentEnv(gymnasium.Env):
         if agent not in agents:
             raise ValueError(f"SingleAgentEnv: unknown agent {agent!r}; agents are {agents}")
         if others is None:
-            from swarm_cov_env.policies import LloydPolicy
+            from swarm_cov_env.core.policies import LloydPolicy
 
             others = LloydPolicy
         if isinstance(others, type):

@@ -18,7 +18,7 @@ from swarm_cov_env.geometry import (
     polygon_centroid,
     project_onto_convex_polygon,
 )
-from swarm_cov_env.geometry.polygon import _project_unchecked
+from swarm_cov_env.geometry.polygon import project_unchecked
 
 THESIS_AREA = [(1, 0), (6, 0), (8, 5), (5, 8), (0, 4)]
 
@@ -239,7 +239,7 @@ def test_projection_known_values():
 def test_projection_unchecked_equals_checked():
     pts = np.random.default_rng(0).uniform(-2, 10, size=(50, 2))
     q = as_convex_polygon(THESIS_AREA)
-    np.testing.assert_array_equal(_project_unchecked(pts, q), project_onto_convex_polygon(pts, q))
+    np.testing.assert_array_equal(project_unchecked(pts, q), project_onto_convex_polygon(pts, q))
 
 
 def test_projection_bad_input():

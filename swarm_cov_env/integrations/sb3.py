@@ -7,7 +7,7 @@ network whose agent it is acting for. ``k`` env copies of ``n`` agents give ``k 
 sub-environments, ordered copy by copy and, within a copy, in ``possible_agents`` order::
 
     from stable_baselines3 import PPO
-    from swarm_cov_env.sb3 import make_vec_env, SB3Policy
+    from swarm_cov_env.integrations.sb3 import make_vec_env, SB3Policy
 
     venv = make_vec_env("thesis", n_envs=2, shield=True, seed=0, max_cycles=300)
     model = PPO("MlpPolicy", venv, seed=0).learn(20_000)
@@ -41,12 +41,12 @@ try:
     from stable_baselines3.common.vec_env.base_vec_env import tile_images
 except ImportError as error:  # pragma: no cover - exercised only without the extra
     raise ImportError(
-        "swarm_cov_env.sb3 needs stable-baselines3: pip install 'swarm_cov_env[rl]' "
+        "swarm_cov_env.integrations.sb3 needs stable-baselines3: pip install 'swarm_cov_env[rl]' "
         "(install torch==2.13.0 first; the README's note on torch gives the CPU-only build)"
     ) from error
 
 from swarm_cov_env.config import EnvConfig, RewardConfig, ShieldConfig
-from swarm_cov_env.experiments import repetition_seeds as copy_seeds
+from swarm_cov_env.tools.experiments import repetition_seeds as copy_seeds
 from swarm_cov_env.factory import make_env, resolve_config, shield_with
 from swarm_cov_env.wrappers import CorrectionPenalty, CoverageProgressReward
 
@@ -279,7 +279,7 @@ def training_config(
     normalized_actions: bool = True,
 ) -> EnvConfig:
     """The config the SB3 adapters train on (:func:`make_vec_env` and
-    :func:`swarm_cov_env.vector_sb3.make_vector_vec_env` alike): ``n_envs`` checked, the
+    :func:`swarm_cov_env.integrations.vector_sb3.make_vector_vec_env` alike): ``n_envs`` checked, the
     scenario resolved, ``max_cycles`` and ``reward`` replaced when given, actions normalised
     unless ``normalized_actions=False``."""
     if isinstance(n_envs, bool) or not isinstance(n_envs, (int, np.integer)) or n_envs < 1:

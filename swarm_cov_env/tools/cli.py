@@ -149,7 +149,7 @@ def _shield_from_args(parser: argparse.ArgumentParser, args):
 
 def _write_episode(result, recording, out: Path, *, wind=None, animation: bool = True, ellipses=None,
                    dt: float, progress: bool = False) -> list[Path]:
-    from swarm_cov_env import figures
+    from swarm_cov_env.tools import figures
 
     out.mkdir(parents=True, exist_ok=True)
     summary = result.summary()
@@ -169,7 +169,7 @@ def _write_episode(result, recording, out: Path, *, wind=None, animation: bool =
 def _wind_callable(config):
     if config.wind.field == "none":
         return None
-    from swarm_cov_env.wind import wind_field
+    from swarm_cov_env.kernels.wind import wind_field
 
     f = wind_field(config.wind.field, velocity=config.wind.velocity if config.wind.field == "uniform" else None)
     return lambda p: f(p, 0.0)
@@ -194,8 +194,8 @@ def _print_summary(summary: dict, written) -> None:
 
 def _cmd_run(scenario: str, *, shield, steps, seed, out: Path, animation=True, ellipses=None, progress=True) -> int:
     from swarm_cov_env import scenarios
-    from swarm_cov_env.experiments import run_episode
-    from swarm_cov_env.figures import EpisodeRecorder
+    from swarm_cov_env.tools.experiments import run_episode
+    from swarm_cov_env.tools.figures import EpisodeRecorder
 
     config = scenarios.get(scenario)
     if ellipses and config.wind.is_calm:
@@ -235,13 +235,14 @@ def _step_bar(total: int, enabled: bool):
 
 
 def _cmd_montecarlo(args, shield) -> int:
-    from swarm_cov_env import figures, scenarios
-    from swarm_cov_env.experiments import monte_carlo
+    from swarm_cov_env import scenarios
+    from swarm_cov_env.tools import figures
+    from swarm_cov_env.tools.experiments import monte_carlo
 
     config = scenarios.get(args.scenario)
     ray_settings = {}
     if args.backend == "ray":
-        from swarm_cov_env.experiments import RUNTIME_ENV_EXCLUDES
+        from swarm_cov_env.tools.experiments import RUNTIME_ENV_EXCLUDES
 
         ray_settings = {"address": args.address, "batch_size": args.batch_size}
         if args.ray_working_dir is not None:

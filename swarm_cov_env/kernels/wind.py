@@ -33,6 +33,7 @@ import numpy as np
 from numba import njit
 
 from swarm_cov_env.geometry.polygon import as_points
+from swarm_cov_env.kernels.draws import disc_from_uniforms
 
 __all__ = [
     "THESIS_WIND_DIRECTION_DEG",
@@ -158,7 +159,7 @@ def thesis_wind(points, t: float = 0.0) -> np.ndarray:
     """
     p = as_points(points)
     _time(t)
-    return _thesis_wind_unchecked(p)
+    return thesis_wind_unchecked(p)
 
 
 _DIR_X = float(_THESIS_DIR[0])
@@ -166,7 +167,7 @@ _DIR_Y = float(_THESIS_DIR[1])
 
 
 @njit(cache=True)
-def _thesis_wind_unchecked(p):  # pragma: no cover - jitted
+def thesis_wind_unchecked(p):  # pragma: no cover - jitted
     out = np.empty((p.shape[0], 2))
     for i in range(p.shape[0]):
         speed = 0.05 * (p[i, 0] + p[i, 1]) + 0.1
@@ -245,7 +246,7 @@ def wind_field(kind, *, velocity=None, validate: bool = True) -> WindFunction:
     if kind == "none":
         return no_wind if validate else lambda points, t=0.0: np.zeros_like(points)
     if kind == "thesis":
-        return thesis_wind if validate else lambda points, t=0.0: _thesis_wind_unchecked(points)
+        return thesis_wind if validate else lambda points, t=0.0: thesis_wind_unchecked(points)
     raise ValueError(f"kind must be 'none', 'uniform', 'thesis' or a callable, got {kind!r}")
 
 
@@ -271,16 +272,16 @@ def uncertainty_ellipses(
         (n, 2, 2) symmetric positive semi-definite S.
     """
     if not validate:
-        return _uncertainty_ellipses_unchecked(wind, along, across, floor)
+        return uncertainty_ellipses_unchecked(wind, along, across, floor)
     v = as_points(wind, "wind")
     along = _nonneg(along, "along")
     across = _nonneg(across, "across")
     floor = _nonneg(floor, "floor")
-    return _uncertainty_ellipses_unchecked(v, along, across, floor)
+    return uncertainty_ellipses_unchecked(v, along, across, floor)
 
 
 @njit(cache=True)
-def _uncertainty_ellipses_unchecked(v, along, across, floor):  # pragma: no cover - jitted
+def uncertainty_ellipses_unchecked(v, along, across, floor):  # pragma: no cover - jitted
     n = v.shape[0]
     out = np.empty((n, 2, 2))
     for i in range(n):
@@ -435,19 +436,7 @@ def bias_estimate(wind, fraction: float = 0.01) -> np.ndarray:
 
 def _unit_disc(rng: np.random.Generator, n: int) -> np.ndarray:
     """(n, 2) points uniform in the unit disc, from one (n, 2) draw of rng.random."""
-    return _disc_from_uniforms(rng.random((n, 2)))
-
-
-@njit(cache=True)
-def _disc_from_uniforms(u):  # pragma: no cover - jitted
-    """Map (n, 2) uniforms in [0, 1) to the unit disc: radius sqrt(u0), angle 2 pi u1."""
-    out = np.empty_like(u)
-    for i in range(u.shape[0]):
-        r = math.sqrt(u[i, 0])
-        a = 2.0 * math.pi * u[i, 1]
-        out[i, 0] = r * math.cos(a)
-        out[i, 1] = r * math.sin(a)
-    return out
+    return disc_from_uniforms(rng.random((n, 2)))
 
 
 def _check_rng(rng):
@@ -511,7 +500,7 @@ def sample_measurement_errors(
     """
     if not validate:
         if mode == "adversarial":
-            return _adversarial_unchecked(S, toward)
+            return adversarial_unchecked(S, toward)
         return _sample_unchecked(rng, S, mode, bias_directions, mix)
     s = _shape_matrices(S)
     n = s.shape[0]
@@ -523,7 +512,7 @@ def sample_measurement_errors(
         g = as_points(toward, "toward")
         if g.shape[0] != n:
             raise ValueError(f"toward must have shape ({n}, 2), got shape {g.shape}")
-        return _adversarial_unchecked(s, g)
+        return adversarial_unchecked(s, g)
     _check_rng(rng)
     if bias_directions is None:
         raise ValueError(f"mode={mode!r} needs bias_directions (n, 2) from draw_bias_directions, got None")
@@ -541,14 +530,14 @@ def sample_measurement_errors(
 
 def _sample_unchecked(rng, s, mode, beta, mix):
     """Uniform or boundary mode on valid input; eta_t is drawn here from rng."""
-    return _combine(s, beta, rng.random((s.shape[0], 2)), mix, mode == "boundary")
+    return combine_errors(s, beta, rng.random((s.shape[0], 2)), mix, mode == "boundary")
 
 
 @njit(cache=True)
-def _combine(s, beta, uniforms, mix, boundary):  # pragma: no cover - jitted
+def combine_errors(s, beta, uniforms, mix, boundary):  # pragma: no cover - jitted
     """xi = E(S) z, z = mix beta + (1 - mix) eta (eta from the uniforms), on the circle if boundary."""
     e = _ellipse_map_unchecked(s)
-    eta = _disc_from_uniforms(uniforms)
+    eta = disc_from_uniforms(uniforms)
     n = s.shape[0]
     out = np.empty((n, 2))
     for i in range(n):
@@ -572,7 +561,7 @@ def _combine(s, beta, uniforms, mix, boundary):  # pragma: no cover - jitted
 
 
 @njit(cache=True)
-def _adversarial_unchecked(s, g):  # pragma: no cover - jitted
+def adversarial_unchecked(s, g):  # pragma: no cover - jitted
     """xi = -S g / sqrt(g^T S g), 0 where g^T S g = 0.
 
     For a needle (S singular up to rounding) g^T S g cancels where g is nearly across it, and
@@ -659,13 +648,13 @@ def nearest_other_directions(positions, *, validate: bool = True) -> np.ndarray:
         is at the same point. Ties go to the lower index.
     """
     if not validate:
-        return _nearest_other_unchecked(positions)
+        return nearest_other_unchecked(positions)
     p = as_points(positions, "positions")
-    return _nearest_other_unchecked(p)
+    return nearest_other_unchecked(p)
 
 
 @njit(cache=True)
-def _nearest_other_unchecked(p):  # pragma: no cover - jitted
+def nearest_other_unchecked(p):  # pragma: no cover - jitted
     n = p.shape[0]
     out = np.zeros((n, 2))
     for i in range(n):

@@ -1,7 +1,7 @@
 """The coverage velocity law, shared by the reference policy and the shield (thesis 2.3-2.4, 3.5, 4.2).
 
 One function computes what an agent running the thesis's controller commands, so that
-:class:`~swarm_cov_env.policies.LloydPolicy` (what an agent does) and
+:class:`~swarm_cov_env.core.policies.LloydPolicy` (what an agent does) and
 ``OrcaShield(others="model")`` (what the others assume it does, Algorithm 1 line 10 and
 Algorithm 2 line 11) can never drift apart.
 """
@@ -54,11 +54,11 @@ def clip_to_disc(vectors, limits):
         (clipped (n, 2), was_clipped (n,) bool). Rows inside their disc are returned unchanged,
         bit for bit.
     """
-    return _clip_to_disc(np.asarray(vectors, dtype=np.float64), np.asarray(limits, dtype=np.float64))
+    return clip_rows_to_disc(np.asarray(vectors, dtype=np.float64), np.asarray(limits, dtype=np.float64))
 
 
 @njit(cache=True)
-def _clip_to_disc(vectors, limits):
+def clip_rows_to_disc(vectors, limits):
     n = vectors.shape[0]
     clipped = vectors.copy()
     outside = np.zeros(n, dtype=np.bool_)
@@ -139,7 +139,7 @@ def observation_commands(observations, *, centroid_slice, mass_slice, wind_slice
                          thrust_limits=None):
     """The thesis controller's action, computed from observations alone.
 
-    This is what :class:`~swarm_cov_env.policies.LloydPolicy` does and what
+    This is what :class:`~swarm_cov_env.core.policies.LloydPolicy` does and what
     ``OrcaShield(others="model")`` assumes every other agent does, so both call this one
     function on the same float32 observations and get the same bits.
 

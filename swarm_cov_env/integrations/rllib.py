@@ -5,7 +5,7 @@ registers :func:`env_creator` under :data:`ENV_NAME`; the creator builds the env
 :func:`swarm_cov_env.make_env` (so RLlib, SB3, the experiments and the command line can never
 build different shields) and wraps it in RLlib's ``ParallelPettingZooEnv``::
 
-    from swarm_cov_env.rllib import ppo_config
+    from swarm_cov_env.integrations.rllib import ppo_config
 
     config = ppo_config({"scenario": "thesis", "max_cycles": 300}, policies="per_swarm",
                         num_env_runners=1, seed=0)
@@ -53,7 +53,7 @@ try:
     from ray.tune.registry import register_env
 except ImportError as error:  # pragma: no cover - exercised only without the extra
     raise ImportError(
-        "swarm_cov_env.rllib needs Ray RLlib: pip install 'swarm_cov_env[ray]' "
+        "swarm_cov_env.integrations.rllib needs Ray RLlib: pip install 'swarm_cov_env[ray]' "
         "(install torch==2.13.0 first; the README's note on torch gives the CPU-only build)"
     ) from error
 

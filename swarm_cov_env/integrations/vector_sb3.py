@@ -1,15 +1,15 @@
 """Stable-Baselines3 over the batched worlds: :class:`VectorSwarmVecEnv`, B worlds x n agents as
 one parameter-sharing ``VecEnv`` of B * n sub-environments (the layout, seeding, truncation and
-info conventions of :class:`swarm_cov_env.sb3.SwarmVecEnv`, on one
-:class:`~swarm_cov_env.vector.VectorMultiSwarmEnv` instead of B single envs)::
+info conventions of :class:`swarm_cov_env.integrations.sb3.SwarmVecEnv`, on one
+:class:`~swarm_cov_env.core.vector.VectorMultiSwarmEnv` instead of B single envs)::
 
     from stable_baselines3 import PPO
-    from swarm_cov_env.vector_sb3 import make_vector_vec_env
+    from swarm_cov_env.integrations.vector_sb3 import make_vector_vec_env
 
     venv = make_vector_vec_env("thesis", n_envs=64, seed=0, max_cycles=300)
     model = PPO("MlpPolicy", venv, seed=0).learn(200_000)
 
-With the same arguments it returns what :func:`swarm_cov_env.sb3.make_vec_env` returns, bit
+With the same arguments it returns what :func:`swarm_cov_env.integrations.sb3.make_vec_env` returns, bit
 for bit (observations, rewards, dones, infos), in a fraction of the time per step.
 """
 
@@ -24,28 +24,28 @@ try:
     from stable_baselines3.common.vec_env import VecEnv, VecMonitor
 except ImportError as error:  # pragma: no cover - exercised only without the extra
     raise ImportError(
-        "swarm_cov_env.vector_sb3 needs stable-baselines3: pip install 'swarm_cov_env[rl]' "
+        "swarm_cov_env.integrations.vector_sb3 needs stable-baselines3: pip install 'swarm_cov_env[rl]' "
         "(install torch==2.13.0, or another CPU build of torch, first)"
     ) from error
 
 from swarm_cov_env.config import EnvConfig, RewardConfig, ShieldConfig
-from swarm_cov_env.experiments import repetition_seeds as copy_seeds
+from swarm_cov_env.tools.experiments import repetition_seeds as copy_seeds
 from swarm_cov_env.factory import shield_with
-from swarm_cov_env.sb3 import training_config
-from swarm_cov_env.vector import AGENT_INFO_KEYS, VectorMultiSwarmEnv
+from swarm_cov_env.integrations.sb3 import training_config
+from swarm_cov_env.core.vector import AGENT_INFO_KEYS, VectorMultiSwarmEnv
 
 __all__ = ["VectorSwarmVecEnv", "make_vector_vec_env"]
 
 
 class VectorSwarmVecEnv(VecEnv):
-    """A :class:`~swarm_cov_env.vector.VectorMultiSwarmEnv` of B worlds as an SB3 ``VecEnv`` of
+    """A :class:`~swarm_cov_env.core.vector.VectorMultiSwarmEnv` of B worlds as an SB3 ``VecEnv`` of
     B * n sub-environments: sub-environment ``c * n + i`` is agent ``possible_agents[i]`` of
     world c. Every agent must have the same action space (parameter sharing).
 
     Args:
         venv: the batched worlds.
         seed: root seed; world c is reset with ``copy_seeds(seed, B)[c]`` at the first
-            :meth:`reset` (as :class:`~swarm_cov_env.sb3.SwarmVecEnv` seeds its copies);
+            :meth:`reset` (as :class:`~swarm_cov_env.integrations.sb3.SwarmVecEnv` seeds its copies);
             ``None``: the worlds' own generators. :meth:`seed` replaces it.
         agent_infos: True (default): every sub-environment's info dict holds the single env's
             ``infos[a]`` entries. False: only the keys SB3 reads (those of the last step of an
@@ -57,7 +57,7 @@ class VectorSwarmVecEnv(VecEnv):
     ``infos[i]["terminal_observation"]`` holds the last observation, ``infos[i]["episode_metrics"]``
     (and, shielded, ``infos[i]["episode_shield_metrics"]``) the finished episode's counters, and
     the returned observation is already the first of the world's next episode (it is reset at
-    once with :meth:`~swarm_cov_env.vector.VectorMultiSwarmEnv.reset_worlds`, its generator going
+    once with :meth:`~swarm_cov_env.core.vector.VectorMultiSwarmEnv.reset_worlds`, its generator going
     on). Other info keys are the single env's ``infos[a]``, with the same Python types.
     """
 
@@ -205,9 +205,9 @@ def make_vector_vec_env(
     monitor: bool = True,
     agent_infos: bool = True,
 ) -> VecEnv:
-    """:func:`swarm_cov_env.sb3.make_vec_env` on batched worlds: ``n_envs`` worlds x n agents.
+    """:func:`swarm_cov_env.integrations.sb3.make_vec_env` on batched worlds: ``n_envs`` worlds x n agents.
 
-    The arguments are :func:`~swarm_cov_env.sb3.make_vec_env`'s (no ``others``: the batch
+    The arguments are :func:`~swarm_cov_env.integrations.sb3.make_vec_env`'s (no ``others``: the batch
     shields in ``"proposed"`` mode only; no ``render_mode``). ``coverage_progress`` gives the
     config the ``"coverage_progress"`` reward kind (what
     :class:`~swarm_cov_env.wrappers.CoverageProgressReward` computes), ``correction_penalty``

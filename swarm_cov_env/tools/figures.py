@@ -1,6 +1,6 @@
 """The thesis's figures from recorded episodes (matplotlib, imported lazily; Agg backend).
 
-- :class:`EpisodeRecorder`: an ``observer`` for :func:`~swarm_cov_env.experiments.run_episode`
+- :class:`EpisodeRecorder`: an ``observer`` for :func:`~swarm_cov_env.tools.experiments.run_episode`
   that keeps each step's infos, cell centroids and uncertainty ellipses.
 - :func:`step_series`: the per-step series a figure shows (H_j, the smallest clearance,
   collision onsets, shield interventions, fallbacks, repairs), extracted from the infos.
@@ -25,7 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
-from swarm_cov_env.render import (
+from swarm_cov_env.core.render import (
     area_figure,
     draw_side_panel,
     draw_world,
@@ -148,7 +148,7 @@ def step_series(infos_per_step, agents, swarm_ids) -> StepSeries:
 
 
 class EpisodeRecorder:
-    """An ``observer`` for :func:`~swarm_cov_env.experiments.run_episode`: keeps what the figures
+    """An ``observer`` for :func:`~swarm_cov_env.tools.experiments.run_episode`: keeps what the figures
     need and the episode result does not carry.
 
     ``recorder = EpisodeRecorder(); result = run_episode(config, observer=recorder)``; then
@@ -228,7 +228,7 @@ def trajectory_panels(result, path, *, steps=PANEL_STEPS, wind=None, title: str 
     """Four panels of positions and travelled trajectories, as in Figures 3.1, 3.11 and 4.3.
 
     Args:
-        result: an :class:`~swarm_cov_env.experiments.EpisodeResult`.
+        result: an :class:`~swarm_cov_env.tools.experiments.EpisodeResult`.
         path: output image file.
         steps: the steps shown (``None``: the final one).
         wind: optional callable ``f(points) -> (m, 2)`` drawn as arrows.
@@ -432,7 +432,7 @@ def montecarlo_plot(report: dict, area, swarm_ids, path, *, regions=None, dt: fl
     swarm and settle time, as distributions over the repetitions.
 
     Args:
-        report: what :func:`~swarm_cov_env.experiments.monte_carlo` returns (its ``per_rep``
+        report: what :func:`~swarm_cov_env.tools.experiments.monte_carlo` returns (its ``per_rep``
             rows with ``start_positions``, ``collisions``, ``final_coverage_cost``,
             ``steps_to_settle``).
         area: (k, 2); swarm_ids: (n,); regions: optional per-swarm start polygons.

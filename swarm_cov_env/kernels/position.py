@@ -17,7 +17,7 @@ import math
 import numpy as np
 
 from swarm_cov_env.geometry import convex_polygon_halfplanes, onto_convex_polygon
-from swarm_cov_env.wind import nearest_other_directions, sample_measurement_errors
+from swarm_cov_env.kernels.wind import nearest_other_directions, sample_measurement_errors
 
 __all__ = ["wind_lipschitz", "disc_shape_matrices", "sample_position_errors", "estimate_positions"]
 
@@ -53,7 +53,7 @@ def sample_position_errors(rng, positions, rho, mode, *, bias_directions, mix) -
     """zeta (n, 2), ``||zeta_i|| <= rho_i``, drawn as the wind error is.
 
     ``"uniform"`` and ``"boundary"`` draw one (n, 2) block from ``rng``
-    (:func:`swarm_cov_env.wind.sample_measurement_errors` on the discs); ``"adversarial"``
+    (:func:`swarm_cov_env.kernels.wind.sample_measurement_errors` on the discs); ``"adversarial"``
     draws nothing: ``zeta_i = -rho_i g_i`` with g_i the unit direction from agent i's TRUE
     position to its nearest other agent, so the true position lies rho_i toward that agent
     from the estimate.

@@ -16,9 +16,9 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from swarm_cov_env.config import EnvConfig, ShieldConfig
-from swarm_cov_env.coverage import observation_commands
+from swarm_cov_env.kernels.coverage import observation_commands
 from swarm_cov_env.factory import make_env, shield_with
-from swarm_cov_env.policies import LloydPolicy
+from swarm_cov_env.core.policies import LloydPolicy
 
 __all__ = [
     "EpisodeResult",
@@ -194,7 +194,7 @@ BATCH_WORLDS = 64
 
 
 def batch_supported(config: EnvConfig, shield: ShieldConfig | None) -> bool:
-    """Whether :class:`~swarm_cov_env.vector.VectorMultiSwarmEnv` models this world and shield
+    """Whether :class:`~swarm_cov_env.core.vector.VectorMultiSwarmEnv` models this world and shield
     (not: a user wind callable, or the shield's ``others="model"`` mode)."""
     return not callable(config.wind.field) and (shield is None or shield.others == "proposed")
 
@@ -203,7 +203,7 @@ def batched_repetitions(config: EnvConfig, shield: ShieldConfig | None, seeds, s
     """The rows of :func:`_one_repetition` for every seed, the LloydPolicy episodes run as
     batches of :data:`BATCH_WORLDS` worlds (world b of a batch is the single env's episode with
     that seed, bit for bit, so the rows are the same; the batch is faster)."""
-    from swarm_cov_env.vector import VectorMultiSwarmEnv
+    from swarm_cov_env.core.vector import VectorMultiSwarmEnv
 
     if steps is not None:
         config = dataclasses.replace(config, max_cycles=int(steps))

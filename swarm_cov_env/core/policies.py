@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from swarm_cov_env.coverage import observation_commands
+from swarm_cov_env.kernels.coverage import observation_commands
 
 __all__ = ["LloydPolicy", "RandomPolicy"]
 
