@@ -19,6 +19,14 @@ Cases:
 * peer: if the PyPI package ``pyrvo`` (Python bindings of the RVO2 C++ library; ``.[bench]``) is installed,
   ``RVOSimulator.do_step`` on the same crowd layout and parameters (state reset outside the
   timed region, so only the library's step is timed).
+* peer builds: ``--peer-path DIR`` (repeatable) times, beside the installed wheel and in the
+  same interleaved rounds, a pyrvo built elsewhere and installed into DIR, e.g. by
+  ``benchmarks/build_rvo2_optimised.sh DIR`` (pyrvo's sdist built with -O3 -DNDEBUG; ``--lto``
+  adds RVO2's interprocedural optimisation). Each build runs in a Python process of its own
+  (``--peer-worker``), the same ``bench_pyrvo`` on the same positions sent to it: every build's
+  libRVO has the soname libRVO.so.0, so a second build imported into one process would bind the
+  first build's library. Adds, per build, its rows and the ratios of ours to it; without
+  ``--peer-path`` the output is as before.
 
 Reference: RVO2's C++ step on the crowd case was measured at 1.06 us per agent-step on the
 project machine; the target is at most 3x that (3.2 us per agent-step).
@@ -32,7 +40,11 @@ os.environ.setdefault("NUMBA_NUM_THREADS", "1")
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 
 import argparse  # noqa: E402
+import json  # noqa: E402
+import re  # noqa: E402
 import statistics  # noqa: E402
+import subprocess  # noqa: E402
+import sys  # noqa: E402
 import time  # noqa: E402
 
 import numpy as np  # noqa: E402
@@ -79,7 +91,7 @@ def crowd_layout(n, radius=0.5, packing=0.35, seed=1):
     return np.array(pts), unit_directions(rng, n), side
 
 
-def bench_thesis(repeats):
+def bench_thesis(repeats, peers=()):
     rng = np.random.default_rng(0)
     n = 8
     x = THESIS_POSITIONS.copy()
@@ -107,17 +119,21 @@ def bench_thesis(repeats):
         solver = OrcaSolver(r, vmax, **kw, **fixed)
         t = seconds_per_call(lambda: solver.solve(x, v, **step), repeats)
         rows.append((label, t * 1e6, "us/call"))
-    peer = bench_pyrvo(x, v, repeats, time_step=0.01, neighbor_dist=100.0, max_neighbors=n - 1, time_horizon=0.01,
-                       radius=0.2, steps=2000)
+    peer_kw = dict(time_step=0.01, neighbor_dist=100.0, max_neighbors=n - 1, time_horizon=0.01, radius=0.2, steps=2000)
+    peer = bench_pyrvo(x, v, repeats, **peer_kw)
     if peer is not None:
         rows.append(("pyrvo RVOSimulator.do_step, thesis 8 agents (peer, C++)", peer * 1e6, "us/call"))
+    for k, build in enumerate(peers, 1):
+        rows.append((f"pyrvo do_step, thesis 8 agents, peer build [{k}]", build.seconds(x, v, repeats, **peer_kw) * 1e6,
+                     "us/call"))
     return rows
 
 
-def bench_crowd(n, repeats, rounds):
+def bench_crowd(n, repeats, rounds, peers=()):
     """The crowd's two modes and pyrvo, measured in ``rounds`` interleaved rounds (each mode
     best of ``repeats`` within a round), so that a slower stretch of a shared machine hits all
-    three: per mode the rounds' times, and the result of the last call."""
+    three: per mode the rounds' times, and the result of the last call. Each of ``peers`` (the
+    ``--peer-path`` builds) is timed in the same rounds, after the wheel, under ``peer [k]``."""
     x, v, _ = crowd_layout(n)
     r = np.full(n, 0.5)
     vmax = np.ones(n)
@@ -126,13 +142,15 @@ def bench_crowd(n, repeats, rounds):
         "limits": lambda: safe_velocities(x, r, v, vmax, neighbor_dist=2.5, max_neighbors=10, **kw),
         "exact": lambda: safe_velocities(x, r, v, vmax, **kw),
     }
-    times = {key: [] for key in (*calls, "pyrvo")}
+    times = {key: [] for key in (*calls, "pyrvo", *(f"peer [{k}]" for k in range(1, len(peers) + 1)))}
     for _ in range(rounds):
         for key, call in calls.items():
             times[key].append(seconds_per_call(call, repeats, min_time=0.2))
         peer = bench_pyrvo(x, v, repeats)
         if peer is not None:
             times["pyrvo"].append(peer)
+        for k, build in enumerate(peers, 1):
+            times[f"peer [{k}]"].append(build.seconds(x, v, repeats))
     return {key: call() for key, call in calls.items()}, times
 
 
@@ -168,23 +186,151 @@ def bench_pyrvo(x, v, repeats, steps=20, time_step=0.25, neighbor_dist=2.5, max_
     return best
 
 
+def pyrvo_build():
+    """Where the imported pyrvo lives: its package file, the libRVO this process mapped (from
+    /proc/self/maps, None elsewhere) and the compiler recorded in that library's .comment."""
+    import pyrvo
+
+    library = None
+    try:
+        with open("/proc/self/maps") as f:
+            library = next((line.split(None, 5)[5].strip() for line in f
+                            if line.count(" ") >= 5 and "libRVO" in line.split(None, 5)[-1]), None)
+    except OSError:
+        pass
+    compiler = None
+    if library is not None:
+        with open(library, "rb") as f:
+            found = re.search(rb"(GCC: \([^)]*\) [0-9][^\x00]*|clang version [0-9][^\x00]*)", f.read())
+        compiler = found and found.group(1).decode(errors="replace")
+    return {"module": os.path.realpath(pyrvo.__file__), "library": library and os.path.realpath(library),
+            "compiler": compiler}
+
+
+def peer_worker(path: str) -> None:
+    """``--peer-worker DIR``: import the pyrvo of DIR (first on sys.path), say which build it is,
+    then answer each request line (positions, velocities, repeats, bench_pyrvo's keywords; JSON)
+    with bench_pyrvo's seconds per do_step, one JSON line each, until stdin closes."""
+    path = os.path.realpath(path)
+    sys.path.insert(0, path)
+    try:
+        build = pyrvo_build()
+    except ImportError as exc:
+        print(json.dumps({"error": f"no pyrvo to import from {path}: {exc}"}), flush=True)
+        return
+    for what in ("module", "library"):
+        if build[what] is not None and not build[what].startswith(path + os.sep):
+            print(json.dumps({"error": f"pyrvo's {what} came from {build[what]}, not from {path}"}), flush=True)
+            return
+    print(json.dumps(build), flush=True)
+    for line in sys.stdin:
+        request = json.loads(line)
+        seconds = bench_pyrvo(np.array(request["x"]), np.array(request["v"]), request["repeats"], **request["kw"])
+        print(json.dumps({"seconds": seconds}), flush=True)
+
+
+class PeerBuild:
+    """A pyrvo build installed into a folder of its own (``--peer-path``), timed by
+    ``bench_pyrvo`` in a Python process of its own (this script with ``--peer-worker``)."""
+
+    def __init__(self, path: str):
+        self.path = os.path.realpath(path)
+        self.process = subprocess.Popen([sys.executable, os.path.abspath(__file__), "--peer-worker", self.path],
+                                        stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True, bufsize=1)
+        self.build = self._reply()
+
+    def _reply(self) -> dict:
+        for line in self.process.stdout:
+            if line.startswith("{"):
+                reply = json.loads(line)
+                if "error" in reply:
+                    raise SystemExit(f"--peer-path {self.path}: {reply['error']}")
+                return reply
+        raise SystemExit(f"--peer-path {self.path}: the peer's process ended (exit status {self.process.wait()})")
+
+    def seconds(self, x, v, repeats, **kw) -> float:
+        """Seconds per do_step of this build (bench_pyrvo's best of repeats) on positions x."""
+        self.process.stdin.write(json.dumps({"x": x.tolist(), "v": v.tolist(), "repeats": repeats, "kw": kw}) + "\n")
+        self.process.stdin.flush()
+        return self._reply()["seconds"]
+
+    def close(self) -> None:
+        self.process.stdin.close()
+        self.process.wait()
+
+
+def _build_line(name, build) -> str:
+    return f"  {name:<8} {build['library'] or build['module']} ({build['compiler'] or 'compiler not recorded'})"
+
+
+def _ratios(ours, theirs):
+    """The per-round ratios ours / theirs (rounds of bench_crowd), or [] without theirs."""
+    return [a / b for a, b in zip(ours, theirs)] if ours and theirs else []
+
+
+def _ratio_cell(ours, theirs) -> str:
+    """Median and range of the per-round ratios ours / theirs, or '-' without theirs."""
+    ratios = _ratios(ours, theirs)
+    if not ratios:
+        return f"{'-':<19}"
+    return f"{statistics.median(ratios):.2f}x {min(ratios):.2f}-{max(ratios):.2f}x".ljust(19)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeats", type=int, default=5)
     ap.add_argument("--n", type=int, default=1000)
     ap.add_argument("--rounds", type=int, default=5, help="interleaved rounds of the crowd's modes and pyrvo")
+    ap.add_argument("--peer-path", action="append", default=[], metavar="DIR",
+                    help="also time the pyrvo installed into DIR (e.g. by benchmarks/build_rvo2_optimised.sh DIR), "
+                         "in a process of its own; repeatable")
+    ap.add_argument("--peer-worker", metavar="DIR", help=argparse.SUPPRESS)
     args = ap.parse_args()
+    if args.peer_worker is not None:
+        peer_worker(args.peer_worker)
+        return
 
+    peers = [PeerBuild(path) for path in args.peer_path]
+    try:
+        run(args, peers)
+    finally:
+        for build in peers:
+            build.close()
+
+
+def run(args, peers) -> None:
     print(f"machine: {describe_machine()}")
     print(f"NUMBA_NUM_THREADS={os.environ['NUMBA_NUM_THREADS']}")
+    if peers:
+        print("pyrvo builds (the wheel in this process; each --peer-path build in a process of its own):")
+        try:
+            print(_build_line("wheel", pyrvo_build()))
+        except ImportError:
+            print(f"  {'wheel':<8} not installed")
+        for k, build in enumerate(peers, 1):
+            print(_build_line(f"[{k}]", build.build))
     print()
     print(f"{'case':<58} {'time':>10}")
-    for label, t, unit in bench_thesis(args.repeats):
+    thesis = bench_thesis(args.repeats, peers)
+    for label, t, unit in thesis:
         print(f"{label:<58} {t:>7.2f} {unit}")
     print()
+    if peers:
+        thesis_t = {label: t for label, t, _ in thesis}
+        columns = [("wheel", thesis_t.get("pyrvo RVOSimulator.do_step, thesis 8 agents (peer, C++)"))]
+        columns += [(f"[{k}]", thesis_t[f"pyrvo do_step, thesis 8 agents, peer build [{k}]"])
+                    for k in range(1, len(peers) + 1)]
+        title = "8 agents, time / the build's do_step"
+        print(f"{title:<44}" + "".join(f" {name:>9}" for name, _ in columns))
+        for label, key in (("safe_velocities, plain", "thesis 8 agents, plain"),
+                           ("OrcaSolver.solve, plain", "OrcaSolver.solve, thesis 8 agents, plain"),
+                           ("the wheel's do_step", "pyrvo RVOSimulator.do_step, thesis 8 agents (peer, C++)")):
+            ours = thesis_t.get(key)
+            print(f"{label:<44}" + "".join(f" {ours / t:>8.2f}x" if ours and t else f" {'-':>9}" for _, t in columns))
+        print()
 
     n = args.n
-    results, times = bench_crowd(n, args.repeats, args.rounds)
+    results, times = bench_crowd(n, args.repeats, args.rounds, peers)
     peer = times["pyrvo"]
     print(f"crowd: n = {n}, r = 0.5, packing 0.35, |v_pref| = v_max = 1, tau = 2, dt = 0.25;"
           f" medians of {args.rounds} interleaved rounds, the ratio to pyrvo taken within each round")
@@ -210,6 +356,25 @@ def main() -> None:
               f" {per / RVO2_CPP_US_PER_AGENT:>7.2f}x {1.0:>8.2f}x")
     else:
         print("pyrvo not installed: peer measurement skipped (pip install -e '.[bench]', which pins pyrvo 0.4.3)")
+    if not peers:
+        return
+    for k in range(1, len(peers) + 1):  # the vs pyrvo column: this build's time / the wheel's, round by round
+        own = times[f"peer [{k}]"]
+        t = statistics.median(own)
+        per = t / n * 1e6
+        ratios = _ratios(own, peer)
+        vs_peer = (f"{statistics.median(ratios):>8.2f}x {min(ratios):>5.2f}-{max(ratios):.2f}x" if ratios
+                   else f"{'-':>9}")
+        print(f"{f'pyrvo do_step, peer build [{k}]':<44} {t * 1e3:>8.3f} {per:>9.3f}"
+              f" {per / RVO2_CPP_US_PER_AGENT:>7.2f}x {vs_peer}")
+    print()
+    columns = [("wheel", peer)] + [(f"[{k}]", times[f"peer [{k}]"]) for k in range(1, len(peers) + 1)]
+    title = "crowd, time / the build's do_step"
+    print(f"{title:<44}" + "".join(f" {name:<19}" for name, _ in columns).rstrip())
+    for label, key in (("safe_velocities, limits 2.5 / 10", "limits"),
+                       ("safe_velocities, exact culling", "exact"),
+                       ("the wheel's do_step", "pyrvo")):
+        print(f"{label:<44}" + "".join(f" {_ratio_cell(times[key], t)}" for _, t in columns).rstrip())
 
 
 if __name__ == "__main__":

@@ -105,8 +105,9 @@ def unit_addresses() -> np.ndarray:
     """(units,) int64: every unit's address in this process, in :data:`UNITS` order (made once)."""
     addresses = _ADDRESSES[0]
     if addresses is None or addresses.shape[0] != len(UNITS):
+        # Writable, as warmup.STEP_SIGNATURE declares it: a read-only array is another numba type,
+        # and the step would be compiled a second time for it.
         addresses = np.array([unit.address() for unit in UNITS], dtype=np.int64)
-        addresses.flags.writeable = False
         _ADDRESSES[0] = addresses
     return addresses
 

@@ -25,7 +25,7 @@ from . import step as kernel
 from .cache import cache_folder, compile_lock
 from .linking import B1, F1, F2, I1, UNITS, unit_addresses
 
-__all__ = ["ensure_compiled", "STEP_SIGNATURE", "compile_workers", "is_compiled"]
+__all__ = ["ensure_compiled", "STEP_SIGNATURE", "compile_workers", "is_compiled", "step_signatures"]
 
 _F3, _I2, _B2, _B3, _F32_3 = types.float64[:, :, ::1], types.int64[:, ::1], types.boolean[:, ::1], \
     types.boolean[:, :, ::1], types.float32[:, :, ::1]
@@ -40,6 +40,12 @@ _WORKER_UNITS = ("joint_repair", "cell_moments")
 def is_compiled() -> bool:
     """Whether this process has the world step and every unit ready."""
     return STEP_SIGNATURE in kernel.step_worlds.overloads and all(u.argtypes in u.dispatcher.overloads for u in UNITS)
+
+
+def step_signatures() -> int:
+    """How many signatures of the world step this process compiled or loaded (1: every call
+    matched :data:`STEP_SIGNATURE`)."""
+    return len(kernel.step_worlds.signatures)
 
 
 def compile_workers() -> int:
