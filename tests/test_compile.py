@@ -33,6 +33,9 @@ def test_every_use_runs_the_one_signature_of_the_step():
     envs = [msc.parallel_env("thesis"), OrcaShield(msc.parallel_env("thesis_wind")),
             OrcaShield(msc.parallel_env("thesis_wind"), others="model"),
             OrcaShield(msc.parallel_env("thesis_wind_gnss")), OrcaShield(Between(msc.parallel_env("thesis")))]
+    # Other tests in this process may call a unit's function from Python with other types;
+    # what the step's uses add must be the unit's own signature only.
+    before = {unit.name: set(unit.dispatcher.signatures) for unit in UNITS}
     for env in envs:
         env.reset(seed=0)
         env.step({a: np.zeros(2, np.float32) for a in env.possible_agents})
@@ -41,7 +44,8 @@ def test_every_use_runs_the_one_signature_of_the_step():
     venv.step(np.zeros((3, 8, 2)))
     assert step_signatures() == 1
     for unit in UNITS:
-        assert len(unit.dispatcher.signatures) == 1, unit.name
+        assert set(unit.dispatcher.signatures) - before[unit.name] <= {unit.argtypes}, unit.name
+        assert unit.argtypes in unit.dispatcher.signatures, unit.name
         assert unit.compile_result().signature.return_type == unit.return_type
 
 
@@ -63,10 +67,12 @@ def _run(code: str, env: dict, cwd=None) -> subprocess.Popen:
 
 
 @pytest.mark.slow
-def test_eight_processes_starting_together_on_an_empty_cache_all_finish(tmp_path):
+def test_eight_processes_on_an_empty_cache_all_finish_and_a_copy_elsewhere_loads_their_cache(tmp_path):
     """As Ray workers or a process pool start: one process compiles each kernel (under its lock)
-    while the others wait and then load it; every process finishes with the same episode, and a
-    ninth, later process loads everything from the cache without compiling."""
+    while the others wait and then load it; every process finishes with the same episode. Then
+    a later process, and one of a copy of the package at another path (a second venv of the
+    same checkout), load every kernel from that cache without compiling: it is keyed by the
+    sources' content, not their path. (One test, so that the suite compiles a cold cache once.)"""
     env = {**os.environ, "XDG_CACHE_HOME": str(tmp_path / "xdg"), "SWARM_COV_COMPILE_WORKERS": "1"}
     env.pop("NUMBA_CACHE_DIR", None)
     processes = [_run(SCRIPT.format(seed=3), env) for _ in range(8)]
@@ -74,28 +80,22 @@ def test_eight_processes_starting_together_on_an_empty_cache_all_finish(tmp_path
     for process, (out, err) in zip(processes, results):
         assert process.returncode == 0, err[-3000:]
     assert len({out for out, _ in results}) == 1  # the same episode in every process
+    episode = results[0][0].splitlines()[-1]
     later = _run(SCRIPT.format(seed=3), {**env, "NUMBA_DEBUG_CACHE": "1"})
     out, err = later.communicate(timeout=600)
-    assert later.returncode == 0 and out.splitlines()[-1] == results[0][0].splitlines()[-1]
+    assert later.returncode == 0 and out.splitlines()[-1] == episode
     assert "data saved" not in out + err  # nothing compiled: every kernel came from the cache
 
-
-@pytest.mark.slow
-def test_a_copy_of_the_sources_at_another_path_loads_the_same_cache(tmp_path):
-    """A second venv of the same checkout (here: the package copied elsewhere) finds the kernels
-    compiled by the first: the cache is keyed by the sources' content, not their path."""
-    env = {**os.environ, "XDG_CACHE_HOME": str(tmp_path / "xdg"), "SWARM_COV_COMPILE_WORKERS": "1"}
-    env.pop("NUMBA_CACHE_DIR", None)
-    first = _run(SCRIPT.format(seed=5), env)
-    out, err = first.communicate(timeout=1200)
-    assert first.returncode == 0, err[-3000:]
     copy = tmp_path / "elsewhere"
     shutil.copytree(Path(swarm_cov_env.__file__).parent, copy / "swarm_cov_env",
                     ignore=shutil.ignore_patterns("__pycache__"))
-    second = _run(SCRIPT.format(seed=5), {**env, "PYTHONPATH": str(copy), "NUMBA_DEBUG_CACHE": "1"}, cwd=str(copy))
+    where = "import sys, swarm_cov_env; print('from', swarm_cov_env.__file__, file=sys.stderr)\n"
+    second = _run(where + SCRIPT.format(seed=3), {**env, "PYTHONPATH": str(copy), "NUMBA_DEBUG_CACHE": "1"},
+                  cwd=str(copy))
     out2, err2 = second.communicate(timeout=600)
     assert second.returncode == 0, err2[-3000:]
-    assert out2.splitlines()[-1] == out.splitlines()[-1]
+    assert f"from {copy / 'swarm_cov_env'}" in err2  # the copy ran, not the original
+    assert out2.splitlines()[-1] == episode
     assert "data saved" not in out2 + err2 and "data loaded" in out2 + err2
 
 

@@ -288,7 +288,7 @@ def test_conic_problem_data_equal_the_rows_written_out_with_scipy(relax, with_ac
     b and q, bit for bit."""
     import scipy.sparse as sp
 
-    from swarm_cov_env.orca.repair import _conic_problem
+    from swarm_cov_env.orca.repair.program import conic_program
 
     rng = np.random.default_rng(int(relax) + 2 * int(with_actuator))
     for _ in range(40):
@@ -302,7 +302,7 @@ def test_conic_problem_data_equal_the_rows_written_out_with_scipy(relax, with_ac
         act_c = rng.normal(size=(k, 2)) if with_actuator else np.zeros((0, 2))
         act_l = rng.uniform(0.5, 2.0, k) if with_actuator else np.zeros(0)
         inv, delta, weight = 1.0 / 1.7, 1e-7, 1e4
-        data, indices, indptr, b, q, n_lin, n_soc = _conic_problem(
+        data, indices, indptr, b, q, n_lin, n_soc = conic_program(
             pair_a, pair_b, normal, rhs, soft, relax, vmax, act_c, act_l, area_m, area_off, prefs, inv, delta, weight)
         rows, cols, vals, want_b = [], [], [], []
         for r in range(p):
@@ -359,7 +359,8 @@ def test_repair_rows_from_the_compiled_lines_equal_joint_pair_rows_of_orca_lines
     """The repair reads its (J) rows straight from the compiled all-pairs lines; the public
     joint_pair_rows(orca_lines(...)) gives the same arrays, bit for bit."""
     from swarm_cov_env.orca import orca_lines
-    from swarm_cov_env.orca.repair import _pair_rows, joint_pair_rows
+    from swarm_cov_env.orca.repair import joint_pair_rows
+    from swarm_cov_env.orca.repair.rows import pair_rows
 
     rng = np.random.default_rng(7)
     for m in (1, 2, 5, 12):
@@ -373,7 +374,7 @@ def test_repair_rows_from_the_compiled_lines_equal_joint_pair_rows_of_orca_lines
             lines = orca_lines(x, radii, prefs, vmax, time_horizon=0.05, time_step=DT, uncertainty=S,
                                safety_buffer=buffer, extra_velocity_errors=extra)
             want = joint_pair_rows(lines, prefs, np.arange(m))
-            got = _pair_rows(x, radii, prefs, vmax, S, 0.05, DT, 1e-8, buffer, extra)
+            got = pair_rows(x, radii, prefs, vmax, S, 0.05, DT, 1e-8, buffer, extra)
             for g, w in zip(got, want):
                 np.testing.assert_array_equal(g, w)
 
@@ -385,7 +386,7 @@ def test_repair_in_one_compiled_call_is_repair_jointly_bit_for_bit(with_errors):
     wherever it decides every cluster, and a deferral (False) wherever a cluster is too large
     for the compiled solver, which repair_jointly then gives to Clarabel."""
     from swarm_cov_env.orca.repair import COMPILED_MAX_VARIABLES, repair_clusters
-    from swarm_cov_env.orca.validate import _area_normals
+    from swarm_cov_env.orca.validate import convex_area_normals
 
     decided = deferred = repaired = 0
     for seed in range(48):
@@ -407,7 +408,7 @@ def test_repair_in_one_compiled_call_is_repair_jointly_bit_for_bit(with_errors):
         out = first.velocities.copy()
         flags = np.zeros(n, bool), np.zeros(n, bool)
         cluster = np.full(n, -1, dtype=np.int64)
-        area_m, area_b = _area_normals(area)
+        area_m, area_b = convex_area_normals(area)
         done = repair_clusters(x, radii + rho if with_errors else radii, prefs, vmax, S, rho, delta, tau, DT, 1e-8,
                                float(buffer), seeds, ~first.saturated, area_m, area_b, v_hat, umax,
                                COMPILED_MAX_VARIABLES, out, *flags, cluster)

@@ -55,5 +55,8 @@ def test_the_world_imports_no_env_and_no_wrapper(module):
 
 
 def test_the_import_reader_sees_relative_imports():
-    names = imported_modules(PACKAGE / "orca" / "repair.py")
-    assert "swarm_cov_env.orca.disc_qp" in names and "swarm_cov_env.geometry.grid" in names
+    names = imported_modules(PACKAGE / "orca" / "repair" / "graph.py")
+    assert "swarm_cov_env.orca.driver" in names and "swarm_cov_env.orca.repair.rows" in names
+    assert "swarm_cov_env.geometry.grid" in names
+    names = imported_modules(PACKAGE / "orca" / "repair" / "__init__.py")
+    assert "swarm_cov_env.orca.disc_qp" in names and "swarm_cov_env.orca.repair.tiers" in names

@@ -19,7 +19,7 @@ from swarm_cov_env.orca import (
     safe_velocities,
     velocity_obstacle_boundary_point,
 )
-from swarm_cov_env.orca.lp import _solve_agent
+from swarm_cov_env.orca.lp import solve_agent
 
 # --------------------------------------------------------------------------------------------
 # helpers
@@ -355,7 +355,7 @@ def test_lp_on_random_lines_matches_brute_force():
         target = rng.normal(size=2) * 1.5
         lines = np.hstack([P, E])
         buf[:m] = lines
-        x, y, fb, sat = _solve_agent(buf, 0, 0, m, radius, target[0], target[1], proj, 0.0, 0.0, -1.0)
+        x, y, fb, sat = solve_agent(buf, 0, 0, m, radius, target[0], target[1], proj, 0.0, 0.0, -1.0)
         assert not sat
         tight = brute_force_nearest(P, E, radius, target, -1e-9)
         loose = brute_force_nearest(P, E, radius, target, 1e-9)

@@ -484,10 +484,12 @@ def _cell_pass(positions, swarm_ids, area, kind, means, precisions, scales, base
 
 @njit(cache=True)
 def cell_moments(positions, swarm_ids, area, kind, means, precisions, scales, base, bary, qw):  # pragma: no cover
+    """Each swarm's cells' masses (2.5), centroids (2.6) and cost terms (2.3), as
+    :func:`swarm_cell_moments` returns them, on valid input (the world step's unit)."""
     return _moments_core_with(positions, swarm_ids, area, kind, means, precisions, scales, base, bary, qw, GRID_CELLS_MIN)
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")  # one call level less to compile under cell_moments
 def _moments_core_with(positions, swarm_ids, area, kind, means, precisions, scales, base, bary, qw, grid_min):  # pragma: no cover
     """:func:`cell_moments` with the grid threshold as an argument (the tests compare both paths)."""
     masses, centroids, costs, _, _ = _cell_pass(

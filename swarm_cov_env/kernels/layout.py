@@ -140,45 +140,45 @@ def pack_record(record) -> tuple[np.ndarray, np.ndarray]:
     return np.ascontiguousarray(f), np.ascontiguousarray(i)
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def take_vector(f, i, af, ai):  # pragma: no cover - jitted
     """The next (m,) float field of a packed record: (view, next float offset, next int offset)."""
     m = i[ai + 1]
     return f[af:af + m], af + m, ai + 2
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def take_matrix(f, i, af, ai):  # pragma: no cover - jitted
     """The next (m, k) float field of a packed record."""
     m, k = i[ai + 1], i[ai + 2]
     return f[af:af + m * k].reshape((m, k)), af + m * k, ai + 3
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def take_array3(f, i, af, ai):  # pragma: no cover - jitted
     """The next (m, k, l) float field of a packed record."""
     m, k, l = i[ai + 1], i[ai + 2], i[ai + 3]
     return f[af:af + m * k * l].reshape((m, k, l)), af + m * k * l, ai + 4
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def take_ints(i, ai):  # pragma: no cover - jitted
     """The next (m,) integer field of a packed record: (view, next int offset)."""
     m = i[ai + 1]
     return i[ai + 2:ai + 2 + m], ai + 2 + m
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def take_float(f, af):  # pragma: no cover - jitted
     return f[af], af + 1
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def take_int(i, ai):  # pragma: no cover - jitted
     return i[ai], ai + 1
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def read_world(f, i):  # pragma: no cover - jitted
     """:class:`WorldConstants` back out of :func:`pack_record`'s arrays, as views."""
     af = ai = 0
@@ -273,7 +273,7 @@ class ShieldConstants(NamedTuple):
     wind_shift_known: int
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def read_shield(f, i):  # pragma: no cover - jitted
     """:class:`ShieldConstants` back out of :func:`pack_record`'s arrays, as views."""
     af = ai = 0

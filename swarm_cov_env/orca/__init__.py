@@ -38,9 +38,9 @@ from typing import NamedTuple
 
 import numpy as np
 
-from swarm_cov_env.wind import ellipse_support
+from swarm_cov_env.kernels.wind import ellipse_support
 
-from .driver import WORK_ROWS, _core_into
+from .driver import WORK_ROWS, core_into
 from .lines import (
     BRANCH_NAMES,
     DX,
@@ -49,8 +49,8 @@ from .lines import (
     PX,
     PY,
     OrcaLines,
-    _apothem_factor,
-    _polygon_normals,
+    polygon_apothem_factor,
+    regular_polygon_normals,
     actuator_lines,
     area_lines,
     closest_approach_time,
@@ -65,16 +65,16 @@ from .repair import repair_jointly
 from .solver import OrcaSolver
 from .neighbors import ALL_PAIRS, EXACT_GRID, RVO2_LIMITS, exact_cull_radius
 from .validate import (
-    _EMPTY_1,
-    _EMPTY_2,
-    _EMPTY_I,
-    _agent_arrays,
-    _area_normals,
-    _as_array,
-    _positive,
-    _radius_margin,
-    _raise_for,
-    _safety_buffer,
+    EMPTY_1,
+    EMPTY_2,
+    EMPTY_I,
+    agent_arrays,
+    convex_area_normals,
+    as_array,
+    checked_positive,
+    checked_radius_margin,
+    raise_for,
+    checked_safety_buffer,
 )
 
 __all__ = [
@@ -252,7 +252,7 @@ def safe_velocities(
         ValueError: naming the argument, for wrong shapes, NaN/inf, negative radii, non-positive
             speeds, horizons or steps, bad ellipses, a bad area or a margin outside [0, 1e-7].
     """
-    positions, radii, pref_velocities, max_speeds, others, S = _agent_arrays(
+    positions, radii, pref_velocities, max_speeds, others, S = agent_arrays(
         positions, radii, pref_velocities, max_speeds, others_pref_velocities, uncertainty
     )
     n = positions.shape[0]
@@ -265,13 +265,13 @@ def safe_velocities(
         if max_thrusts is not None:
             raise ValueError("give max_thrusts or its deprecated alias actuator_limits, not both")
         max_thrusts = actuator_limits
-    act_c, act_l, poly_n, apothem = _actuator_inputs(actuator_centers, max_thrusts, actuator_sides, n)
-    area_n, area_b = (_EMPTY_2, _EMPTY_1) if area is None else _area_normals(area)
-    time_horizon = _positive("time_horizon", time_horizon)
-    time_step = _positive("time_step", time_step)
-    radius_margin = _radius_margin(radius_margin)
-    safety_buffer = _safety_buffer(safety_buffer)
-    search, nd, mn = _search_mode(neighbor_dist, max_neighbors, candidate_search, n)
+    act_c, act_l, poly_n, apothem = actuator_inputs(actuator_centers, max_thrusts, actuator_sides, n)
+    area_n, area_b = (EMPTY_2, EMPTY_1) if area is None else convex_area_normals(area)
+    time_horizon = checked_positive("time_horizon", time_horizon)
+    time_step = checked_positive("time_step", time_step)
+    radius_margin = checked_radius_margin(radius_margin)
+    safety_buffer = checked_safety_buffer(safety_buffer)
+    search, nd, mn = search_mode(neighbor_dist, max_neighbors, candidate_search, n)
     if joint_repair and others_pref_velocities is not None:
         raise ValueError(
             "joint_repair needs every agent's own preferred velocity in v_AB ('proposed' mode); "
@@ -286,21 +286,21 @@ def safe_velocities(
     # R + rho_A + rho_B for every pair (docs/safety.md, section 8).
     plan_radii = radii if rho.shape[0] == 0 else radii + rho
     outputs = (np.empty((n, 2)), np.zeros(n, bool), np.zeros(n, bool), np.zeros(n), np.zeros(n, np.int64))
-    code, k, dropped = _core_into(
+    code, k, dropped = core_into(
         positions, plan_radii, pref_velocities, others, max_speeds, S, area_n, area_b, act_c, act_l, poly_n,
         apothem, time_horizon, time_step, radius_margin, safety_buffer, search, nd, mn, bool(validate), rho, delta,
         *outputs, *_scratch(n if search == EXACT_GRID else 0),
     )
-    _raise_for(code, k)
+    raise_for(code, k)
     first = SafeVelocities(*outputs, dropped, np.zeros(n, bool))
     if not joint_repair or not (first.fallback.any() or first.saturated.any()):
         return first  # every LP feasible: the thesis's answer, bit for bit
-    return _repaired_jointly(first, positions, radii, pref_velocities, max_speeds, time_horizon, time_step,
+    return repaired_jointly(first, positions, radii, pref_velocities, max_speeds, time_horizon, time_step,
                              None if uncertainty is None else S, area, actuator_centers, max_thrusts, safety_buffer,
                              radius_margin, rho, delta)
 
 
-def _repaired_jointly(first, positions, radii, pref_velocities, max_speeds, time_horizon, time_step, S, area,
+def repaired_jointly(first, positions, radii, pref_velocities, max_speeds, time_horizon, time_step, S, area,
                       actuator_centers, max_thrusts, safety_buffer, radius_margin, rho, delta):
     """``first`` (the per-agent pass, some agent infeasible or saturated) with its clusters
     repaired by :func:`~swarm_cov_env.orca.repair.repair_jointly`, as ``safe_velocities(...,
@@ -327,7 +327,7 @@ def _scratch(n):
     step); empty for n = 0 or past :data:`_SCRATCH_MAX` (the kernel then allocates its own)."""
     rows = WORK_ROWS * n
     if rows == 0 or 6 * rows > _SCRATCH_MAX:
-        return _EMPTY_1, _EMPTY_I
+        return EMPTY_1, EMPTY_I
     work = getattr(_SCRATCH, "work", None)
     if work is None or work[1].shape[0] < 2 * rows:
         work = (np.empty(4 * rows), np.empty(2 * rows, dtype=np.int64))
@@ -335,18 +335,18 @@ def _scratch(n):
     return work
 
 
-def _actuator_inputs(actuator_centers, max_thrusts, actuator_sides, n):
+def actuator_inputs(actuator_centers, max_thrusts, actuator_sides, n):
     """(centres, limits, polygon normals, apothem factor) of the actuator lines, or empties."""
     if (actuator_centers is None) != (max_thrusts is None):
         raise ValueError("actuator_centers and max_thrusts must be given together")
     if actuator_centers is None:
-        return _EMPTY_2, _EMPTY_1, _EMPTY_2, 1.0
-    act_c = _as_array("actuator_centers", actuator_centers, (2,), n)
-    act_l = _as_array("max_thrusts", max_thrusts, (), n)
-    return act_c, act_l, _polygon_normals(actuator_sides), _apothem_factor(actuator_sides)
+        return EMPTY_2, EMPTY_1, EMPTY_2, 1.0
+    act_c = as_array("actuator_centers", actuator_centers, (2,), n)
+    act_l = as_array("max_thrusts", max_thrusts, (), n)
+    return act_c, act_l, regular_polygon_normals(actuator_sides), polygon_apothem_factor(actuator_sides)
 
 
-def _search_mode(neighbor_dist, max_neighbors, candidate_search, n):
+def search_mode(neighbor_dist, max_neighbors, candidate_search, n):
     """(search, neighbor_dist, max_neighbors) for the compiled loop, or ValueError."""
     if neighbor_dist is None and max_neighbors is None:
         searches = {"auto": EXACT_GRID if n > 64 else ALL_PAIRS, "grid": EXACT_GRID, "all_pairs": ALL_PAIRS}
@@ -368,17 +368,17 @@ def _search_mode(neighbor_dist, max_neighbors, candidate_search, n):
 def area_halfplanes(area) -> tuple[np.ndarray, np.ndarray]:
     """(k, 2) outward unit normals and (k,) offsets of a convex polygon's edges, as the ORCA
     area lines use them (``normals . x <= offsets`` inside), or a ValueError."""
-    return _area_normals(area)
+    return convex_area_normals(area)
 
 
 def actuator_polygon(sides: int = 16) -> tuple[np.ndarray, float]:
     """The actuator lines' inscribed regular polygon: its (sides, 2) outward unit edge normals
     and its apothem factor (the apothem over the radius, a hair inside the disc)."""
-    return _polygon_normals(sides), _apothem_factor(sides)
+    return regular_polygon_normals(sides), polygon_apothem_factor(sides)
 
 
 def search_settings(neighbor_dist, max_neighbors, n: int) -> tuple[int, float, int]:
     """(search, neighbor_dist, max_neighbors) of the compiled loop for the shield's settings
     (``None`` for both: exact culling, :data:`.neighbors.EXACT_GRID` above 64 agents), or a
     ValueError."""
-    return _search_mode(neighbor_dist, max_neighbors, "auto", n)
+    return search_mode(neighbor_dist, max_neighbors, "auto", n)

@@ -9,7 +9,7 @@ The joint repair (:mod:`swarm_cov_env.orca.repair`) solves, per cluster of k age
 in the solver's units (velocities divided by the cluster's largest v_max). Clusters are small
 (2-4 agents in the jams of the thesis scenarios), where Clarabel's set-up costs far more than its
 iterations. This module solves the same program, from the same conic data
-(:func:`swarm_cov_env.orca.repair._conic_problem`), with the primal-dual interior-point method of
+(:func:`swarm_cov_env.orca.repair.program.conic_program`), with the primal-dual interior-point method of
 Boyd and Vandenberghe, *Convex Optimization* (2004), section 11.7, on dense Newton systems:
 
 - each disc is the smooth constraint ``(||v - c||^2 - r^2) / (2 r) <= 0``, so the discs stay exact
@@ -40,8 +40,15 @@ keeps away from zero (each f_i strictly negative, each disc radius and Cholesky 
 the surrogate gap positive), so Python's zero-division checks only cost time (12 % of a solve);
 were one ever zero, the inf or nan it gives meets the method's own tests (strict feasibility in
 the line search, the stopping tests) and the repair's check of the result, instead of raising
-ZeroDivisionError inside an env step. Every iterate is the same, bit for
-bit. (Inlining the method's helpers would save 5 % more of a solve but adds 3 s to a cold start.)
+ZeroDivisionError inside an env step. Every iterate is the same, bit for bit.
+
+One iteration of :func:`_interior_point` is its stopping tests (:func:`_surrogate_gap`,
+:func:`_objective`), the Newton system (:func:`_newton_system`, :func:`_cholesky_solve`), the
+multipliers' step (:func:`_multiplier_step`) and the line search (:func:`_line_search`). The
+pieces called once per iteration are inlined into it (``inline="always"``; as calls they cost
+18 % of a solve); inlining the helpers called from several places as well (:func:`_values`,
+:func:`_dual_residual`, :func:`_cholesky_solve`) would save 5 % more of a solve but adds 3 s
+to a cold start.
 """
 
 from __future__ import annotations
@@ -194,27 +201,151 @@ def _cholesky_solve(H, rhs):  # pragma: no cover - jitted
     return True
 
 
+@numba.njit(cache=True, error_model="numpy", inline="always")
+def _surrogate_gap(f, lam):  # pragma: no cover - jitted
+    """The surrogate duality gap ``eta = -f(x)^T lam`` of B&V (11.59)."""
+    eta = 0.0
+    for i in range(f.shape[0]):
+        eta -= f[i] * lam[i]
+    return eta
+
+
+@numba.njit(cache=True, error_model="numpy", inline="always")
+def _objective(x, q, nv):  # pragma: no cover - jitted
+    """Phase II's objective ``f0(x) = q . x + sum_c x_c^2`` (c over the nv velocity coordinates)."""
+    f0 = 0.0
+    for c in range(x.shape[0]):
+        f0 += q[c] * x[c]
+    for c in range(nv):
+        f0 += x[c] * x[c]
+    return f0
+
+
+@numba.njit(cache=True, error_model="numpy", inline="always")
+def _newton_system(x, lam, f, t, phase1, nv, q, row_ptr, cols, vals, agent, centre, radius, H, rhs,
+                   grad):  # pragma: no cover - jitted
+    """The reduced primal-dual Newton system of B&V (11.55)-(11.56) into H and ``rhs``:
+    ``H_pd = hess f0 + sum lam_i hess f_i + sum (lam_i / -f_i) grad f_i grad f_i^T`` and
+    ``-(grad f0 + (1/t) sum grad f_i / -f_i)``. H_pd is symmetric, and only its lower triangle
+    is built (all :func:`_cholesky_solve` reads); ``grad`` is scratch for a disc's gradient."""
+    N = x.shape[0]
+    n_lin = row_ptr.shape[0] - 1
+    H[:, :] = 0.0
+    for c in range(N):
+        rhs[c] = -q[c]
+    if not phase1:
+        for c in range(nv):
+            H[c, c] = 2.0
+            rhs[c] -= 2.0 * x[c]
+    for r in range(n_lin):
+        w = lam[r] / -f[r]
+        g = 1.0 / (t * -f[r])
+        lo, hi = row_ptr[r], row_ptr[r + 1]
+        for u in range(lo, hi):
+            rhs[cols[u]] -= g * vals[u]
+            for v in range(lo, u + 1):  # the lower triangle (a row's columns ascend): all the factorisation reads
+                H[cols[u], cols[v]] += w * vals[u] * vals[v]
+        if phase1:
+            rhs[N - 1] += g
+            H[N - 1, N - 1] += w
+            for u in range(lo, hi):
+                H[N - 1, cols[u]] -= w * vals[u]
+    for j in range(agent.shape[0]):
+        i = n_lin + j
+        a = agent[j]
+        w = lam[i] / -f[i]
+        g = 1.0 / (t * -f[i])
+        grad[0] = (x[2 * a] - centre[j, 0]) / radius[j]
+        grad[1] = (x[2 * a + 1] - centre[j, 1]) / radius[j]
+        curv = lam[i] / radius[j]
+        for u in range(2):
+            rhs[2 * a + u] -= g * grad[u]
+            H[2 * a + u, 2 * a + u] += curv
+            for v in range(u + 1):
+                H[2 * a + u, 2 * a + v] += w * grad[u] * grad[v]
+        if phase1:
+            rhs[N - 1] += g
+            H[N - 1, N - 1] += w
+            for u in range(2):
+                H[N - 1, 2 * a + u] -= w * grad[u]
+
+
+@numba.njit(cache=True, error_model="numpy", inline="always")
+def _multiplier_step(x, dx, lam, f, t, phase1, row_ptr, cols, vals, agent, centre, radius, dlam):  # pragma: no cover
+    """The multipliers' Newton step ``dlam_i = (r_cent_i - lam_i grad f_i . dx) / f_i``,
+    ``r_cent_i = -lam_i f_i - 1/t`` (B&V (11.54)), into ``dlam``; returns the largest step in
+    (0, 1] that keeps every multiplier nonnegative (B&V 11.7.3)."""
+    N = x.shape[0]
+    n_lin = row_ptr.shape[0] - 1
+    step_max = 1.0
+    for r in range(n_lin):
+        gdx = 0.0
+        for u in range(row_ptr[r], row_ptr[r + 1]):
+            gdx += vals[u] * dx[cols[u]]
+        if phase1:
+            gdx -= dx[N - 1]
+        dlam[r] = (-lam[r] * f[r] - 1.0 / t - lam[r] * gdx) / f[r]
+    for j in range(agent.shape[0]):
+        i = n_lin + j
+        a = agent[j]
+        gdx = ((x[2 * a] - centre[j, 0]) * dx[2 * a] + (x[2 * a + 1] - centre[j, 1]) * dx[2 * a + 1]) / radius[j]
+        if phase1:
+            gdx -= dx[N - 1]
+        dlam[i] = (-lam[i] * f[i] - 1.0 / t - lam[i] * gdx) / f[i]
+    for i in range(lam.shape[0]):
+        if dlam[i] < 0.0:
+            step_max = min(step_max, -lam[i] / dlam[i])
+    return step_max
+
+
+@numba.njit(cache=True, error_model="numpy", inline="always")
+def _line_search(x, lam, f, dx, dlam, step_max, t, r2, phase1, nv, q, row_ptr, cols, vals, h, agent, centre, radius,
+                 x_new, lam_new, f_new, rd_new):  # pragma: no cover - jitted
+    """B&V's backtracking line search on the residual norm ||r_t|| (11.7.3): from 0.99 of
+    ``step_max``, shrink by _BETA until the point is strictly feasible and
+    ``||r_t(x_new, lam_new)|| <= (1 - _ALPHA step) ||r_t(x, lam)||`` (``r2``: the dual residual
+    at (x, lam), squared). Leaves the accepted point in x_new, lam_new, f_new and returns
+    (accepted, its dual residual squared)."""
+    m = lam.shape[0]
+    res = r2
+    for i in range(m):
+        rc = -lam[i] * f[i] - 1.0 / t
+        res += rc * rc
+    res = math.sqrt(res)
+    step = 0.99 * step_max
+    for _ls in range(60):
+        for c in range(x.shape[0]):
+            x_new[c] = x[c] + step * dx[c]
+        for i in range(m):
+            lam_new[i] = lam[i] + step * dlam[i]
+        if _values(x_new, phase1, row_ptr, cols, vals, h, agent, centre, radius, f_new):
+            r2_new = _dual_residual(x_new, lam_new, phase1, nv, q, row_ptr, cols, vals, agent, centre, radius,
+                                    rd_new)
+            res_new = r2_new
+            for i in range(m):
+                rc = -lam_new[i] * f_new[i] - 1.0 / t
+                res_new += rc * rc
+            if math.sqrt(res_new) <= (1.0 - _ALPHA * step) * res:
+                return True, r2_new
+        step *= _BETA
+    return False, 0.0
+
+
 @numba.njit(cache=True, error_model="numpy")
 def _interior_point(x, phase1, nv, q, row_ptr, cols, vals, h, agent, centre, radius, max_iter):  # pragma: no cover
     """B&V's primal-dual interior-point method (11.7.3) from a strictly feasible x (updated in
     place). Phase I (``phase1``): x[-1] is s, the objective is s and the constraints f_i - s.
+    Each iteration: the stopping tests, the Newton step (:func:`_newton_system`,
+    :func:`_multiplier_step`), the line search (:func:`_line_search`).
 
     Returns (status, eta): SOLVED at the tolerances (phase I also once s < -_DEEP_ENOUGH),
     UNSURE when the iteration limit or a singular Newton system stops it first."""
     N = x.shape[0]
-    n_lin = h.shape[0]
-    m = n_lin + agent.shape[0]
-    f = np.empty(m)
-    f_new = np.empty(m)
-    lam = np.empty(m)
-    lam_new = np.empty(m)
-    dlam = np.empty(m)
-    x_new = np.empty(N)
-    dx = np.empty(N)
+    m = h.shape[0] + agent.shape[0]
+    f, f_new, lam, lam_new, dlam = np.empty(m), np.empty(m), np.empty(m), np.empty(m), np.empty(m)
+    x_new, dx, rd, rd_new = np.empty(N), np.empty(N), np.empty(N), np.empty(N)
     H = np.empty((N, N))
-    rd = np.empty(N)
-    rd_new = np.empty(N)
-    grad = np.empty(5)  # a linear row's entries, plus the phase I column
+    grad = np.empty(5)  # a disc's gradient (scratch of _newton_system)
     if not _values(x, phase1, row_ptr, cols, vals, h, agent, centre, radius, f):
         return UNSURE, np.inf
     # Start on the central path of t = 1 / (1 + max |q|): multipliers of the size of the
@@ -224,12 +355,10 @@ def _interior_point(x, phase1, nv, q, row_ptr, cols, vals, h, agent, centre, rad
         q_top = max(q_top, abs(q[c]))
     for i in range(m):
         lam[i] = (1.0 + q_top) / -f[i]
-    eta, f0, r2, r2_new = m * 1.0, 0.0, np.inf, 0.0
+    eta, f0, r2 = m * 1.0, 0.0, np.inf
     have_r2 = False  # the dual residual at (x, lam), kept from the line search that accepted them
     for _ in range(max_iter):
-        eta = 0.0
-        for i in range(m):
-            eta -= f[i] * lam[i]
+        eta = _surrogate_gap(f, lam)
         if not have_r2:
             r2 = _dual_residual(x, lam, phase1, nv, q, row_ptr, cols, vals, agent, centre, radius, rd)
         if phase1:
@@ -237,100 +366,16 @@ def _interior_point(x, phase1, nv, q, row_ptr, cols, vals, h, agent, centre, rad
                 return SOLVED, eta
             f0 = x[N - 1]
         else:
-            f0 = 0.0
-            for c in range(N):
-                f0 += q[c] * x[c]
-            for c in range(nv):
-                f0 += x[c] * x[c]
+            f0 = _objective(x, q, nv)
         if eta <= _TOL_GAP * (1.0 + abs(f0)) and r2 <= (_TOL_FEAS * (1.0 + q_top)) ** 2:
             return SOLVED, eta
         t = _MU * m / eta
-        # H_pd = hess f0 + sum lam_i hess f_i + sum (lam_i / -f_i) grad f_i grad f_i^T and the
-        # reduced right side -(grad f0 + (1/t) sum grad f_i / -f_i) (B&V (11.55)-(11.56)); H_pd
-        # is symmetric, and only its lower triangle is built.
-        H[:, :] = 0.0
-        for c in range(N):
-            dx[c] = -q[c]
-        if not phase1:
-            for c in range(nv):
-                H[c, c] = 2.0
-                dx[c] -= 2.0 * x[c]
-        for r in range(n_lin):
-            w = lam[r] / -f[r]
-            g = 1.0 / (t * -f[r])
-            lo, hi = row_ptr[r], row_ptr[r + 1]
-            for u in range(lo, hi):
-                dx[cols[u]] -= g * vals[u]
-                for v in range(lo, u + 1):  # the lower triangle (a row's columns ascend): all the factorisation reads
-                    H[cols[u], cols[v]] += w * vals[u] * vals[v]
-            if phase1:
-                dx[N - 1] += g
-                H[N - 1, N - 1] += w
-                for u in range(lo, hi):
-                    H[N - 1, cols[u]] -= w * vals[u]
-        for j in range(agent.shape[0]):
-            i = n_lin + j
-            a = agent[j]
-            w = lam[i] / -f[i]
-            g = 1.0 / (t * -f[i])
-            grad[0] = (x[2 * a] - centre[j, 0]) / radius[j]
-            grad[1] = (x[2 * a + 1] - centre[j, 1]) / radius[j]
-            curv = lam[i] / radius[j]
-            for u in range(2):
-                dx[2 * a + u] -= g * grad[u]
-                H[2 * a + u, 2 * a + u] += curv
-                for v in range(u + 1):
-                    H[2 * a + u, 2 * a + v] += w * grad[u] * grad[v]
-            if phase1:
-                dx[N - 1] += g
-                H[N - 1, N - 1] += w
-                for u in range(2):
-                    H[N - 1, 2 * a + u] -= w * grad[u]
+        _newton_system(x, lam, f, t, phase1, nv, q, row_ptr, cols, vals, agent, centre, radius, H, dx, grad)
         if not _cholesky_solve(H, dx):
             return UNSURE, eta
-        # dlam_i = (r_cent_i - lam_i grad f_i . dx) / f_i, r_cent_i = -lam_i f_i - 1/t (B&V (11.54)).
-        step_max = 1.0
-        for r in range(n_lin):
-            gdx = 0.0
-            for u in range(row_ptr[r], row_ptr[r + 1]):
-                gdx += vals[u] * dx[cols[u]]
-            if phase1:
-                gdx -= dx[N - 1]
-            dlam[r] = (-lam[r] * f[r] - 1.0 / t - lam[r] * gdx) / f[r]
-        for j in range(agent.shape[0]):
-            i = n_lin + j
-            a = agent[j]
-            gdx = ((x[2 * a] - centre[j, 0]) * dx[2 * a] + (x[2 * a + 1] - centre[j, 1]) * dx[2 * a + 1]) / radius[j]
-            if phase1:
-                gdx -= dx[N - 1]
-            dlam[i] = (-lam[i] * f[i] - 1.0 / t - lam[i] * gdx) / f[i]
-        for i in range(m):
-            if dlam[i] < 0.0:
-                step_max = min(step_max, -lam[i] / dlam[i])
-        # Residual norm of r_t at (x, lam), then backtrack: strictly feasible, then decrease.
-        res = r2
-        for i in range(m):
-            rc = -lam[i] * f[i] - 1.0 / t
-            res += rc * rc
-        res = math.sqrt(res)
-        step = 0.99 * step_max
-        accepted = False
-        for _ls in range(60):
-            for c in range(N):
-                x_new[c] = x[c] + step * dx[c]
-            for i in range(m):
-                lam_new[i] = lam[i] + step * dlam[i]
-            if _values(x_new, phase1, row_ptr, cols, vals, h, agent, centre, radius, f_new):
-                r2_new = _dual_residual(x_new, lam_new, phase1, nv, q, row_ptr, cols, vals, agent, centre, radius,
-                                        rd_new)
-                res_new = r2_new
-                for i in range(m):
-                    rc = -lam_new[i] * f_new[i] - 1.0 / t
-                    res_new += rc * rc
-                if math.sqrt(res_new) <= (1.0 - _ALPHA * step) * res:
-                    accepted = True
-                    break
-            step *= _BETA
+        step_max = _multiplier_step(x, dx, lam, f, t, phase1, row_ptr, cols, vals, agent, centre, radius, dlam)
+        accepted, r2_new = _line_search(x, lam, f, dx, dlam, step_max, t, r2, phase1, nv, q, row_ptr, cols, vals, h,
+                                        agent, centre, radius, x_new, lam_new, f_new, rd_new)
         if not accepted:
             break
         r2, have_r2 = r2_new, True
@@ -340,14 +385,8 @@ def _interior_point(x, phase1, nv, q, row_ptr, cols, vals, h, agent, centre, rad
             f[i] = f_new[i]
             lam[i] = lam_new[i]
     else:
-        eta = 0.0
-        for i in range(m):
-            eta -= f[i] * lam[i]
-        f0 = 0.0
-        for c in range(N):
-            f0 += q[c] * x[c]
-        for c in range(nv):
-            f0 += x[c] * x[c]
+        eta = _surrogate_gap(f, lam)
+        f0 = _objective(x, q, nv)
         r2 = _dual_residual(x, lam, phase1, nv, q, row_ptr, cols, vals, agent, centre, radius, rd)
     if not phase1 and eta <= _ALMOST_GAP * (1.0 + abs(f0)) and r2 <= (_ALMOST_FEAS * (1.0 + q_top)) ** 2:
         return SOLVED, eta
@@ -357,7 +396,7 @@ def _interior_point(x, phase1, nv, q, row_ptr, cols, vals, h, agent, centre, rad
 @numba.njit(cache=True, error_model="numpy")
 def solve_disc_qp(data, indices, indptr, b, q, n_lin, n_soc, k):  # pragma: no cover - jitted
     """Solve the repair's conic program (the CSC data, b and q of
-    :func:`swarm_cov_env.orca.repair._conic_problem`: linear rows first, then per agent
+    :func:`swarm_cov_env.orca.repair.program.conic_program`: linear rows first, then per agent
     ``n_soc`` three-row second-order cones) by phase I and phase II (module docstring).
 
     Returns (status, x): x (len(q),) is the solution when status is :data:`SOLVED`."""

@@ -1,7 +1,8 @@
 """ORCA lines: one pair's half-plane (2.22)-(2.27) with the uncertainty shift (4.37)-(4.39).
 
-The one line builder is :func:`_pair_line`; the LP driver, :func:`orca_lines` and
-:func:`orca_half_plane` all call it. Hard lines (area, actuator) are built here too.
+The one line builder is :func:`_pair_line`; :func:`orca_lines` and :func:`orca_half_plane`
+call it, the LP driver its two halves (:func:`pair_geometry`, :func:`support_shift`). Hard
+lines (area, actuator) are built here too.
 
 A line is a row of a ``(m, LINE_WIDTH)`` float64 array: a point ``(lines[k, PX], lines[k, PY])``
 and a unit direction ``(lines[k, DX], lines[k, DY])``; the permitted side is to the LEFT of the
@@ -17,20 +18,20 @@ from typing import NamedTuple
 import numba
 import numpy as np
 
-from swarm_cov_env.wind import ellipse_support_at
+from swarm_cov_env.kernels.wind import ellipse_support_at
 
 from .validate import (
-    _EMPTY_1,
-    _EMPTY_2,
-    _EMPTY_22,
-    _agent_arrays,
-    _area_normals,
-    _positive,
-    _radius_margin,
-    _raise_for,
-    _safety_buffer,
-    _validate_values,
-    _vec2,
+    EMPTY_1,
+    EMPTY_2,
+    EMPTY_22,
+    agent_arrays,
+    convex_area_normals,
+    checked_positive,
+    checked_radius_margin,
+    raise_for,
+    checked_safety_buffer,
+    validate_values,
+    vec2,
 )
 
 #: Columns of a line row: point x, point y, direction x, direction y.
@@ -51,7 +52,7 @@ _BUFFER_RESTORE_RATE = 1.0
 
 
 @numba.njit(cache=True, inline="always")
-def _store_line(lines, m, px, py, nx, ny):
+def store_line(lines, m, px, py, nx, ny):
     """Row m: the line through (px, py) whose permitted side has normal (nx, ny)."""
     lines[m, PX] = px
     lines[m, PY] = py
@@ -126,7 +127,7 @@ def _overlap_geometry(cx, cy, vx, vy, R_sep, inv_dt, tie):
 
 
 @numba.njit(cache=True, inline="always")
-def _pair_geometry(cx, cy, vx, vy, R_true, R_sep, R_infl, inv_tau, inv_dt, tie):
+def pair_geometry(cx, cy, vx, vy, R_true, R_sep, R_infl, inv_tau, inv_dt, tie):
     """d and n for one pair, choosing the branch by the TRUE radius.
 
     ``R_sep`` = R (1 + margin) is what an overlapping pair is pushed apart to; ``R_infl`` =
@@ -182,14 +183,30 @@ def _pair_offset(cx, cy, vx, vy, R_true, R_sep, R_infl, inv_tau, inv_dt, tie, S,
     Returns:
         (wx, wy, nx, ny, branch).
     """
-    dx, dy, nx, ny, branch = _pair_geometry(cx, cy, vx, vy, R_true, R_sep, R_infl, inv_tau, inv_dt, tie)
+    dx, dy, nx, ny, branch = pair_geometry(cx, cy, vx, vy, R_true, R_sep, R_infl, inv_tau, inv_dt, tie)
+    dx, dy = support_shift(dx, dy, nx, ny, S, i, j, support_sum)
+    return dx, dy, nx, ny, branch
+
+
+@numba.njit(cache=True, inline="always")
+def support_shift(dx, dy, nx, ny, S, i, j, support_sum):
+    """w = d + (h_A(n) + h_B(n)) n (4.37)-(4.39): d shifted along n by the supports of rows i and
+    j of S (none when S is empty) plus ``support_sum``; d itself when both are zero.
+
+    S is last read after both branches, by the second test, so that a compiled loop inlining this
+    per pair can drop the reference count of its S (a helper whose array argument dies in one
+    branch keeps an atomic count on every call).
+
+    Returns:
+        (wx, wy).
+    """
+    hsum = support_sum
+    if S.shape[0] > 0:
+        hsum += ellipse_support_at(S, i, nx, ny) + ellipse_support_at(S, j, nx, ny)  # (4.39)
     if S.shape[0] > 0 or support_sum != 0.0:
-        hsum = support_sum
-        if S.shape[0] > 0:
-            hsum += ellipse_support_at(S, i, nx, ny) + ellipse_support_at(S, j, nx, ny)  # (4.39)
         dx += hsum * nx  # (4.37)
         dy += hsum * ny
-    return dx, dy, nx, ny, branch
+    return dx, dy
 
 
 @numba.njit(cache=True, inline="always")
@@ -210,7 +227,7 @@ def _pair_line(cx, cy, vx, vy, own_x, own_y, R_true, R_sep, R_infl, inv_tau, inv
 
 
 @numba.njit(cache=True)
-def _all_lines(positions, radii, prefs, others, max_speeds, S, time_horizon, time_step, margin, clearance, extra):
+def all_lines(positions, radii, prefs, others, max_speeds, S, time_horizon, time_step, margin, clearance, extra):
     """Every pair's line (no culling), for :func:`orca_lines`. ``extra``: (n,) extra
     velocity-error discs (support added to h), or empty."""
     n = positions.shape[0]
@@ -233,7 +250,7 @@ def _all_lines(positions, radii, prefs, others, max_speeds, S, time_horizon, tim
                 R_true, R_sep, R_sep + clearance, inv_tau, inv_dt, 1.0 if i > j else -1.0, S, i, j,
                 extra[i] + extra[j] if extra.shape[0] > 0 else 0.0,
             )
-            _store_line(out[i], k, px, py, nx, ny)
+            store_line(out[i], k, px, py, nx, ny)
             js[i, k] = j
             branches[i, k] = branch
             redundant[i, k] = px * nx + py * ny <= -max_speeds[i]
@@ -241,7 +258,7 @@ def _all_lines(positions, radii, prefs, others, max_speeds, S, time_horizon, tim
 
 
 @numba.njit(cache=True)
-def _sort_lines_by_other(lines, start, stop, line_j):
+def sort_lines_by_other(lines, start, stop, line_j):
     """Insertion-sort lines [start, stop) by their other agent (line_j[k - start])."""
     for a in range(start + 1, stop):
         j = line_j[a - start]
@@ -280,7 +297,7 @@ def _area_offset(b, mx, my, x, y, h, inv_dt, rho, delta, step_speed, with_errors
 
 
 @numba.njit(cache=True)
-def _fill_area_lines(lines, area_n, area_b, x, y, S, i, inv_dt, pos_err, vel_err, step_speed):
+def fill_area_lines(lines, area_n, area_b, x, y, S, i, inv_dt, pos_err, vel_err, step_speed):
     """Area lines of agent i: ``m . v <= offset`` (:func:`_area_offset`) for each edge, the
     permitted side toward the inside. With position bounds (``pos_err``, (n,), else empty)
     the true position is within rho_A of x_hat and inside Q, so ``m . x <= min(b, m . x_hat +
@@ -298,12 +315,12 @@ def _fill_area_lines(lines, area_n, area_b, x, y, S, i, inv_dt, pos_err, vel_err
         h = ellipse_support_at(S, i, mx, my) if S.shape[0] > 0 else 0.0
         off = _area_offset(area_b[e], mx, my, x, y, h, inv_dt, rho, delta, step_speed, with_errors)
         # The permitted normal is -m.
-        _store_line(lines, e, mx * off, my * off, -mx, -my)
+        store_line(lines, e, mx * off, my * off, -mx, -my)
 
 
 @numba.njit(cache=True)
 def area_offsets(positions, agents, area_n, area_b, S, inv_dt, pos_err, vel_err, step_speeds):  # pragma: no cover
-    """(k, e) offsets of the area lines of the listed agents, the values :func:`_fill_area_lines`
+    """(k, e) offsets of the area lines of the listed agents, the values :func:`fill_area_lines`
     gives them (the joint repair's area rows; ``S``, ``pos_err``, ``vel_err`` indexed by agent,
     or empty; ``step_speeds`` (k,) per listed agent)."""
     out = np.empty((agents.shape[0], area_n.shape[0]))
@@ -322,18 +339,18 @@ def area_offsets(positions, agents, area_n, area_b, S, inv_dt, pos_err, vel_err,
 
 
 @numba.njit(cache=True)
-def _fill_actuator_lines(lines, start, cx, cy, apothem, poly_n):
+def fill_actuator_lines(lines, start, cx, cy, apothem, poly_n):
     """Inscribed regular polygon around v_hat: m_k . (v - v_hat) <= apothem for each side."""
     for k in range(poly_n.shape[0]):
         mx = poly_n[k, 0]
         my = poly_n[k, 1]
-        _store_line(lines, start + k, cx + apothem * mx, cy + apothem * my, -mx, -my)
+        store_line(lines, start + k, cx + apothem * mx, cy + apothem * my, -mx, -my)
 
 
 _POLY_CACHE: dict[int, np.ndarray] = {}
 
 
-def _polygon_normals(sides):
+def regular_polygon_normals(sides):
     """(sides, 2) outward unit normals of the inscribed regular polygon's edges."""
     normals = _POLY_CACHE.get(sides)
     if normals is None:
@@ -345,7 +362,7 @@ def _polygon_normals(sides):
     return normals
 
 
-def _apothem_factor(sides):
+def polygon_apothem_factor(sides):
     # Vertices at u_max (1 - 1e-12): rounding can never push a command beyond u_max.
     return math.cos(math.pi / sides) * (1.0 - 1e-12)
 
@@ -377,12 +394,12 @@ class OrcaLines(NamedTuple):
 
 def _pair_inputs(rel_position, rel_velocity, combined_radius, time_horizon):
     """(c, v, R, tau) of one pair, checked: finite (2,) vectors, R >= 0, tau > 0."""
-    c = _vec2("rel_position", rel_position)
-    v = _vec2("rel_velocity", rel_velocity)
+    c = vec2("rel_position", rel_position)
+    v = vec2("rel_velocity", rel_velocity)
     R = float(combined_radius)
     if not R >= 0.0 or not math.isfinite(R):
         raise ValueError(f"combined_radius must be finite and >= 0, got {combined_radius}")
-    return c, v, R, _positive("time_horizon", time_horizon)
+    return c, v, R, checked_positive("time_horizon", time_horizon)
 
 
 def velocity_obstacle_boundary_point(rel_position, rel_velocity, combined_radius, time_horizon):
@@ -434,7 +451,7 @@ def orca_half_plane(
         combined_radius: r_A + r_B (the TRUE radius; ``radius_margin`` inflates it).
         time_horizon: tau > 0.
         support_sum: h_A(n) + h_B(n) >= 0, the uncertainty ellipses' support along the normal
-            (use :func:`~swarm_cov_env.wind.ellipse_support`; it depends on n, so compute n first with 0).
+            (use :func:`~swarm_cov_env.kernels.wind.ellipse_support`; it depends on n, so compute n first with 0).
         time_step: dt, needed only for overlapping agents (cut-off disc of horizon dt).
         radius_margin: relative inflation of R, as in :func:`safe_velocities`.
         safety_buffer: b >= 0, as in :func:`safe_velocities` (default 0, the thesis).
@@ -446,14 +463,14 @@ def orca_half_plane(
     h = float(support_sum)
     if not h >= 0.0 or not math.isfinite(h):
         raise ValueError(f"support_sum must be finite and >= 0, got {support_sum}")
-    R_sep = R * (1.0 + _radius_margin(radius_margin))
-    R_infl = R_sep + _safety_buffer(safety_buffer)
+    R_sep = R * (1.0 + checked_radius_margin(radius_margin))
+    R_infl = R_sep + checked_safety_buffer(safety_buffer)
     dist_sq = c[0] * c[0] + c[1] * c[1]
     if time_step is None and (dist_sq <= R * R or (safety_buffer > 0.0 and dist_sq <= R_infl * R_infl)):
         raise ValueError("overlapping agents (||rel_position|| <= combined_radius) need time_step")
-    inv_dt = 1.0 / _positive("time_step", time_step) if time_step is not None else 1.0
+    inv_dt = 1.0 / checked_positive("time_step", time_step) if time_step is not None else 1.0
     px, py, nx, ny, _ = _pair_line(
-        c[0], c[1], v[0], v[1], 0.0, 0.0, R, R_sep, R_infl, 1.0 / tau, inv_dt, -1.0, _EMPTY_22, 0, 0, h
+        c[0], c[1], v[0], v[1], 0.0, 0.0, R, R_sep, R_infl, 1.0 / tau, inv_dt, -1.0, EMPTY_22, 0, 0, h
     )
     return np.array([2.0 * px, 2.0 * py]), np.array([nx, ny])
 
@@ -524,19 +541,19 @@ def orca_lines(
     :class:`OrcaLines`, agent i's lines in the order of the other agents' indices;
     ``redundant`` marks lines that :func:`safe_velocities` drops.
     """
-    positions, radii, prefs, max_speeds, others, S = _agent_arrays(
+    positions, radii, prefs, max_speeds, others, S = agent_arrays(
         positions, radii, pref_velocities, max_speeds, others_pref_velocities, uncertainty
     )
     n = positions.shape[0]
-    tau = _positive("time_horizon", time_horizon)
-    dt = _positive("time_step", time_step)
-    margin = _radius_margin(radius_margin)
-    buffer = _safety_buffer(safety_buffer)
-    _raise_for(*_validate_values(positions, radii, prefs, others, max_speeds, S, _EMPTY_2, _EMPTY_2, _EMPTY_1))
+    tau = checked_positive("time_horizon", time_horizon)
+    dt = checked_positive("time_step", time_step)
+    margin = checked_radius_margin(radius_margin)
+    buffer = checked_safety_buffer(safety_buffer)
+    raise_for(*validate_values(positions, radii, prefs, others, max_speeds, S, EMPTY_2, EMPTY_2, EMPTY_1))
     rho, delta = error_bounds(position_bounds, extra_velocity_errors, n)
     if rho.shape[0] > 0:
         radii = radii + rho  # the disc bound: R + rho_A + rho_B (docs/safety.md, section 8)
-    out, js, branches, redundant = _all_lines(positions, radii, prefs, others, max_speeds, S, tau, dt, margin, buffer,
+    out, js, branches, redundant = all_lines(positions, radii, prefs, others, max_speeds, S, tau, dt, margin, buffer,
                                               delta)
     result = []
     for i in range(n):
@@ -555,7 +572,7 @@ def error_bounds(position_bounds, extra_velocity_errors, n):
     wind read at the estimate is off by at most L rho for an L-Lipschitz field).
     """
     if position_bounds is None and extra_velocity_errors is None:
-        return _EMPTY_1, _EMPTY_1
+        return EMPTY_1, EMPTY_1
     out = []
     for name, value in (("position_bounds", position_bounds), ("extra_velocity_errors", extra_velocity_errors)):
         a = np.zeros(n) if value is None else np.ascontiguousarray(np.asarray(value, dtype=np.float64)).reshape(-1)
@@ -580,14 +597,14 @@ def area_lines(area, position, time_step, shape_matrix=None, position_bound=0.0,
     Returns:
         (point, direction): (k, 2) each, permitted side to the left of direction.
     """
-    normals, offsets = _area_normals(area)
-    x = _vec2("position", position)[None, :]
-    dt = _positive("time_step", time_step)
-    S = _EMPTY_22 if shape_matrix is None else np.ascontiguousarray(
+    normals, offsets = convex_area_normals(area)
+    x = vec2("position", position)[None, :]
+    dt = checked_positive("time_step", time_step)
+    S = EMPTY_22 if shape_matrix is None else np.ascontiguousarray(
         np.broadcast_to(np.asarray(shape_matrix, dtype=np.float64), (1, 2, 2)))
     with_errors = bool(position_bound or extra_velocity_error)
-    rho = np.array([float(position_bound)]) if with_errors else _EMPTY_1
-    delta = np.array([float(extra_velocity_error)]) if with_errors else _EMPTY_1
+    rho = np.array([float(position_bound)]) if with_errors else EMPTY_1
+    delta = np.array([float(extra_velocity_error)]) if with_errors else EMPTY_1
     off = area_offsets(x, np.zeros(1, dtype=np.int64), normals, offsets, S, 1.0 / dt, rho, delta,
                        np.array([float(step_speed)]))[0]
     return normals * off[:, None], np.column_stack((-normals[:, 1], normals[:, 0]))
@@ -599,7 +616,7 @@ def actuator_lines(center, limit, sides=16):
     Returns:
         (point, direction): (sides, 2) each, permitted side to the left of direction.
     """
-    normals = _polygon_normals(sides)
-    c = _vec2("center", center)
-    apothem = float(limit) * _apothem_factor(sides)
+    normals = regular_polygon_normals(sides)
+    c = vec2("center", center)
+    apothem = float(limit) * polygon_apothem_factor(sides)
     return c + apothem * normals, np.column_stack((-normals[:, 1], normals[:, 0]))

@@ -1,7 +1,7 @@
 """The 2-D incremental linear program of the new velocity (2.28)-(2.29).
 
 RVO2's ``linearProgram1/2/3`` (van den Berg et al.) in double precision, plus
-:func:`_solve_agent`, which orders the hard lines (area, actuator) before the ORCA lines and
+:func:`solve_agent`, which orders the hard lines (area, actuator) before the ORCA lines and
 handles an infeasible hard set. Lines are rows of ``lines.LINE_WIDTH`` columns (``PX, PY, DX,
 DY``); the permitted side is to the left of the direction.
 
@@ -178,7 +178,7 @@ def _lp3(lines, n_lines, n_hard, begin, radius, rx, ry, proj):
 
 
 @numba.njit(cache=True)
-def _max_violation(lines, start, stop, x, y):
+def max_line_violation(lines, start, stop, x, y):
     """max over lines [start, stop) of normal . (point - v); -inf for no lines."""
     worst = -np.inf
     for k in range(start, stop):
@@ -209,8 +209,8 @@ def _pref_is_optimal(lines, n_area, n_hard, n_total, radius, pref_x, pref_y, act
         act_lim >= 0.0
         and pref_x * pref_x + pref_y * pref_y <= radius * radius
         and (pref_x - act_cx) ** 2 + (pref_y - act_cy) ** 2 <= act_lim * act_lim * (1.0 + 1e-12)
-        and _max_violation(lines, 0, n_area, pref_x, pref_y) <= 0.0
-        and _max_violation(lines, n_hard, n_total, pref_x, pref_y) <= 0.0
+        and max_line_violation(lines, 0, n_area, pref_x, pref_y) <= 0.0
+        and max_line_violation(lines, n_hard, n_total, pref_x, pref_y) <= 0.0
     )
 
 
@@ -235,7 +235,7 @@ def _relax_hard_lines(lines, n_area, n_hard, n_total, radius, pref_x, pref_y, pr
             fa, ax, ay = _lp2(lines, n_area, radius, pref_x, pref_y, False)
             if fa < n_area:
                 ax, ay = _lp3(lines, n_area, 0, fa, radius, ax, ay, proj)
-                t = _max_violation(lines, 0, n_area, ax, ay)
+                t = max_line_violation(lines, 0, n_area, ax, ay)
                 if t > 0.0:
                     _relax(lines, 0, n_area, t + slack_rel * (t + radius))
             hx = ax
@@ -245,7 +245,7 @@ def _relax_hard_lines(lines, n_area, n_hard, n_total, radius, pref_x, pref_y, pr
             if fb < n_hard:
                 if fb >= n_area:
                     bx, by = _lp3(lines, n_hard, n_area, fb, radius, bx, by, proj)
-                    t = _max_violation(lines, n_area, n_hard, bx, by)
+                    t = max_line_violation(lines, n_area, n_hard, bx, by)
                     if t > 0.0:
                         _relax(lines, n_area, n_hard, t + slack_rel * (t + radius))
                 else:
@@ -261,7 +261,7 @@ def _relax_hard_lines(lines, n_area, n_hard, n_total, radius, pref_x, pref_y, pr
 
 
 @numba.njit(cache=True)
-def _solve_agent(lines, n_area, n_hard, n_total, radius, pref_x, pref_y, proj, act_cx, act_cy, act_lim):
+def solve_agent(lines, n_area, n_hard, n_total, radius, pref_x, pref_y, proj, act_cx, act_cy, act_lim):
     """New velocity (2.29) of one agent from its hard lines and ORCA lines.
 
     Lines [0, n_area) are area lines, [n_area, n_hard) actuator lines, [n_hard, n_total) ORCA

@@ -40,7 +40,7 @@ def _dropped_sweep(
     positions, radii, max_speeds, a1, time_horizon, infl, kept, kept_n,
     xmin, ymin, cell, gnx, gny, starts, order, k_cells, out, fill,
 ):
-    """Count (fill False) or write (fill True) the rows of :func:`_dropped_pairs`."""
+    """Count (fill False) or write (fill True) the rows of :func:`find_dropped_pairs`."""
     n = positions.shape[0]
     stamp = np.full(n, -1, dtype=np.int64)
     count = 0
@@ -77,7 +77,7 @@ def _dropped_sweep(
 
 
 @numba.njit(cache=True)
-def _dropped_pairs(
+def find_dropped_pairs(
     positions, radii, max_speeds, a1, time_horizon, infl, kept, kept_n,
     xmin, ymin, cell, gnx, gny, starts, order, k_cells,
 ):
@@ -134,7 +134,7 @@ Grid = namedtuple("Grid", ["xmin", "ymin", "cell", "nx", "ny", "starts", "order"
 
 
 @numba.njit(cache=True)
-def _search_reach(search, positions, radii, max_speeds, pref_speeds, other_speeds, a1, time_horizon, infl,
+def search_reach(search, positions, radii, max_speeds, pref_speeds, other_speeds, a1, time_horizon, infl,
                   clearance, neighbor_dist):
     """Query radius of the grid: the exact culling reach, or RVO2's neighbour distance widened
     to every pair that could touch within tau (so that dropped pairs can be reported)."""
@@ -152,7 +152,7 @@ def _search_reach(search, positions, radii, max_speeds, pref_speeds, other_speed
 
 
 @numba.njit(cache=True)
-def _search_grid(positions, reach):
+def search_grid(positions, reach):
     """The grid for queries of radius ``reach`` (n >= 2 agents)."""
     # Every pair lies within the bounding box's diagonal: never search farther (this also
     # keeps neighbor_dist = inf finite).
@@ -166,13 +166,13 @@ def _search_grid(positions, reach):
 
 
 @numba.njit(cache=True)
-def _no_grid():
+def no_grid():
     """A placeholder grid of the same type, for the all-pairs search."""
     return Grid(0.0, 0.0, 1.0, 1, 1, np.zeros(2, dtype=np.int64), np.zeros(0, dtype=np.int64), 0)
 
 
 @numba.njit(cache=True, inline="always")
-def _all_candidates(i, n, cand):
+def all_candidates(i, n, cand):
     """Every other agent, by index, into ``cand``; returns the count."""
     for k in range(n - 1):
         cand[k] = k + (k >= i)
@@ -180,7 +180,7 @@ def _all_candidates(i, n, cand):
 
 
 @numba.njit(cache=True, inline="always")
-def _grid_candidates(xmin, ymin, cell, gnx, gny, starts, order, k, positions, i, cand, cand_d, with_dist):
+def grid_candidates(xmin, ymin, cell, gnx, gny, starts, order, k, positions, i, cand, cand_d, with_dist):
     """The agents in the grid cells within k of agent i's (i excluded), in grid order.
 
     The grid is the fields of a :data:`Grid`, passed one by one (a tuple would be
@@ -211,7 +211,7 @@ def _grid_candidates(xmin, ymin, cell, gnx, gny, starts, order, k, positions, i,
 
 
 @numba.njit(cache=True, inline="always")
-def _keep_neighbors(cand, cand_d, n_cand, nd_sq, max_neighbors, nb_j, nb_d):
+def keep_neighbors(cand, cand_d, n_cand, nd_sq, max_neighbors, nb_j, nb_d):
     """The ``max_neighbors`` nearest candidates closer than sqrt(nd_sq), nearest first.
 
     RVO2's ``insertAgentNeighbor``, ties broken by index (so the result does not depend on
@@ -243,7 +243,7 @@ def _keep_neighbors(cand, cand_d, n_cand, nd_sq, max_neighbors, nb_j, nb_d):
 
 
 @numba.njit(cache=True, inline="always")
-def _report_dropped(i, cand, cand_d, n_cand, stamp, radii, max_speeds, a1, time_horizon, infl,
+def report_dropped(i, cand, cand_d, n_cand, stamp, radii, max_speeds, a1, time_horizon, infl,
                     drop_buf, n_dropped):
     """Append rows (i, j) for candidates j not stamped as kept that could touch within tau.
 
@@ -271,7 +271,7 @@ def _report_dropped(i, cand, cand_d, n_cand, stamp, radii, max_speeds, a1, time_
 
 
 @numba.njit(cache=True, inline="always")
-def _cannot_bind(dist_sq, R_infl, rel_speed, pref_speed, max_speed, a1_i, a1_j, time_horizon):
+def cannot_bind(dist_sq, R_infl, rel_speed, pref_speed, max_speed, a1_i, a1_j, time_horizon):
     """Exact rejection (proof in exact_cull_radius): far enough apart, the pair's half-plane
     contains all of D(0, v_max)."""
     reach_ij = time_horizon * (rel_speed + 2.0 * pref_speed + 2.0 * max_speed + a1_i + a1_j) * (1.0 + _CULL_SAFETY)

@@ -29,22 +29,22 @@ from .driver import (
     FI_VALIDATE,
     N_FIXED_SCALARS,
     WORK_ROWS,
-    _core_packed,
+    core_packed,
 )
 from .lines import error_bounds
 from .neighbors import EXACT_GRID, RVO2_LIMITS
 from .validate import (
-    _EMPTY_1,
-    _EMPTY_2,
-    _EMPTY_22,
-    _area_normals,
-    _as_array,
-    _is_kernel_array,
-    _positive,
-    _radius_margin,
-    _raise_for,
-    _safety_buffer,
-    _validate_values,
+    EMPTY_1,
+    EMPTY_2,
+    EMPTY_22,
+    convex_area_normals,
+    as_array,
+    is_kernel_array,
+    checked_positive,
+    checked_radius_margin,
+    raise_for,
+    checked_safety_buffer,
+    validate_values,
 )
 
 __all__ = ["OrcaSolver"]
@@ -107,25 +107,25 @@ class OrcaSolver:
         validate=True,
     ):
         # Imported here: the package's __init__ imports this module.
-        from . import _actuator_inputs, _search_mode
+        from . import actuator_inputs, search_mode
 
-        radii = _as_array("radii", radii, ())
+        radii = as_array("radii", radii, ())
         n = radii.shape[0]
-        max_speeds = _as_array("max_speeds", max_speeds, (), n)
+        max_speeds = as_array("max_speeds", max_speeds, (), n)
         self.n = n
         self._shape = (n, 2)
         self._with_actuators = max_thrusts is not None
         centers = np.zeros((n, 2)) if self._with_actuators else None  # (the step's, in solve)
-        _, act_l, poly_n, apothem = _actuator_inputs(centers, max_thrusts, actuator_sides, n)
-        area_n, area_b = (_EMPTY_2, _EMPTY_1) if area is None else _area_normals(area)
-        code, k = _validate_values(np.zeros((n, 2)), radii, np.zeros((n, 2)), np.zeros((n, 2)), max_speeds,
-                                   _EMPTY_22, _EMPTY_2, np.zeros((act_l.shape[0], 2)), act_l)
-        _raise_for(code, k)
-        tau = _positive("time_horizon", time_horizon)
-        dt = _positive("time_step", time_step)
-        margin = _radius_margin(radius_margin)
-        buffer = _safety_buffer(safety_buffer)
-        search, nd, mn = _search_mode(neighbor_dist, max_neighbors, candidate_search, n)
+        _, act_l, poly_n, apothem = actuator_inputs(centers, max_thrusts, actuator_sides, n)
+        area_n, area_b = (EMPTY_2, EMPTY_1) if area is None else convex_area_normals(area)
+        code, k = validate_values(np.zeros((n, 2)), radii, np.zeros((n, 2)), np.zeros((n, 2)), max_speeds,
+                                   EMPTY_22, EMPTY_2, np.zeros((act_l.shape[0], 2)), act_l)
+        raise_for(code, k)
+        tau = checked_positive("time_horizon", time_horizon)
+        dt = checked_positive("time_step", time_step)
+        margin = checked_radius_margin(radius_margin)
+        buffer = checked_safety_buffer(safety_buffer)
+        search, nd, mn = search_mode(neighbor_dist, max_neighbors, candidate_search, n)
         rho, delta = error_bounds(position_bounds, extra_velocity_errors, n)
         self._limits = search == RVO2_LIMITS
         self._joint_repair = bool(joint_repair)
@@ -184,22 +184,22 @@ class OrcaSolver:
         """
         n = self.n
         shape = self._shape
-        if not _is_kernel_array(positions, shape):
-            positions = _as_array("positions", positions, (2,), n)
+        if not is_kernel_array(positions, shape):
+            positions = as_array("positions", positions, (2,), n)
         prefs = pref_velocities
-        if not _is_kernel_array(prefs, shape):
-            prefs = _as_array("pref_velocities", prefs, (2,), n)
-        others = prefs if others_pref_velocities is None else _as_array(
+        if not is_kernel_array(prefs, shape):
+            prefs = as_array("pref_velocities", prefs, (2,), n)
+        others = prefs if others_pref_velocities is None else as_array(
             "others_pref_velocities", others_pref_velocities, (2,), n)
-        S = _EMPTY_22 if uncertainty is None else _as_array("uncertainty", uncertainty, (2, 2), n)
+        S = EMPTY_22 if uncertainty is None else as_array("uncertainty", uncertainty, (2, 2), n)
         if self._with_actuators:
             if actuator_centers is None:
                 raise ValueError("this solver has max_thrusts: solve() needs actuator_centers (n, 2)")
-            act_c = _as_array("actuator_centers", actuator_centers, (2,), n)
+            act_c = as_array("actuator_centers", actuator_centers, (2,), n)
         elif actuator_centers is not None:
             raise ValueError("actuator_centers needs max_thrusts: give OrcaSolver(..., max_thrusts=...)")
         else:
-            act_c = _EMPTY_2
+            act_c = EMPTY_2
         if self._joint_repair and others_pref_velocities is not None:
             raise ValueError(
                 "joint_repair needs every agent's own preferred velocity in v_AB ('proposed' mode); "
@@ -210,14 +210,14 @@ class OrcaSolver:
             self._repaired_set = False
         if n == 0:
             return self._result
-        code, k, n_dropped = _core_packed(self._fixed_f, self._fixed_i, positions, prefs, others, S, act_c,
+        code, k, n_dropped = core_packed(self._fixed_f, self._fixed_i, positions, prefs, others, S, act_c,
                                           self._out_f, self._out_b, self._out_i, self._out_dropped, *self._work)
-        _raise_for(code, k)
+        raise_for(code, k)
         result = self._result
         if self._limits:
             if n_dropped > self._out_dropped.shape[0]:
                 self._out_dropped = np.zeros((2 * n_dropped, 2), dtype=np.int64)
-                _core_packed(self._fixed_f, self._fixed_i, positions, prefs, others, S, act_c, self._out_f,
+                core_packed(self._fixed_f, self._fixed_i, positions, prefs, others, S, act_c, self._out_f,
                              self._out_b, self._out_i, self._out_dropped, *self._work)  # the same answer, all rows kept
             result = result._replace(dropped_pairs=_read_only(self._out_dropped[:n_dropped]))
         if self._joint_repair:
@@ -229,11 +229,11 @@ class OrcaSolver:
 
     def _repair(self, positions, prefs, S, act_c):
         """The first pass in the buffers, with its clusters repaired jointly (in place)."""
-        from . import _repaired_jointly
+        from . import repaired_jointly
 
         a = self._repair_args
         buffers = self._buffers
-        joint = _repaired_jointly(
+        joint = repaired_jointly(
             buffers, positions, a["radii"], prefs, a["max_speeds"], a["time_horizon"], a["time_step"], S,
             a["area"], act_c, a["max_thrusts"], a["safety_buffer"], a["radius_margin"], a["rho"], a["delta"],
         )

@@ -2,7 +2,7 @@
 
 The value checks are table-driven: :data:`_FINITE_CHECKS` names, per array, what a bad entry
 is called in the error message, and :data:`_VALUE_MESSAGES` maps the compiled validator's
-status code to its message. Shape matrices are checked by :func:`swarm_cov_env.wind.shape_matrix_defect`
+status code to its message. Shape matrices are checked by :func:`swarm_cov_env.kernels.wind.shape_matrix_defect`
 (one check and one tolerance for the whole package); areas by
 :func:`swarm_cov_env.geometry.as_convex_polygon`.
 """
@@ -15,18 +15,18 @@ import numba
 import numpy as np
 
 from swarm_cov_env.geometry import as_convex_polygon, convex_polygon_halfplanes
-from swarm_cov_env.wind import shape_matrix_defect
+from swarm_cov_env.kernels.wind import shape_matrix_defect
 
-_EMPTY_2 = np.zeros((0, 2), dtype=np.float64)
-_EMPTY_22 = np.zeros((0, 2, 2), dtype=np.float64)
-_EMPTY_1 = np.zeros(0, dtype=np.float64)
-_EMPTY_I = np.zeros(0, dtype=np.int64)
+EMPTY_2 = np.zeros((0, 2), dtype=np.float64)
+EMPTY_22 = np.zeros((0, 2, 2), dtype=np.float64)
+EMPTY_1 = np.zeros(0, dtype=np.float64)
+EMPTY_I = np.zeros(0, dtype=np.int64)
 
 # Status code 0: every value is fine.
-_OK = 0
+STATUS_OK = 0
 
 #: (argument, entry word, entries per row) of each array the compiled validator checks for
-#: NaN/inf, in the order of :func:`_validate_values`' arguments; code k + 1 is row k's failure.
+#: NaN/inf, in the order of :func:`validate_values`' arguments; code k + 1 is row k's failure.
 _FINITE_CHECKS = (
     ("positions", "row", 2),
     ("radii", "index", 1),
@@ -81,7 +81,7 @@ def _first_below(a, bound, strict):
 
 
 @numba.njit(cache=True)
-def _validate_values(positions, radii, prefs, others, max_speeds, S, area, act_c, act_l):
+def validate_values(positions, radii, prefs, others, max_speeds, S, area, act_c, act_l):
     """Return (code, index) of the first bad value; code 0 when all is well."""
     arrays = (
         positions.reshape(positions.size), radii, prefs.reshape(prefs.size), others.reshape(others.size),
@@ -105,19 +105,19 @@ def _validate_values(positions, radii, prefs, others, max_speeds, S, area, act_c
         return _ASYMMETRIC, k
     if code == 3:
         return _NOT_PSD, k
-    return _OK, -1
+    return STATUS_OK, -1
 
 
-def _raise_for(code, k):
+def raise_for(code, k):
     """Raise the ValueError of a non-zero validator code."""
     if code:
         name, what = _VALUE_MESSAGES[code]
         raise ValueError(f"{name} {what.format(k=k)}")
 
 
-def _is_kernel_array(value, shape):
+def is_kernel_array(value, shape):
     """``value`` is already what the kernels take with this exact shape: a float64, C-contiguous,
-    writable ndarray (the fast path of :func:`_as_array`; a caller that knows the shape, as
+    writable ndarray (the fast path of :func:`as_array`; a caller that knows the shape, as
     :class:`~swarm_cov_env.orca.OrcaSolver` does, asks directly and skips the call)."""
     if type(value) is not np.ndarray or value.dtype != np.float64 or value.shape != shape:
         return False
@@ -125,12 +125,12 @@ def _is_kernel_array(value, shape):
     return flags.c_contiguous and flags.writeable
 
 
-def _as_array(name, value, shape_tail, n=None):
+def as_array(name, value, shape_tail, n=None):
     """float64 C-contiguous array with shape (n, *shape_tail); ValueError naming ``name``."""
     if type(value) is np.ndarray:
         shape = value.shape
         if (len(shape) == 1 + len(shape_tail) and shape[1:] == shape_tail and (n is None or shape[0] == n)
-                and _is_kernel_array(value, shape)):
+                and is_kernel_array(value, shape)):
             return value  # already what the kernels take (every step's case)
     try:
         arr = np.ascontiguousarray(value, dtype=np.float64)
@@ -149,46 +149,46 @@ def _as_array(name, value, shape_tail, n=None):
     return arr
 
 
-def _agent_arrays(positions, radii, pref_velocities, max_speeds, others_pref_velocities, uncertainty):
+def agent_arrays(positions, radii, pref_velocities, max_speeds, others_pref_velocities, uncertainty):
     """(positions, radii, prefs, max_speeds, others, S), shape-checked float64 arrays.
 
     ``others`` defaults to ``prefs``; S to an empty (0, 2, 2) array (no uncertainty).
     """
-    positions = _as_array("positions", positions, (2,))
+    positions = as_array("positions", positions, (2,))
     n = positions.shape[0]
-    radii = _as_array("radii", radii, (), n)
-    prefs = _as_array("pref_velocities", pref_velocities, (2,), n)
-    max_speeds = _as_array("max_speeds", max_speeds, (), n)
+    radii = as_array("radii", radii, (), n)
+    prefs = as_array("pref_velocities", pref_velocities, (2,), n)
+    max_speeds = as_array("max_speeds", max_speeds, (), n)
     if others_pref_velocities is None:
         others = prefs
     else:
-        others = _as_array("others_pref_velocities", others_pref_velocities, (2,), n)
-    S = _EMPTY_22 if uncertainty is None else _as_array("uncertainty", uncertainty, (2, 2), n)
+        others = as_array("others_pref_velocities", others_pref_velocities, (2,), n)
+    S = EMPTY_22 if uncertainty is None else as_array("uncertainty", uncertainty, (2, 2), n)
     return positions, radii, prefs, max_speeds, others, S
 
 
-def _vec2(name, value):
+def vec2(name, value):
     arr = np.asarray(value, dtype=np.float64)
     if arr.shape != (2,) or not np.all(np.isfinite(arr)):
         raise ValueError(f"{name} must be a finite vector of shape (2,), got {value!r}")
     return arr
 
 
-def _positive(name, value):
+def checked_positive(name, value):
     value = float(value)
     if not value > 0.0 or not math.isfinite(value):
         raise ValueError(f"{name} must be finite and > 0, got {value}")
     return value
 
 
-def _radius_margin(value):
+def checked_radius_margin(value):
     value = float(value)
     if not 0.0 <= value <= 1e-7:
         raise ValueError(f"radius_margin must lie in [0, 1e-7], got {value}")
     return value
 
 
-def _safety_buffer(value):
+def checked_safety_buffer(value):
     value = float(value)
     if not 0.0 <= value < math.inf:
         raise ValueError(f"safety_buffer must be finite and >= 0, got {value}")
@@ -198,14 +198,14 @@ def _safety_buffer(value):
 _AREA_CACHE: tuple = (None, None, None)  # (vertex bytes, normals, offsets) of the last area
 
 
-def _area_normals(area):
+def convex_area_normals(area):
     """(k, 2) outward unit normals and (k,) offsets of a convex polygon, or ValueError.
 
     The last area's result is cached, keyed by its vertex values (the env passes the same area
     every step), so the convexity check is not repeated on the hot path.
     """
     global _AREA_CACHE
-    area = _as_array("area", area, (2,))
+    area = as_array("area", area, (2,))
     key = area.tobytes()
     cached = _AREA_CACHE  # one read: thread-safe against a concurrent replacement
     if key == cached[0]:
