@@ -116,6 +116,6 @@ def test_the_step_signature_matches_what_the_batch_passes():
     outputs = batch.new_outputs()
     args = (np.array([BARE_STEP]), *batch.setup.packed, *NO_SHIELD, batch.state_f, batch.state_i, batch.contacts,
             np.zeros((1, 8), np.int64), np.zeros((1, 8, 2)), np.zeros((1, 0, 2)), batch.rng_addresses([env.np_random]),
-            unit_addresses(), *outputs)
+            unit_addresses(), *outputs, np.empty((8, 3), np.int64), 0)
     assert tuple(typeof(a) for a in args) == STEP_SIGNATURE
     assert OrcaShield(env).plan.packed[0].dtype == np.float64 and ShieldConfig().joint_repair

@@ -498,6 +498,9 @@ def _config_with(scenario, options):
         # "model" mode and the RVO2-style neighbour limits run in the same compiled step.
         ("thesis_wind", ShieldConfig(others="model"), {}),
         ("thesis_montecarlo", ShieldConfig(time_horizon=0.5, neighbor_dist=1.5, max_neighbors=1), {}),
+        # More dropped pairs in one step than the batch's first buffer holds (4 n rows): the
+        # world stops after its shield pass and runs again into a larger buffer.
+        ("thesis_montecarlo", ShieldConfig(time_horizon=5.0, neighbor_dist=20.0, max_neighbors=1), {}),
     ],
 )
 def test_shield_step_is_the_reference_shield_bit_for_bit(scenario, shield, options):
@@ -518,7 +521,7 @@ def test_shield_step_is_the_reference_shield_bit_for_bit(scenario, shield, optio
     rng = np.random.default_rng(12)
     agents = direct.possible_agents
     high = direct.action_space(agents[0]).high
-    repaired = dropped = 0
+    repaired = dropped = most_dropped = 0
     for _ in range(250):
         actions = dict(zip(agents, (rng.uniform(-1.2, 1.2, (len(agents), 2)) * high).astype(np.float32)))
         expected = reference.step(actions)
@@ -528,12 +531,15 @@ def test_shield_step_is_the_reference_shield_bit_for_bit(scenario, shield, optio
                 np.testing.assert_array_equal(x, y)
         repaired += int(direct.last_result.repaired.sum())
         dropped += len(direct.last_result.dropped_pairs)
+        most_dropped = max(most_dropped, len(direct.last_result.dropped_pairs))
     assert direct.shield_metrics == between.shield_metrics == reference.shield_metrics
     assert direct.unwrapped.metrics == between.unwrapped.metrics == reference.env.world.metrics
     if shield.repairs_jointly and jams:
         assert repaired > 0  # the repair branch ran
     if shield.max_neighbors is not None:
         assert dropped > 0  # the limits dropped pairs, and the report named them
+    if shield.time_horizon == 5.0:
+        assert most_dropped > 4 * len(agents)  # more than the first buffer held
 
 
 def test_a_cluster_too_large_for_the_compiled_repair_is_repaired_in_python(monkeypatch):

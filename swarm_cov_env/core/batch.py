@@ -55,6 +55,11 @@ _COUNT_INDEX = {name: k for k, name in enumerate(OUTPUT_COUNTS)}
 _WORLD_INDEX = {name: k for k, name in enumerate(OUTPUT_WORLD_COUNTS)}
 
 
+#: The dropped pairs of a call that dropped none (shared: an empty array holds nothing to change).
+_NO_PAIRS = np.empty((0, 3), dtype=np.int64)
+_NO_PAIRS.flags.writeable = False
+
+
 class StepOutputs(NamedTuple):
     """One call's outputs for B worlds: the slabs the compiled step wrote and the dropped pairs.
     Read them with :meth:`WorldBatch.outputs_of` and its siblings (views by name)."""
@@ -90,6 +95,8 @@ class WorldBatch:
         self._no_counters = np.zeros((B, len(kernel.SHIELD_COUNTERS)), dtype=np.int64)
         self._generators: list = [None] * B  # the bit generators whose addresses are in _rng
         self._rng = np.zeros((B, 2), dtype=np.int64)
+        #: The dropped pairs' rows the compiled step writes into (grown when a world's do not fit).
+        self._dropped = np.empty((4 * B * n, 3), dtype=np.int64)
         n_floats = int(setup.output_offsets[-1])
         self._output_shapes = ((B, n_floats), (B, len(OUTPUT_FLAGS) * n), (B, len(OUTPUT_COUNTS) * n + len(OUTPUT_WORLD_COUNTS)),
                                (B, n, setup.observation_size))
@@ -190,26 +197,35 @@ class WorldBatch:
                 self._no_counters if counters is None else counters, actions,
                 self._no_others if others is None else others, self.rng_addresses(generators), unit_addresses(),
                 floats, flags, counts, observations)
-        dropped = kernel.step_worlds(stages, *args)
-        out = StepOutputs(floats, flags, counts, observations, dropped)
+        used = kernel.step_worlds(stages, *args, self._dropped, 0)
         if self.num_worlds == 1 and counts[0, self.outcome_column] < kernel.DEFERRED:
-            return out  # the common case of the single env, without a numpy reduction
+            # The common case of the single env, without a numpy reduction.
+            return StepOutputs(floats, flags, counts, observations, self._pairs(used))
         outcome = counts[:, self.outcome_column]
-        while True:
-            if outcome.max() < kernel.DEFERRED:  # every world done (or refused its actions)
-                return out
-            waiting = outcome >= kernel.DEFERRED
+        while outcome.max() >= kernel.DEFERRED:  # a world waits at a seam
             resume = np.zeros(self.num_worlds, dtype=np.int64)
-            for b in np.flatnonzero(waiting).tolist():
-                if outcome[b] == kernel.DEFERRED:
-                    shield.repair(self, b, out)
-                    resume[b] = stages[b] & ~kernel.SHIELD_PASS
-                else:
-                    self._wind_from_callable(b)
-                    resume[b] = kernel.MEASURE | kernel.WIND_GIVEN
-            more = kernel.step_worlds(resume, *args)
-            if more.shape[0]:
-                out = out._replace(dropped_pairs=np.concatenate([out.dropped_pairs, more]))
+            for b in np.flatnonzero(outcome >= kernel.DEFERRED).tolist():
+                resume[b] = self._resume(b, int(outcome[b]), int(stages[b]), shield, floats, flags, counts, used)
+            used = kernel.step_worlds(resume, *args, self._dropped, used)
+        return StepOutputs(floats, flags, counts, observations, self._pairs(used))
+
+    def _pairs(self, used: int) -> np.ndarray:
+        """The call's dropped pairs, (used, 3), a copy (the buffer is the next call's)."""
+        return self._dropped[:used].copy() if used else _NO_PAIRS
+
+    def _resume(self, b: int, outcome: int, stage: int, shield, floats, flags, counts, used: int) -> int:
+        """Do what world b waits for at a seam in Python; returns the stages it resumes with."""
+        if outcome == kernel.DEFERRED:
+            shield.repair(self, b, StepOutputs(floats, flags, counts, None, self._dropped[:used]))
+            return stage & ~kernel.SHIELD_PASS
+        if outcome == kernel.NEEDS_ROOM:  # its shield pass again, into a larger buffer
+            needed = used + int(counts[b, self._outputs["n_dropped"][1]])
+            grown = np.empty((max(2 * self._dropped.shape[0], needed), 3), dtype=np.int64)
+            grown[:used] = self._dropped[:used]
+            self._dropped = grown
+            return stage
+        self._wind_from_callable(b)
+        return kernel.MEASURE | kernel.WIND_GIVEN
 
     def _wind_from_callable(self, b: int) -> None:
         """World b's v_d at its new positions (and at its estimates) from the wind callable,

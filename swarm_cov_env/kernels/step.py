@@ -23,8 +23,10 @@ What only Python can do is handed over at a seam, and the world resumes in a lat
 the remaining stages: a repair too large for the compiled solver (outcome :data:`DEFERRED`,
 resumed without :data:`SHIELD_PASS` once Python has written the velocities), and a wind
 callable (outcome :data:`NEEDS_WIND`, resumed with ``MEASURE | WIND_GIVEN`` once Python has
-written v_d at the new positions and at the estimates). :class:`~swarm_cov_env.core.batch.WorldBatch`
-is the one driver of both seams.
+written v_d at the new positions and at the estimates). A neighbour limit's dropped pairs go into
+a buffer the caller owns; a world whose pairs do not fit stops after its shield pass (outcome
+:data:`NEEDS_ROOM`, nothing of its state written) and runs again once the buffer has grown.
+:class:`~swarm_cov_env.core.batch.WorldBatch` is the one driver of these seams.
 
 Every draw is a ``next_double`` of world b's own numpy bit generator (:mod:`.draws`), in the
 order ``SwarmWorld``'s Python reference draws them (the tests keep that reference). The large
@@ -88,6 +90,7 @@ __all__ = [
     "DONE",
     "DEFERRED",
     "NEEDS_WIND",
+    "NEEDS_ROOM",
     "NOT_FINITE",
     "WIND_NONE",
     "WIND_UNIFORM",
@@ -107,7 +110,7 @@ RESET, SHIELD_PASS, SHIELD_COMMANDS, ADVANCE, MEASURE, WIND_GIVEN, COMMANDS_GIVE
 #: Outcomes, ``out_i[b, outcome]``: the stages ran; an action was NaN or infinite (nothing of
 #: that world was written or drawn); a cluster waits for Python's repair; the wind at the new
 #: positions waits for Python's callable. The last two are the seams (outcome >= DEFERRED).
-DONE, NOT_FINITE, DEFERRED, NEEDS_WIND = 0, 1, 2, 3
+DONE, NOT_FINITE, DEFERRED, NEEDS_WIND, NEEDS_ROOM = 0, 1, 2, 3, 4
 
 WIND_NONE, WIND_UNIFORM, WIND_THESIS, WIND_CALLABLE = 0, 1, 2, 3
 ERROR_UNIFORM, ERROR_BOUNDARY, ERROR_ADVERSARIAL = 0, 1, 2
@@ -234,7 +237,7 @@ def _outputs_of(world, f, b, i):  # pragma: no cover - jitted
 
 @njit(cache=True)
 def step_worlds(stages, world_f, world_i, shield_f, shield_i, state_f, state_i, contacts, counters, actions, others,
-                rng, units, out_f, out_b, out_i, observations):  # pragma: no cover - jitted
+                rng, units, out_f, out_b, out_i, observations, dropped, n_dropped):  # pragma: no cover - jitted
     """Run ``stages[b]`` for every world b with a non-zero entry (see the module docstring).
 
     Args:
@@ -255,14 +258,17 @@ def step_worlds(stages, world_f, world_i, shield_f, shield_i, state_f, state_i, 
         out_f, out_b, out_i: (B, .) the step's outputs (:class:`StepRow`); ``out_i[b]`` ends with
             world b's per-world counts, the first of them its outcome.
         observations: (B, n, d) float32, written where :data:`MEASURE` completes.
+        dropped: (P, 3) int64, rows (b, i, j) from row ``n_dropped`` on: in world b agent i
+            ignored agent j because of the shield's neighbour limits although they could meet
+            within tau (none in exact mode).
 
     Returns:
-        (P, 3) int64 rows (b, i, j): in world b agent i ignored agent j because of the shield's
-        neighbour limits although they could meet within tau (empty in exact mode).
+        The number of rows of ``dropped`` in use (``n_dropped`` plus this call's). A world whose
+        rows do not fit reports :data:`NEEDS_ROOM` (its count of them in its ``dropped`` count).
+        (An int, not an array: returning an array costs a numpy object per call, 1.5 us.)
     """
     world = read_world(world_f, world_i)
     shield = read_shield(shield_f, shield_i)
-    dropped = np.empty((0, 3), dtype=np.int64)
     for b in range(stages.shape[0]):
         stage = stages[b]
         if stage == 0:
@@ -274,8 +280,10 @@ def step_worlds(stages, world_f, world_i, shield_f, shield_i, state_f, state_i, 
             _reset(world, st, rng[b], units, out)
         if stage & SHIELD_PASS:
             outcome, pairs = _shield_pass(world, shield, st, actions[b], others[b], units, out)
-            if pairs.shape[0] > 0:
-                dropped = _with_pairs(dropped, b, pairs)
+            if n_dropped + pairs.shape[0] > dropped.shape[0]:
+                out.world[W_OUTCOME] = NEEDS_ROOM  # before anything of the state is written
+                continue
+            n_dropped = _with_pairs(dropped, n_dropped, b, pairs)
             if outcome != DONE:
                 out.world[W_OUTCOME] = outcome
                 continue
@@ -292,22 +300,17 @@ def step_worlds(stages, world_f, world_i, shield_f, shield_i, state_f, state_i, 
                 continue
             _measure(world, st, rng[b], stage & WIND_GIVEN != 0)
             _observe(world, st, units, observations[b])
-    return dropped
+    return n_dropped
 
 
-@njit(cache=True)
-def _with_pairs(dropped, b, pairs):  # pragma: no cover - jitted
-    """``dropped`` with world b's (p, 2) pairs appended as rows (b, i, j)."""
-    m = dropped.shape[0]
-    grown = np.empty((m + pairs.shape[0], 3), dtype=np.int64)
-    for r in range(m):
-        for c in range(3):
-            grown[r, c] = dropped[r, c]
+@njit(cache=True, inline="always")
+def _with_pairs(dropped, at, b, pairs):  # pragma: no cover - jitted
+    """World b's (p, 2) pairs as rows (b, i, j) of ``dropped`` from row ``at``; returns the next free row."""
     for p in range(pairs.shape[0]):
-        grown[m + p, 0] = b
-        grown[m + p, 1] = pairs[p, 0]
-        grown[m + p, 2] = pairs[p, 1]
-    return grown
+        dropped[at + p, 0] = b
+        dropped[at + p, 1] = pairs[p, 0]
+        dropped[at + p, 2] = pairs[p, 1]
+    return at + pairs.shape[0]
 
 
 @njit(cache=True, inline="always")

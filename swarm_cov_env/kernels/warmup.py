@@ -30,7 +30,7 @@ __all__ = ["ensure_compiled", "STEP_SIGNATURE", "compile_workers", "is_compiled"
 _F3, _I2, _B2, _B3, _F32_3 = types.float64[:, :, ::1], types.int64[:, ::1], types.boolean[:, ::1], \
     types.boolean[:, :, ::1], types.float32[:, :, ::1]
 #: The world step's one signature (:func:`~swarm_cov_env.kernels.step.step_worlds`'s arguments).
-STEP_SIGNATURE = (I1, F1, I1, F1, I1, F2, _I2, _B3, _I2, _F3, _F3, _I2, I1, F2, _B2, _I2, _F32_3)
+STEP_SIGNATURE = (I1, F1, I1, F1, I1, F2, _I2, _B3, _I2, _F3, _F3, _I2, I1, F2, _B2, _I2, _F32_3, _I2, types.int64)
 
 #: The units given to worker processes on a cold cache, heaviest first (compile time of each,
 #: docs/design.md's table): the joint repair and the cells.
