@@ -15,6 +15,8 @@ PACKAGE = Path(swarm_cov_env.__file__).resolve().parent
 SOURCES = sorted(PACKAGE.rglob("*.py"))
 #: namedtuple's public API spells its methods with a leading underscore.
 NAMEDTUPLE_API = {"_replace", "_fields", "_asdict", "_make", "_field_defaults"}
+#: So does numba's struct proxy its value (``make_array(...)._getvalue()``, numba's extending guide).
+NUMBA_API = {"_getvalue"}
 LONGEST_FUNCTION = 100  # lines after the docstring
 
 
@@ -45,7 +47,7 @@ def private_accesses(path: Path) -> list[str]:
                      if a.name.startswith("_") and not a.name.startswith("__")]
         elif isinstance(node, ast.Attribute):
             name = node.attr
-            if not name.startswith("_") or name.startswith("__") or name in NAMEDTUPLE_API or name in own:
+            if not name.startswith("_") or name.startswith("__") or name in NAMEDTUPLE_API | NUMBA_API or name in own:
                 continue
             if isinstance(node.value, ast.Name) and node.value.id in ("self", "cls"):
                 continue

@@ -19,9 +19,13 @@ from __future__ import annotations
 from typing import NamedTuple
 
 import numpy as np
-from numba import njit
+from numba import njit, types
+from numba.core import cgutils
+from numba.core.imputils import impl_ret_borrowed
+from numba.extending import intrinsic
 
 __all__ = [
+    "view_of",
     "WorldConstants",
     "ShieldConstants",
     "pack_record",
@@ -140,6 +144,39 @@ def pack_record(record) -> tuple[np.ndarray, np.ndarray]:
     return np.ascontiguousarray(f), np.ascontiguousarray(i)
 
 
+@intrinsic
+def view_of(typingctx, flat, start, shape):  # pragma: no cover - compiled
+    """``flat[start:start + prod(shape)].reshape(shape)`` as one C-contiguous view, built inline.
+
+    numba's ``reshape`` calls a C helper that checks the strides on every call (about 45 cycles
+    each, and the world step makes some forty views per world and call). Here the view is
+    C-contiguous by construction: the start and the shape come from this module's offset
+    tables, which fit the record or the state row they describe (not checked again here).
+    """
+    if not (isinstance(flat, types.Array) and flat.ndim == 1 and flat.layout == "C"
+            and isinstance(shape, types.UniTuple) and isinstance(shape.dtype, types.Integer)):
+        return None
+    result = types.Array(flat.dtype, shape.count, "C")
+
+    def codegen(context, builder, signature, args):
+        flat_value, start_value, shape_value = args
+        src = context.make_array(signature.args[0])(context, builder, flat_value)
+        view = context.make_array(result)(context, builder)
+        itemsize = context.get_constant(types.intp, context.get_abi_sizeof(context.get_data_type(flat.dtype)))
+        dims = [builder.sext(v, cgutils.intp_t) if v.type.width < 64 else v
+                for v in cgutils.unpack_tuple(builder, shape_value)]
+        strides, step = [], itemsize
+        for dim in reversed(dims):
+            strides.insert(0, step)
+            step = builder.mul(step, dim)
+        start = context.cast(builder, start_value, signature.args[1], types.intp)
+        context.populate_array(view, data=builder.gep(src.data, [start]), shape=dims, strides=strides,
+                               itemsize=itemsize, meminfo=src.meminfo, parent=src.parent)
+        return impl_ret_borrowed(context, builder, result, view._getvalue())
+
+    return result(flat, start, shape), codegen
+
+
 @njit(cache=True, inline="always")
 def take_vector(f, i, af, ai):  # pragma: no cover - jitted
     """The next (m,) float field of a packed record: (view, next float offset, next int offset)."""
@@ -151,14 +188,14 @@ def take_vector(f, i, af, ai):  # pragma: no cover - jitted
 def take_matrix(f, i, af, ai):  # pragma: no cover - jitted
     """The next (m, k) float field of a packed record."""
     m, k = i[ai + 1], i[ai + 2]
-    return f[af:af + m * k].reshape((m, k)), af + m * k, ai + 3
+    return view_of(f, af, (m, k)), af + m * k, ai + 3
 
 
 @njit(cache=True, inline="always")
 def take_array3(f, i, af, ai):  # pragma: no cover - jitted
     """The next (m, k, l) float field of a packed record."""
     m, k, l = i[ai + 1], i[ai + 2], i[ai + 3]
-    return f[af:af + m * k * l].reshape((m, k, l)), af + m * k * l, ai + 4
+    return view_of(f, af, (m, k, l)), af + m * k * l, ai + 4
 
 
 @njit(cache=True, inline="always")

@@ -61,6 +61,7 @@ from .layout import (
     STATE_FIELDS,
     read_shield,
     read_world,
+    view_of,
 )
 from .physics import onto_area
 from .units import (
@@ -199,14 +200,14 @@ def _state_of(world, row, counts, in_contact):  # pragma: no cover - jitted
     n = world.radii.shape[0]
     o = world.state_offsets
     return WorldState(
-        row[o[S_POSITIONS]:o[S_POSITIONS + 1]].reshape((n, 2)), row[o[S_VELOCITIES]:o[S_VELOCITIES + 1]].reshape((n, 2)),
-        row[o[S_COMMANDS]:o[S_COMMANDS + 1]].reshape((n, 2)), row[o[S_TRUE_WIND]:o[S_TRUE_WIND + 1]].reshape((n, 2)),
-        row[o[S_UNCERTAINTY]:o[S_UNCERTAINTY + 1]].reshape((n, 2, 2)), row[o[S_ERRORS]:o[S_ERRORS + 1]].reshape((n, 2)),
-        row[o[S_ESTIMATES]:o[S_ESTIMATES + 1]].reshape((n, 2)), row[o[S_BIAS]:o[S_BIAS + 1]].reshape((n, 2)),
-        row[o[S_POSITION_BIAS]:o[S_POSITION_BIAS + 1]].reshape((n, 2)), row[o[S_X_HAT]:o[S_X_HAT + 1]].reshape((n, 2)),
-        row[o[S_WIND_AT_X_HAT]:o[S_WIND_AT_X_HAT + 1]].reshape((n, 2)), row[o[S_EST_MASSES]:o[S_EST_MASSES + 1]],
-        row[o[S_EST_CENTROIDS]:o[S_EST_CENTROIDS + 1]].reshape((n, 2)), row[o[S_MASSES]:o[S_MASSES + 1]],
-        row[o[S_CENTROIDS]:o[S_CENTROIDS + 1]].reshape((n, 2)), row[o[S_COSTS]:o[S_COSTS + 1]],
+        view_of(row, o[S_POSITIONS], (n, 2)), view_of(row, o[S_VELOCITIES], (n, 2)),
+        view_of(row, o[S_COMMANDS], (n, 2)), view_of(row, o[S_TRUE_WIND], (n, 2)),
+        view_of(row, o[S_UNCERTAINTY], (n, 2, 2)), view_of(row, o[S_ERRORS], (n, 2)),
+        view_of(row, o[S_ESTIMATES], (n, 2)), view_of(row, o[S_BIAS], (n, 2)),
+        view_of(row, o[S_POSITION_BIAS], (n, 2)), view_of(row, o[S_X_HAT], (n, 2)),
+        view_of(row, o[S_WIND_AT_X_HAT], (n, 2)), row[o[S_EST_MASSES]:o[S_EST_MASSES + 1]],
+        view_of(row, o[S_EST_CENTROIDS], (n, 2)), row[o[S_MASSES]:o[S_MASSES + 1]],
+        view_of(row, o[S_CENTROIDS], (n, 2)), row[o[S_COSTS]:o[S_COSTS + 1]],
         row[o[S_TIME]:o[S_MIN_SEPARATION + 1]], counts, in_contact,
     )
 
@@ -219,9 +220,9 @@ def _outputs_of(world, f, b, i):  # pragma: no cover - jitted
     return StepRow(
         f[o[O_REWARDS]:o[O_REWARDS + 1]], f[o[O_MIN_SEPARATION]:o[O_MIN_SEPARATION + 1]],
         f[o[O_MAX_VIOLATION]:o[O_MAX_VIOLATION + 1]], f[o[O_CORRECTION]:o[O_CORRECTION + 1]],
-        f[o[O_U_PROP]:o[O_U_PROP + 1]].reshape((n, 2)), f[o[O_V_PROP]:o[O_V_PROP + 1]].reshape((n, 2)),
-        f[o[O_V_PREF]:o[O_V_PREF + 1]].reshape((n, 2)), f[o[O_V_NEW]:o[O_V_NEW + 1]].reshape((n, 2)),
-        f[o[O_U_SHIELD]:o[O_U_SHIELD + 1]].reshape((n, 2)),
+        view_of(f, o[O_U_PROP], (n, 2)), view_of(f, o[O_V_PROP], (n, 2)),
+        view_of(f, o[O_V_PREF], (n, 2)), view_of(f, o[O_V_NEW], (n, 2)),
+        view_of(f, o[O_U_SHIELD], (n, 2)),
         b[B_CLIPPED * n:(B_CLIPPED + 1) * n], b[B_OUTSIDE * n:(B_OUTSIDE + 1) * n],
         b[B_TOUCHED * n:(B_TOUCHED + 1) * n], b[B_PROPOSAL_CLIPPED * n:(B_PROPOSAL_CLIPPED + 1) * n],
         b[B_FALLBACK * n:(B_FALLBACK + 1) * n], b[B_SATURATED * n:(B_SATURATED + 1) * n],
