@@ -119,3 +119,21 @@ def test_the_step_signature_matches_what_the_batch_passes():
             unit_addresses(), *outputs, np.empty((8, 3), np.int64), 0)
     assert tuple(typeof(a) for a in args) == STEP_SIGNATURE
     assert OrcaShield(env).plan.packed[0].dtype == np.float64 and ShieldConfig().joint_repair
+
+
+@pytest.mark.parametrize("processes", [1, 2, 3, 4, 8, 16])
+def test_the_compile_plan_compiles_every_unit_once_and_balances_the_processes(processes):
+    """On a cold cache the step stays in the first process and every unit goes to exactly one
+    process; no process is given more than the step's share plus the longest unit, the bound
+    of the longest-processing-time rule on these costs."""
+    from swarm_cov_env.kernels.warmup import COMPILE_SECONDS, compile_plan
+
+    plan = compile_plan(processes)
+    assert len(plan) == processes and plan[0][0] == "step"
+    names = [name for share in plan for name in share if name != "step"]
+    assert sorted(names) == sorted(unit.name for unit in UNITS)
+    loads = [sum(COMPILE_SECONDS[name] for name in share) for share in plan]
+    total = sum(COMPILE_SECONDS[name] for name in ["step", *names])
+    assert max(loads) <= total / processes + max(COMPILE_SECONDS.values())
+    if processes == 2:  # the step and the two largest units are not all in one process
+        assert max(loads) < total - COMPILE_SECONDS["cell_moments"]

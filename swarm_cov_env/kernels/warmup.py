@@ -5,8 +5,9 @@ on a cold cache with the machine's cores.
 first step. The world step (:func:`~swarm_cov_env.kernels.step.step_worlds`, one explicit
 signature, :data:`STEP_SIGNATURE`) and its units (:mod:`.units`) are independent compilations:
 the step calls the units by address and knows only their declared types. On a cold cache and a
-machine with more than one core, units are compiled in worker processes (``python -m
-swarm_cov_env.kernels.warmup UNIT ...``) while this process compiles the step and the rest; each
+machine with more than one core, the units are shared out among worker processes (``python -m
+swarm_cov_env.kernels.warmup UNIT ...``, :func:`compile_plan`) while this process compiles the
+step and its own share; each
 compilation holds its own lock (:func:`~.cache.compile_lock`), so a unit compiled elsewhere is
 simply loaded from the cache when it is done, and processes that start together (Ray workers,
 a process pool) compile each kernel once between them. ``SWARM_COV_COMPILE_WORKERS=1`` turns
@@ -25,16 +26,30 @@ from . import step as kernel
 from .cache import cache_folder, compile_lock
 from .linking import B1, F1, F2, I1, UNITS, unit_addresses
 
-__all__ = ["ensure_compiled", "STEP_SIGNATURE", "compile_workers", "is_compiled", "step_signatures"]
+__all__ = ["ensure_compiled", "STEP_SIGNATURE", "compile_workers", "compile_plan", "COMPILE_SECONDS", "is_compiled", "step_signatures"]
 
 _F3, _I2, _B2, _B3, _F32_3 = types.float64[:, :, ::1], types.int64[:, ::1], types.boolean[:, ::1], \
     types.boolean[:, :, ::1], types.float32[:, :, ::1]
 #: The world step's one signature (:func:`~swarm_cov_env.kernels.step.step_worlds`'s arguments).
 STEP_SIGNATURE = (I1, F1, I1, F1, I1, F2, _I2, _B3, _I2, _F3, _F3, _I2, I1, F2, _B2, _I2, _F32_3, _I2, types.int64)
 
-#: The units given to worker processes on a cold cache, heaviest first (compile time of each,
-#: docs/design.md's table): the joint repair and the cells.
-_WORKER_UNITS = ("joint_repair", "cell_moments")
+#: Seconds each compilation takes with the functions it compiles along (one process, empty
+#: cache, the 2-core machine of docs/design.md's table): what :func:`compile_plan` balances.
+COMPILE_SECONDS = {"step": 27.0, "joint_repair": 28.0, "orca_first_pass": 23.0, "cell_moments": 9.0,
+                   "contacts_step": 3.0, "observations": 1.2, "contacts_at_rest": 1.0}
+
+
+def compile_plan(processes: int) -> list[list[str]]:
+    """What each of ``processes`` processes compiles on a cold cache: this process first (the
+    step and the units it keeps), then each worker's units. The longest compilation first, each
+    to the least loaded process (the longest-processing-time rule)."""
+    plan = [["step"]] + [[] for _ in range(max(1, processes) - 1)]
+    load = [COMPILE_SECONDS["step"]] + [0.0] * (len(plan) - 1)
+    for unit in sorted(UNITS, key=lambda u: -COMPILE_SECONDS.get(u.name, 1.0)):
+        k = min(range(len(plan)), key=lambda j: load[j])
+        plan[k].append(unit.name)
+        load[k] += COMPILE_SECONDS.get(unit.name, 1.0)
+    return plan
 
 
 def is_compiled() -> bool:
@@ -56,7 +71,7 @@ def compile_workers() -> int:
             return max(1, int(value))
         except ValueError:
             raise ValueError(f"SWARM_COV_COMPILE_WORKERS must be a positive integer, got {value!r}") from None
-    return max(1, min(os.cpu_count() or 1, 1 + len(_WORKER_UNITS)))
+    return max(1, min(os.cpu_count() or 1, 1 + len(UNITS)))
 
 
 def _step_is_cached() -> bool:
@@ -71,15 +86,19 @@ def ensure_compiled() -> None:
     """Compile or load the world step and its units in this process (once; a no-op after)."""
     if is_compiled():
         return
-    workers = []
+    workers, mine = [], [u.name for u in UNITS]
     if not _step_is_cached() and compile_workers() > 1:
-        names = _WORKER_UNITS[: compile_workers() - 1]
+        plan = compile_plan(compile_workers())
+        mine = plan[0][1:]
         env = {**os.environ, "SWARM_COV_COMPILE_WORKER": "1"}  # the parent announces the compilation
-        workers = [subprocess.Popen([sys.executable, "-m", __name__, name], stdin=subprocess.DEVNULL, env=env)
-                   for name in names]
+        workers = [subprocess.Popen([sys.executable, "-m", __name__, *names], stdin=subprocess.DEVNULL, env=env)
+                   for names in plan[1:] if names]
     try:
         with compile_lock("step"):
             kernel.step_worlds.compile(STEP_SIGNATURE)
+        by_name = {u.name: u for u in UNITS}
+        for name in mine:
+            by_name[name].compile_result()
         unit_addresses()  # every unit: compiled here, or loaded once a worker has cached it
     finally:
         for worker in workers:
