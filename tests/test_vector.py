@@ -168,6 +168,21 @@ def test_neighbour_limits_and_longer_horizon():
     run_beside(config, limited, steps=13, seed=9)
 
 
+def test_more_dropped_pairs_than_the_first_buffer_holds():
+    """Every agent ignores all but one of the others within a long horizon: more dropped pairs
+    in one call than the batch's first buffer holds (4 n rows a world). The worlds that do not
+    fit stop after their shield pass and run again into a larger buffer; each world is still its
+    single env, bit for bit."""
+    config = short("thesis_montecarlo", 6)
+    crowded = ShieldConfig(time_horizon=5.0, neighbor_dist=20.0, max_neighbors=1)
+    venv = VectorMultiSwarmEnv(config=config, num_envs=3, shield=crowded)
+    venv.reset(seed=2)
+    n = venv.n_agents
+    _, _, _, _, infos = venv.step(np.random.default_rng(1).uniform(-1, 1, (3, n, 2)).astype(np.float32))
+    assert infos["shield"]["dropped_pairs"].sum() > 4 * 3 * n
+    run_beside(config, crowded, steps=9, seed=2)
+
+
 @pytest.mark.parametrize("shielded", [False, True], ids=["bare", "shielded"])
 def test_normalized_actions(shielded):
     """Actions u / u_max with unequal u_max (1.2, 1.0, 0.8): the batch scales them as the env does,
