@@ -45,7 +45,6 @@ from _common import describe_machine  # noqa: E402  (benchmarks/_common.py, besi
 
 from swarm_cov_env import multiswarm_coverage_v0 as msc  # noqa: E402
 from swarm_cov_env import scenarios  # noqa: E402
-from swarm_cov_env import vector as vector_module  # noqa: E402
 from swarm_cov_env.config import ShieldConfig  # noqa: E402
 from swarm_cov_env.experiments import batched_lloyd  # noqa: E402  (LloydPolicy over a batch)
 from swarm_cov_env.policies import LloydPolicy  # noqa: E402
@@ -141,14 +140,16 @@ def memory_per_world(config, shield, sizes=(16, 1024)) -> float:
 
 
 def profile(config, shield, policy, num_envs=256, steps=40) -> dict:
-    """CPU microseconds per world-step in each part of the batched step (the kernels timed by
-    wrapping them), after 100 untimed steps."""
+    """CPU microseconds per world-step in each part of the batched step (the compiled step and
+    the Python repair seam timed by wrapping them), after 100 untimed steps."""
+    from swarm_cov_env.core import batch as batch_module
+    from swarm_cov_env.shield.plan import ShieldPlan
+
     runner = BatchRunner(config, shield, policy, num_envs)
     runner.run(100)
-    names = ("shield first pass", "joint repair", "world step", "observations")
+    names = ("the compiled step (every stage of every world)", "deferred repairs (Python, Clarabel)")
     parts = dict.fromkeys(names, 0.0)
-    bk = vector_module.bk
-    originals = (bk.shield_first_pass, vector_module.repair_jointly, bk.world_step, bk.observe)
+    originals = (batch_module.kernel.step_worlds, ShieldPlan.repair)
 
     def timed(name, fn):
         def wrapper(*args, **kwargs):
@@ -159,12 +160,11 @@ def profile(config, shield, policy, num_envs=256, steps=40) -> dict:
                 parts[name] += time.process_time() - c0
         return wrapper
 
-    bk.shield_first_pass, vector_module.repair_jointly, bk.world_step, bk.observe = (
-        timed(name, fn) for name, fn in zip(names, originals))
+    batch_module.kernel.step_worlds, ShieldPlan.repair = (timed(name, fn) for name, fn in zip(names, originals))
     try:
         total = runner.run(steps)[1]
     finally:
-        bk.shield_first_pass, vector_module.repair_jointly, bk.world_step, bk.observe = originals
+        batch_module.kernel.step_worlds, ShieldPlan.repair = originals
     parts["Python rest (checks, resets, infos)"] = total - sum(parts.values())
     return {k: v * 1e6 / (steps * num_envs) for k, v in parts.items()}
 
