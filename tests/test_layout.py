@@ -65,3 +65,45 @@ def test_only_a_contiguous_flat_array_has_views():
         _rows(np.zeros((4, 4)), 0, 2, 2)
     with pytest.raises(TypingError):
         _rows(np.zeros(16)[::2], 0, 2, 2)
+
+
+LEAK_CHECK = """
+import gc
+import numpy as np
+from numba import njit
+from numba.core.runtime import rtsys
+from swarm_cov_env.kernels.layout import view_of
+
+@njit
+def returned(size, n):
+    return view_of(np.arange(size) * 1.5, 3, (n, 2))
+
+@njit
+def dropped(size, n):
+    return view_of(np.arange(size) * 1.5, 3, (n, 2))[1, 1]
+
+returned(40, 5), dropped(40, 5)
+gc.collect()
+before = rtsys.get_allocation_stats()
+for _ in range(500):
+    view = returned(40, 5)
+    del view
+    dropped(40, 5)
+gc.collect()
+after = rtsys.get_allocation_stats()
+print(after.mi_alloc - before.mi_alloc, after.mi_free - before.mi_free)
+"""
+
+
+def test_views_hold_exactly_one_reference():
+    """Every array a view was made of is freed once the view is gone (no reference leaked, none
+    missing): numba's allocation counters, which need NUMBA_NRT_STATS before numba starts."""
+    import os
+    import subprocess
+    import sys
+
+    env = {**os.environ, "NUMBA_NRT_STATS": "1"}
+    done = subprocess.run([sys.executable, "-c", LEAK_CHECK], env=env, capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr[-2000:]
+    allocated, freed = map(int, done.stdout.split())
+    assert allocated >= 1000 and allocated == freed
