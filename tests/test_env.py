@@ -623,3 +623,21 @@ def test_a_dict_subclass_that_answers_missing_keys_is_still_checked_by_name(shie
         env.step(actions)
     assert len(actions) == len(env.possible_agents) and "swarm0_0" not in actions
     assert env.unwrapped.num_steps == 0
+
+
+def test_a_wind_callable_faster_than_declared_mid_episode_is_named_at_that_step():
+    """The construction probe reads the field at t = 0 only; a field that outgrows its declared
+    max_speed later is refused at the step that reads it, with the speed, the time and the
+    bound in the message, bare and under the shield alike."""
+    from swarm_cov_env.wrappers import OrcaShield
+
+    def growing(points, t):
+        return np.full((points.shape[0], 2), 0.01 + 10.0 * t)
+
+    config = dataclasses.replace(scenarios.get("thesis"), wind=WindConfig(field=growing, max_speed=0.05))
+    for env in (msc.parallel_env(config=config), OrcaShield(msc.parallel_env(config=config))):
+        env.reset(seed=0)
+        still = {a: np.zeros(2, np.float32) for a in env.possible_agents}
+        with pytest.raises(ValueError, match=r"speed of .* at t = 0\.0[0-9]*, above its declared WindConfig\.max_speed = 0\.05"):
+            for _ in range(5):
+                env.step(still)

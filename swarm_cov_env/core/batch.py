@@ -230,11 +230,9 @@ class WorldBatch:
     def _wind_from_callable(self, b: int) -> None:
         """World b's v_d at its new positions (and at its estimates) from the wind callable,
         checked against the callable's declared ``max_speed``."""
-        setup, n = self.setup, self.n_agents
-        row = self.state_f[b]
-        view = self._row_view
-        time = float(row[setup.state_offsets[_STATE_INDEX["time"]]])
-        true_wind = np.asarray(setup.wind_at(view(row, "positions"), time), dtype=np.float64)
+        setup, n, view = self.setup, self.n_agents, self.world_field
+        time = float(view(b, "time"))
+        true_wind = np.asarray(setup.wind_at(view(b, "positions"), time), dtype=np.float64)
         if true_wind.shape != (n, 2):
             raise ValueError(f"the wind callable must return an ({n}, 2) array for (n, 2) points, got {true_wind.shape}")
         bound = setup.wind.max_speed
@@ -245,14 +243,10 @@ class WorldBatch:
                     f"the wind callable gave a speed of {speed:.6g} at t = {time:.6g}, above its declared "
                     f"WindConfig.max_speed = {bound:.6g}; raise max_speed or fix the field"
                 )
-        view(row, "true_wind")[:] = true_wind
-        read = view(row, "wind_at_estimates")
+        view(b, "true_wind")[:] = true_wind
+        read = view(b, "wind_at_estimates")
         if setup.position_error is None:
             read[:] = true_wind
         else:
-            read[:] = setup.wind_at(view(row, "position_estimates"), time)
+            read[:] = setup.wind_at(view(b, "position_estimates"), time)
 
-    def _row_view(self, row: np.ndarray, name: str) -> np.ndarray:
-        k = _STATE_INDEX[name]
-        off = self.setup.state_offsets
-        return row[off[k]:off[k + 1]].reshape(STATE_SHAPES[name](self.n_agents, self.setup.n_swarms))

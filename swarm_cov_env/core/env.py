@@ -20,7 +20,6 @@ from pettingzoo import ParallelEnv
 
 from swarm_cov_env import scenarios
 from swarm_cov_env.config import EnvConfig
-from swarm_cov_env.kernels.layout import OUTPUT_COUNTS, OUTPUT_FLOATS, OUTPUT_WORLD_COUNTS
 from swarm_cov_env.kernels.observations import observation_layout
 
 from .setup import WorldSetup
@@ -246,7 +245,7 @@ class MultiSwarmCoverageEnv(ParallelEnv, EzPickle):
         # The step's termination and truncation dicts are copies of these (a copy is a sixth of
         # dict.fromkeys at 8 agents).
         self._every_agent = {flag: dict.fromkeys(self.possible_agents, flag) for flag in (False, True)}
-        self._columns = _OutputColumns(setup)
+        self._columns = _OutputColumns(self.world.batch)
         self._build_spaces(setup)
         self._renderer = None
         self.np_random, self._np_random_seed = seeding.np_random(None)
@@ -506,25 +505,29 @@ class MultiSwarmCoverageEnv(ParallelEnv, EzPickle):
 
 
 class _OutputColumns:
-    """Where the env's columns sit in the compiled step's output slabs (row 0), read with one
-    ``tolist`` call per slab."""
+    """Where the env's columns sit in the compiled step's output slabs (row 0, the batch's
+    :meth:`~swarm_cov_env.core.batch.WorldBatch.output_slice`), read with one ``tolist`` call
+    per slab."""
 
-    def __init__(self, setup: WorldSetup):
-        n = setup.n_agents
-        off = setup.output_offsets
-        k = {name: i for i, (name, _) in enumerate(OUTPUT_FLOATS)}
-        self.n = n
-        self.rewards = slice(int(off[k["rewards"]]), int(off[k["rewards"] + 1]))
-        self.clearance = slice(int(off[k["min_separation"]]), int(off[k["min_separation"] + 1]))
-        self.flags = 3 * n  # action_clipped, boundary_contact, collision: the first three flag rows
-        self.truncated = len(OUTPUT_COUNTS) * n + OUTPUT_WORLD_COUNTS.index("truncated")
+    def __init__(self, batch):
+        def at(name):
+            return batch.output_slice(name)[1]
+
+        self.n = batch.n_agents
+        self.rewards, self.clearance, self.onsets, self.truncated = (
+            at("rewards"), at("min_separation"), at("collision_onsets"), at("truncated"))
+        # action_clipped, boundary_contact, collision: consecutive rows of the flag slab.
+        first, middle, last = at("action_clipped"), at("boundary_contact"), at("collision")
+        if not (first.stop == middle.start and middle.stop == last.start):
+            raise RuntimeError("the flag slab no longer starts with action_clipped, boundary_contact, collision")
+        self.flags = slice(first.start, last.stop)
 
     def step_columns(self, out):
         """(flags (3 lists), onsets, min_separation, rewards (lists), truncated) of a step."""
         n = self.n
         floats, counts = out.floats[0], out.counts[0]
-        flags = out.flags[0, : self.flags].reshape(3, n).tolist()
-        return flags, counts[:n].tolist(), floats[self.clearance].tolist(), floats[self.rewards].tolist(), \
+        flags = out.flags[0, self.flags].reshape(3, n).tolist()
+        return flags, counts[self.onsets].tolist(), floats[self.clearance].tolist(), floats[self.rewards].tolist(), \
             bool(counts[self.truncated])
 
     def min_separation(self, out) -> np.ndarray:
