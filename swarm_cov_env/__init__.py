@@ -125,7 +125,8 @@ _SUBMODULES = (
 # Names re-exported lazily from their modules (so that importing the package stays cheap).
 _NAMES = {
     "make_env": "factory", "ShieldConfig": "config", "EnvConfig": "config",
-    "PositionErrorConfig": "config", "RewardConfig": "config", "VectorMultiSwarmEnv": "vector",
+    "PositionErrorConfig": "config", "RewardConfig": "config", "CostConfig": "config", "WindConfig": "config",
+    "VectorMultiSwarmEnv": "vector",
 }
 
 __all__ = ["__version__", *_SUBMODULES, *_NAMES]

@@ -41,6 +41,7 @@ __all__ = [
     "EnvConfig",
     "ShieldConfig",
     "PositionErrorConfig",
+    "CostConfig",
     "Density",
 ]
 
@@ -51,6 +52,7 @@ WIND_FIELDS = ("none", "uniform", "thesis")
 WIND_ERRORS = ("uniform", "boundary", "adversarial")
 POSITION_ERRORS = WIND_ERRORS
 REWARD_KINDS = ("coverage_progress", "energy", "swarm_cost")
+COST_KINDS = ("contact", "near_miss", "intervention")
 SHIELD_OTHERS = ("proposed", "model")
 
 
@@ -212,6 +214,12 @@ class WindConfig:
             times. It makes the observation bounds finite (normalisers need them); a field
             that exceeds it raises a ValueError. None: the bounds of the wind entries are
             infinite (the env warns).
+        error_scale: k >= 0, a misspecified model: the true error xi is drawn in the ellipse
+            scaled by k (semi-axes k a1, k a2) while the agents, their observations and the
+            shield keep the modelled ellipse (4.71)-(4.72). ``1.0`` (default) is the thesis's
+            model, bit for bit. Past k = 1 the shield's guarantee promises nothing (its premise,
+            xi in the modelled ellipse, fails): ``guarantee_holds`` is then False on every step
+            (docs/safety.md).
     """
 
     field: str | Callable = "none"
@@ -223,9 +231,11 @@ class WindConfig:
     bias_mix: float = 0.5
     uncertainty_floor: float = 0.0
     max_speed: float | None = None
+    error_scale: float = 1.0
 
     def __post_init__(self) -> None:
         set_ = object.__setattr__
+        set_(self, "error_scale", _finite_positive("WindConfig.error_scale", self.error_scale, allow_zero=True))
         if self.max_speed is not None:
             if not callable(self.field):
                 raise ValueError(
@@ -324,6 +334,47 @@ class PositionErrorConfig:
                 )
             return self.radius
         return (self.radius,) * n_swarms
+
+
+@dataclass(frozen=True)
+class CostConfig:
+    """The per-step safety cost ``infos[a]["cost"]`` (constrained RL's c_t, as Safety-Gymnasium
+    and OmniSafe consume it), one per agent:
+
+    - ``kind="contact"`` (default): 1.0 in a step in which the agent touches another agent
+      (2.20): its disc met another's at some instant of the step, else 0.0;
+    - ``kind="near_miss"``: 1.0 when the agent's smallest clearance to any other agent during
+      the step (``infos[a]["min_separation"]``) is below ``margin``, else 0.0 (contacts
+      included);
+    - ``kind="intervention"``: the shield's correction ``||u - u_prop||`` of the agent's
+      proposal (its square with ``squared=True``), so a constrained learner can budget how
+      much the filter may change it. Without a shield nothing intervenes: 0.0.
+
+    The cost at a reset is 0.0. Args:
+        kind: one of ``"contact"``, ``"near_miss"``, ``"intervention"``.
+        margin: the near miss's clearance, > 0 (required for ``"near_miss"``, in the area's
+            units; the thesis's agents have radius 0.2, so ``margin=0.4`` is one diameter).
+        squared: ``"intervention"`` only: ``||u - u_prop||^2`` instead of the norm.
+    """
+
+    kind: str = "contact"
+    margin: float | None = None
+    squared: bool = False
+
+    def __post_init__(self) -> None:
+        if self.kind not in COST_KINDS:
+            raise ValueError(f"CostConfig.kind must be one of {COST_KINDS}, got {self.kind!r}")
+        if self.kind == "near_miss":
+            if self.margin is None:
+                raise ValueError("CostConfig(kind='near_miss') needs a margin > 0 (a clearance in the area's units, e.g. margin=0.4)")
+            object.__setattr__(self, "margin", _finite_positive("CostConfig.margin", self.margin))
+        elif self.margin is not None:
+            raise ValueError(f"CostConfig.margin is the near miss's clearance; kind={self.kind!r} takes no margin")
+        if not isinstance(self.squared, (bool, np.bool_)):
+            raise ValueError(f"CostConfig.squared must be True or False, got {self.squared!r}")
+        if self.squared and self.kind != "intervention":
+            raise ValueError(f"CostConfig.squared squares the shield's correction; kind={self.kind!r} is 0 or 1")
+        object.__setattr__(self, "squared", bool(self.squared))
 
 
 @dataclass(frozen=True)
@@ -429,6 +480,8 @@ class EnvConfig:
         position_error: ``None`` (default): every agent knows its position exactly (the thesis).
             A :class:`PositionErrorConfig`: agents know only estimates ``x_hat = x + zeta``
             (observations, cells and wind readings come from them; ``docs/design.md``).
+        cost: :class:`CostConfig`, the per-step safety cost ``infos[a]["cost"]`` (default:
+            contacts).
         normalized_actions: ``False`` (default): the action is the control input u itself,
             ``Box(-u_max, u_max)``. ``True``: the action is ``u / u_max`` with each agent's own
             u_max, ``Box(-1, 1)`` for every agent, the unit disc its actuator limit; one shared
@@ -449,6 +502,7 @@ class EnvConfig:
     normalized_actions: bool = False
     name: str = "custom"
     position_error: PositionErrorConfig | None = None
+    cost: CostConfig = field(default_factory=CostConfig)
 
     def __post_init__(self) -> None:
         set_ = object.__setattr__
@@ -460,7 +514,8 @@ class EnvConfig:
                 f"EnvConfig.swarms must be a non-empty sequence of SwarmConfig, got {self.swarms!r}"
             )
         set_(self, "swarms", swarms)
-        for name, kind in (("wind", WindConfig), ("reward", RewardConfig), ("observation", ObservationConfig)):
+        for name, kind in (("wind", WindConfig), ("reward", RewardConfig), ("observation", ObservationConfig),
+                           ("cost", CostConfig)):
             if not isinstance(getattr(self, name), kind):
                 raise ValueError(f"EnvConfig.{name} must be a {kind.__name__}, got {getattr(self, name)!r}")
         if self.density is not None and not isinstance(self.density, (UniformDensity, GaussianMixtureDensity)):

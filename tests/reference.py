@@ -141,8 +141,9 @@ class ReferenceWorld:
         self.wind_at_estimates = np.asarray(read, dtype=np.float64)
         self.uncertainty = uncertainty_ellipses(self.wind_at_estimates, w.along, w.across, w.uncertainty_floor)
         toward = nearest_other_directions(self.positions) if w.error == "adversarial" else None
+        truth = self.uncertainty if w.error_scale == 1.0 else self.uncertainty * w.error_scale ** 2  # misspecified
         self.measurement_errors = sample_measurement_errors(
-            rng, self.uncertainty, w.error, bias_directions=self.bias_directions, mix=w.bias_mix, toward=toward)
+            rng, truth, w.error, bias_directions=self.bias_directions, mix=w.bias_mix, toward=toward)
         self.wind_estimates = self.wind_at_estimates + self.measurement_errors  # (4.10)
 
 
@@ -169,6 +170,8 @@ class ReferenceEnv:
         clearance = self.world.reset(self.world.sample_starts(self.np_random), self.np_random)
         n = self.world.n_agents
         infos = self._infos([False] * n, [0] * n, clearance.tolist(), [False] * n, [False] * n)
+        for info in infos.values():
+            info["cost"] = 0.0  # CostConfig: the cost at a reset is 0
         return self._observations(), infos
 
     def commands_from_actions(self, actions):
@@ -212,11 +215,19 @@ class ReferenceEnv:
     def _infos(self, touched, onsets, min_clear, clipped, outside):
         w = self.world
         costs = w.coverage_costs[w.swarm_ids].tolist()
+        cost = self.config.cost
+        if cost.kind == "contact":
+            safety = [1.0 if t else 0.0 for t in touched]
+        elif cost.kind == "near_miss":
+            safety = [1.0 if m < cost.margin else 0.0 for m in min_clear]
+        else:  # intervention: nothing intervenes without a shield (ReferenceShield sets it)
+            safety = [0.0] * len(touched)
         infos = {}
         for i, a in enumerate(self.possible_agents):
             infos[a] = {"position": w.positions[i].copy(), "velocity": w.velocities[i].copy(),
                         "collision": touched[i], "collision_onsets": onsets[i], "min_separation": min_clear[i],
-                        "coverage_cost": costs[i], "action_clipped": clipped[i], "boundary_contact": outside[i]}
+                        "coverage_cost": costs[i], "action_clipped": clipped[i], "boundary_contact": outside[i],
+                        "cost": safety[i]}
             if w.position_error is not None:
                 infos[a]["position_estimate"] = w.position_estimates[i].copy()
         return infos
@@ -280,8 +291,11 @@ class ReferenceShield:
                    result.max_violation.tolist(), dropped, consistent)
         keys = ("proposal_clipped", "intervened", "correction", "fallback", "saturated", "repaired", "n_neighbors",
                 "max_violation", "dropped_pairs", "model_consistent")
+        cost = env.config.cost
         for i, a in enumerate(self.possible_agents):
             step[4][a]["shield"] = {**{k: c[i] for k, c in zip(keys, columns)}, "guarantee_holds": holds}
+            if cost.kind == "intervention":
+                step[4][a]["cost"] = correction[i] ** 2 if cost.squared else correction[i]
         m = self.shield_metrics
         m["steps"] += 1
         m["interventions"] += int(changed.sum())
@@ -312,7 +326,7 @@ class ReferenceShield:
     def _holds(self, result, consistent) -> bool:
         w, plan = self.env.world, self.plan
         holds = (plan.time_horizon >= w.dt and not result.fallback.any() and not result.saturated.any()
-                 and not len(result.dropped_pairs) and all(consistent))
+                 and not len(result.dropped_pairs) and all(consistent) and w.wind.error_scale <= 1.0)
         if w.position_error is not None:  # docs/safety.md, section 8: conditions 8 and 9
             radii = w.radii + w.position_radii
             x = w.position_estimates

@@ -44,6 +44,20 @@ def test_single_agent_view_passes_gymnasium_check_env(shielded):
     check_env(single, skip_render_check=True)
 
 
+@pytest.mark.parametrize("shielded", [False, True])
+def test_single_agent_view_with_random_others_passes_check_env(shielded):
+    """Gymnasium's determinism check resets twice with one seed: the others' random policy is
+    reseeded with the env, so the two steps agree."""
+    env = msc.parallel_env("thesis", max_cycles=50)
+    single = SingleAgentEnv(OrcaShield(env) if shielded else env, agent="swarm0_1", others=RandomPolicy)
+    check_env(single, skip_render_check=True)
+    first = [single.reset(seed=9)[0]] + [single.step(np.zeros(2, np.float32))[0] for _ in range(5)]
+    again = [single.reset(seed=9)[0]] + [single.step(np.zeros(2, np.float32))[0] for _ in range(5)]
+    np.testing.assert_array_equal(np.array(first), np.array(again))
+    other = [single.reset(seed=10)[0]] + [single.step(np.zeros(2, np.float32))[0] for _ in range(5)]
+    assert not np.array_equal(np.array(first)[1:], np.array(other)[1:])
+
+
 def test_single_agent_view_passes_sb3_check_env():
     sb3_checker = pytest.importorskip("stable_baselines3.common.env_checker")
     sb3_checker.check_env(SingleAgentEnv(OrcaShield(msc.parallel_env("thesis", max_cycles=50))), warn=True)

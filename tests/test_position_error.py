@@ -445,3 +445,37 @@ def test_model_mode_and_thesis_shield_run_with_position_error():
         while env.agents:
             obs, *_ = env.step(pol(obs))
         assert env.unwrapped.metrics["collisions"] == 0
+
+
+def test_drawn_starts_keep_the_distance_the_guarantee_needs():
+    """With a position error, drawn starts are more than r_A + r_B + 2 (rho_A + rho_B) apart, so
+    every pair's estimates are known to be apart and the guarantee holds from the first step
+    (crowded start regions, rho = 0.03: with only r_A + r_B the first steps were often void)."""
+    import dataclasses
+
+    from swarm_cov_env import multiswarm_coverage_v0 as msc
+    from swarm_cov_env import scenarios
+    from swarm_cov_env.config import PositionErrorConfig
+    from swarm_cov_env.policies import LloydPolicy
+    from swarm_cov_env.wrappers import OrcaShield
+
+    base = scenarios.get("thesis_montecarlo_wind")
+    small = ((1.0, 0.4), (3.4, 0.4), (3.4, 2.4), (1.0, 2.4))  # both swarms crowded into one corner
+    swarms = tuple(dataclasses.replace(s, start_region=small) for s in base.swarms)
+    config = dataclasses.replace(base, swarms=swarms, position_error=PositionErrorConfig(radius=0.03))
+    env = OrcaShield(msc.parallel_env(config=config))
+    radii = env.unwrapped.world.radii
+    rho = env.unwrapped.world.position_radii
+    policy = LloydPolicy(env)
+    closest = np.inf
+    for seed in range(40):
+        obs, infos = env.reset(seed=seed)
+        x = np.array([infos[a]["position"] for a in env.possible_agents])
+        gaps = np.linalg.norm(x[:, None] - x[None], axis=-1) - (radii + 2 * rho)[:, None] - (radii + 2 * rho)[None]
+        np.fill_diagonal(gaps, np.inf)
+        assert gaps.min() > 0, seed
+        closest = min(closest, gaps.min() / (2 * rho.max()))
+        for _ in range(3):
+            obs, _, _, _, infos = env.step(policy(obs))
+            assert all(info["shield"]["guarantee_holds"] for info in infos.values()), seed
+    assert closest < 2.0  # the regions are crowded: some pair starts within a few rho of the bound

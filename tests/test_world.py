@@ -5,6 +5,7 @@ import pytest
 
 from swarm_cov_env import multiswarm_coverage_v0 as msc
 from swarm_cov_env import scenarios
+from swarm_cov_env.config import CostConfig
 from swarm_cov_env.world import StepResult, SwarmWorld
 
 
@@ -91,6 +92,9 @@ def _variant(scenario):
     config = scenarios.get(name)
     if change in ("boundary", "adversarial"):
         return dataclasses.replace(config, wind=dataclasses.replace(config.wind, error=change))
+    if change == "misspecified":  # the true error in the ellipse scaled by 1.7
+        return dataclasses.replace(config, wind=dataclasses.replace(config.wind, error_scale=1.7),
+                                   cost=CostConfig(kind="near_miss", margin=0.3))
     if change == "uniform_field":
         return dataclasses.replace(config, wind=dataclasses.replace(config.wind, field="uniform", velocity=(0.3, -0.2)))
     if change == "gaussian":
@@ -102,7 +106,7 @@ def _variant(scenario):
 
 @pytest.mark.parametrize("scenario", ["thesis", "thesis_wind", "thesis_montecarlo", "thesis_wind:boundary",
                                       "thesis_wind:adversarial", "thesis:uniform_field", "thesis_wind:gaussian",
-                                      "thesis_wind_gnss", "thesis_wind_gnss:adversarial"])
+                                      "thesis_wind_gnss", "thesis_wind_gnss:adversarial", "thesis_wind:misspecified"])
 def test_compiled_step_is_the_numpy_reference_bit_for_bit(scenario):
     """SwarmWorld.step (the one compiled step) against the numpy reference of tests/reference.py,
     on walls pressed hard (straight runs at 3 u_max and more, clipped, so that centres are carried

@@ -8,7 +8,7 @@ from scipy.spatial import ConvexHull
 
 from swarm_cov_env import multiswarm_coverage_v0 as msc
 from swarm_cov_env import scenarios
-from swarm_cov_env.config import EnvConfig, RewardConfig, ShieldConfig, SwarmConfig, WindConfig
+from swarm_cov_env.config import CostConfig, EnvConfig, RewardConfig, ShieldConfig, SwarmConfig, WindConfig
 from swarm_cov_env.experiments import run_episode
 from swarm_cov_env.geometry import points_in_convex_polygon
 from swarm_cov_env.policies import LloydPolicy
@@ -475,6 +475,8 @@ def _config_with(scenario, options):
         config = dataclasses.replace(config, wind=dataclasses.replace(config.wind, **options.pop("wind")))
     if "reward" in options:
         config = dataclasses.replace(config, reward=options.pop("reward"))
+    if "cost" in options:
+        config = dataclasses.replace(config, cost=options.pop("cost"))
     return config, options
 
 
@@ -495,6 +497,12 @@ def _config_with(scenario, options):
         # The rewards of the step, every kind, with a collision penalty.
         ("thesis_wind", ShieldConfig(), {"reward": RewardConfig(kind="energy", collision_penalty=3.0, scale=0.5)}),
         ("thesis", ShieldConfig.thesis(), {"reward": RewardConfig(kind="swarm_cost", collision_penalty=2.0)}),
+        # Every kind of safety cost, and a true wind error past the modelled ellipse.
+        ("thesis_wind", ShieldConfig.thesis(), {"cost": CostConfig(kind="near_miss", margin=0.4)}),
+        ("thesis_wind", ShieldConfig(), {"cost": CostConfig(kind="intervention")}),
+        ("thesis_wind", ShieldConfig(), {"cost": CostConfig(kind="intervention", squared=True),
+                                         "wind": {"error_scale": 2.0}}),
+        ("thesis_wind", ShieldConfig(), {"wind": {"error": "adversarial", "error_scale": 1.5}}),
         # "model" mode and the RVO2-style neighbour limits run in the same compiled step.
         ("thesis_wind", ShieldConfig(others="model"), {}),
         ("thesis_montecarlo", ShieldConfig(time_horizon=0.5, neighbor_dist=1.5, max_neighbors=1), {}),

@@ -336,7 +336,7 @@ class MultiSwarmCoverageEnv(ParallelEnv, EzPickle):
         self.agents = list(self.possible_agents)
         n = self.world.n_agents
         no = [False] * n
-        infos = self._infos((no, no, no), [0] * n, self._start_clearance.tolist())
+        infos = self._infos((no, no, no), [0] * n, self._start_clearance.tolist(), [0.0] * n)
         return dict(zip(self.possible_agents, out.observations[0])), infos
 
     # ------------------------------------------------------------------ step
@@ -363,9 +363,9 @@ class MultiSwarmCoverageEnv(ParallelEnv, EzPickle):
         """
         if self.render_mode is not None:
             self.trajectory.append(self.world.positions.copy())
-        flags, onsets, min_clear, rewards, truncated = self._columns.step_columns(out)
+        flags, onsets, min_clear, costs, rewards, truncated = self._columns.step_columns(out)
         observations = dict(zip(self.possible_agents, out.observations[0]))
-        infos = self._infos(flags, onsets, min_clear, extra_infos)
+        infos = self._infos(flags, onsets, min_clear, costs, extra_infos)
         terminations = self._every_agent[False].copy()
         truncations = self._every_agent[truncated].copy()
         if truncated:
@@ -431,9 +431,10 @@ class MultiSwarmCoverageEnv(ParallelEnv, EzPickle):
 
     # ------------------------------------------------------------------ infos
 
-    def _infos(self, flags, onsets, min_clear, extra=None) -> dict:
-        """The infos dicts; ``flags`` (action_clipped, boundary_contact, collision), ``onsets`` and
-        ``min_clear``: the per-agent columns as Python lists; ``extra``: (key, one value per agent)."""
+    def _infos(self, flags, onsets, min_clear, costs, extra=None) -> dict:
+        """The infos dicts; ``flags`` (action_clipped, boundary_contact, collision), ``onsets``,
+        ``min_clear`` and the safety ``costs``: the per-agent columns as Python lists; ``extra``:
+        (key, one value per agent)."""
         w = self.world
         clipped, boundary, touched = flags
         # One dict display per agent over columns made Python lists (or row views) in one
@@ -442,24 +443,24 @@ class MultiSwarmCoverageEnv(ParallelEnv, EzPickle):
         positions, velocities = w.positions_and_velocities()
         columns = (
             self.possible_agents, rows(positions), rows(velocities), touched, onsets, min_clear,
-            self._each_swarm(w.coverage_costs.tolist()), clipped, boundary,
+            self._each_swarm(w.coverage_costs.tolist()), clipped, boundary, costs,
         )
         if extra is None:
             infos = {
                 a: {
                     "position": x, "velocity": v, "collision": hit, "collision_onsets": k, "min_separation": gap,
-                    "coverage_cost": cost, "action_clipped": clip, "boundary_contact": wall,
+                    "coverage_cost": cost, "action_clipped": clip, "boundary_contact": wall, "cost": c,
                 }
-                for a, x, v, hit, k, gap, cost, clip, wall in zip(*columns)
+                for a, x, v, hit, k, gap, cost, clip, wall, c in zip(*columns)
             }
         else:  # the same display with the wrapper's entry: one dict per agent, built once
             key, values = extra
             infos = {
                 a: {
                     "position": x, "velocity": v, "collision": hit, "collision_onsets": k, "min_separation": gap,
-                    "coverage_cost": cost, "action_clipped": clip, "boundary_contact": wall, key: value,
+                    "coverage_cost": cost, "action_clipped": clip, "boundary_contact": wall, "cost": c, key: value,
                 }
-                for a, x, v, hit, k, gap, cost, clip, wall, value in zip(*columns, values)
+                for a, x, v, hit, k, gap, cost, clip, wall, c, value in zip(*columns, values)
             }
         if w.position_error is not None:  # only then: without it the infos are unchanged
             estimates = w.position_estimates.copy()
@@ -514,8 +515,8 @@ class _OutputColumns:
             return batch.output_slice(name)[1]
 
         self.n = batch.n_agents
-        self.rewards, self.clearance, self.onsets, self.truncated = (
-            at("rewards"), at("min_separation"), at("collision_onsets"), at("truncated"))
+        self.rewards, self.clearance, self.onsets, self.truncated, self.cost = (
+            at("rewards"), at("min_separation"), at("collision_onsets"), at("truncated"), at("cost"))
         # action_clipped, boundary_contact, collision: consecutive rows of the flag slab.
         first, middle, last = at("action_clipped"), at("boundary_contact"), at("collision")
         if not (first.stop == middle.start and middle.stop == last.start):
@@ -523,12 +524,12 @@ class _OutputColumns:
         self.flags = slice(first.start, last.stop)
 
     def step_columns(self, out):
-        """(flags (3 lists), onsets, min_separation, rewards (lists), truncated) of a step."""
+        """(flags (3 lists), onsets, min_separation, costs, rewards (lists), truncated) of a step."""
         n = self.n
         floats, counts = out.floats[0], out.counts[0]
         flags = out.flags[0, self.flags].reshape(3, n).tolist()
-        return flags, counts[self.onsets].tolist(), floats[self.clearance].tolist(), floats[self.rewards].tolist(), \
-            bool(counts[self.truncated])
+        return flags, counts[self.onsets].tolist(), floats[self.clearance].tolist(), floats[self.cost].tolist(), \
+            floats[self.rewards].tolist(), bool(counts[self.truncated])
 
     def min_separation(self, out) -> np.ndarray:
         """(n,) each agent's clearance to its nearest other agent at a reset (a copy)."""

@@ -84,6 +84,11 @@ class RandomPolicy:
         self._spaces = {a: env.action_space(a) for a in env.possible_agents}
         self._rng = np.random.default_rng(seed)
 
+    def reset(self, seed: int | None = None) -> None:
+        """Start the policy's stream anew from ``seed`` (None: leave it as it is)."""
+        if seed is not None:
+            self._rng = np.random.default_rng(seed)
+
     def __call__(self, observations: dict) -> dict:
         out = {}
         for a in observations:

@@ -28,6 +28,7 @@ from swarm_cov_env.kernels.step import (
     ERROR_ADVERSARIAL,
     ERROR_BOUNDARY,
     ERROR_UNIFORM,
+    COST_KINDS,
     REWARD_KINDS,
     WIND_CALLABLE,
     WIND_NONE,
@@ -179,7 +180,7 @@ class WorldSetup:
 
     def _constants(self) -> WorldConstants:
         kind, means, precisions, scales, base, bary, weights = self._density_arrays()
-        w, pe = self.wind, self.position_error
+        w, pe, cost = self.wind, self.position_error, self.config.cost
         return WorldConstants(
             radii=self.radii, max_speeds=self.max_speeds, max_thrusts=self.max_thrusts,
             action_scales=np.ones(self.n_agents) if self.action_scales is None else self.action_scales,
@@ -193,12 +194,13 @@ class WorldSetup:
             output_offsets=self.output_offsets, dt=float(self.dt), density_base=base, wind_along=float(w.along),
             wind_across=float(w.across), wind_floor=float(w.uncertainty_floor), wind_mix=float(w.bias_mix),
             position_mix=0.0 if pe is None else float(pe.bias_mix), reward_scale=float(self.reward_scale),
-            reward_penalty=float(self.reward_collision_penalty), n_swarms=int(self.n_swarms),
+            reward_penalty=float(self.reward_collision_penalty), wind_error_scale=float(w.error_scale),
+            cost_margin=float(cost.margin or 0.0), n_swarms=int(self.n_swarms),
             normalized=int(self.action_scales is not None), density_kind=kind,
             wind_field=WIND_CALLABLE if callable(w.field) else WIND_CODES[w.field], wind_error=ERROR_CODES[w.error],
             position_error=int(pe is not None), position_mode=ERROR_CODES[pe.error] if pe is not None else 0,
             reward_kind=REWARD_KINDS[self.config.reward.kind], max_cycles=int(self.config.max_cycles),
-            n_neighbors=int(self.n_neighbors),
+            n_neighbors=int(self.n_neighbors), cost_kind=COST_KINDS[cost.kind], cost_squared=int(cost.squared),
         )
 
     def with_reward(self, scale: float, collision_penalty: float, kind: str | None = None) -> "WorldSetup":

@@ -2,7 +2,11 @@
 
 Drawn starts keep the config's ``start_clearance`` (default: the agent's radius) from the
 boundary and more than r_A + r_B from every agent placed before, swarm by swarm, from the
-env's own generator.
+env's own generator. With a position error (rho per agent) they keep
+``r_A + r_B + 2 (rho_A + rho_B)``: whatever the first estimates (``||x_hat - x|| <= rho``, the
+projection onto Q included), every pair is then known to be apart, ``||x_hat_A - x_hat_B|| >
+(r_A + rho_A) + (r_B + rho_B)``, so the shield's guarantee holds from the first step
+(docs/safety.md, the position error's conditions).
 """
 
 from __future__ import annotations
@@ -12,7 +16,7 @@ import math
 
 import numpy as np
 
-__all__ = ["StartSampler", "sample_starts"]
+__all__ = ["StartSampler", "sample_starts", "start_spacing_radii"]
 
 
 def sample_starts(config, samplers, radii: np.ndarray, swarm_ids: np.ndarray, rng: np.random.Generator) -> np.ndarray:
@@ -22,6 +26,7 @@ def sample_starts(config, samplers, radii: np.ndarray, swarm_ids: np.ndarray, rn
     builds its own from ``others``; the draws are the same either way).
     """
     fixed = [np.asarray(s.starts, float) if s.starts is not None else None for s in config.swarms]
+    radii = start_spacing_radii(config, radii, swarm_ids)
     grid = PlacedGrid(float(radii.max()))
     for j, f in enumerate(fixed):
         if f is not None:
@@ -32,6 +37,14 @@ def sample_starts(config, samplers, radii: np.ndarray, swarm_ids: np.ndarray, rn
             f = sampler.draw(rng, grid, radii[swarm_ids == j])
         out.append(f)
     return np.concatenate(out).astype(np.float64)
+
+
+def start_spacing_radii(config, radii: np.ndarray, swarm_ids: np.ndarray) -> np.ndarray:
+    """The radii drawn starts are kept apart by: r, or r + 2 rho with a position error."""
+    if config.position_error is None:
+        return radii
+    rho = np.asarray(config.position_error.radii(config.n_swarms), dtype=np.float64)[swarm_ids]
+    return radii + 2.0 * rho
 
 
 class StartSampler:
@@ -104,7 +117,8 @@ class StartSampler:
             else:
                 raise ValueError(
                     f"could not place {len(radii)} agents of {self.swarm.name or 'swarm'} in its start region "
-                    f"more than r_A + r_B apart after {self.MAX_TRIES} tries; the region is too crowded "
+                    f"more than r_A + r_B apart (+ 2 (rho_A + rho_B) with a position error) after "
+                    f"{self.MAX_TRIES} tries; the region is too crowded "
                     "(enlarge start_region, or give fewer or smaller agents)"
                 )
             grid.add(px, py, r)

@@ -45,7 +45,7 @@ __all__ = ["VectorMultiSwarmEnv", "AGENT_INFO_KEYS", "SHIELD_INFO_KEYS"]
 #: single env.
 AGENT_INFO_KEYS = (
     "position", "velocity", "collision", "collision_onsets", "min_separation", "coverage_cost", "action_clipped",
-    "boundary_contact",
+    "boundary_contact", "cost",
 )
 #: The shield report's arrays, ``infos["shield"][key]`` (B, n), as ``infos[a]["shield"][key]``.
 SHIELD_INFO_KEYS = tuple(SHIELD_REPORT_AT_RESET)
@@ -80,7 +80,8 @@ class VectorMultiSwarmEnv:
 
     - per agent, (B, n) unless noted, the single env's ``infos[a]`` entries:
       ``position`` (B, n, 2), ``velocity`` (B, n, 2), ``collision``, ``collision_onsets``,
-      ``min_separation``, ``coverage_cost``, ``action_clipped``, ``boundary_contact`` and, with
+      ``min_separation``, ``coverage_cost``, ``action_clipped``, ``boundary_contact``, the safety
+      ``cost`` (:class:`~swarm_cov_env.config.CostConfig`) and, with
       ``EnvConfig.position_error``, ``position_estimate`` (B, n, 2);
     - shielded, ``infos["shield"]``: a dict of (B, n) arrays with the shield report's keys
       (``proposal_clipped``, ``intervened``, ``correction``, ``fallback``, ``saturated``,
@@ -379,7 +380,7 @@ class VectorMultiSwarmEnv:
     def _step_infos(self, out, resetting: np.ndarray) -> dict:
         batch = self.batch
         infos = self._new_infos()
-        for key in ("collision", "collision_onsets", "min_separation", "action_clipped", "boundary_contact"):
+        for key in ("collision", "collision_onsets", "min_separation", "action_clipped", "boundary_contact", "cost"):
             infos[key] = batch.output(out, key).copy()
         if self.shield is not None:
             report = infos["shield"]
@@ -408,7 +409,8 @@ class VectorMultiSwarmEnv:
     def _fill_reset_infos(self, infos: dict, mask: np.ndarray) -> None:
         """The single env's reset infos (and the shield's do-nothing report) for worlds in ``mask``."""
         B, n = self.num_envs, self.n_agents
-        defaults = {"collision": False, "collision_onsets": 0, "action_clipped": False, "boundary_contact": False}
+        defaults = {"collision": False, "collision_onsets": 0, "action_clipped": False, "boundary_contact": False,
+                    "cost": 0.0}
         for key, value in defaults.items():
             if key not in infos:
                 infos[key] = np.full((B, n), value)

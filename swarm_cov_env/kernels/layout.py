@@ -68,7 +68,10 @@ class WorldConstants(NamedTuple):
     ``wind_along``, ``wind_across``, ``wind_floor``, and the error's ``wind_error`` mode and
     ``wind_mix``. The position error (beyond the thesis): ``position_error`` (0 off, 1 on), its
     ``position_discs`` (n, 2, 2) shape matrices rho^2 I, ``position_mode``, ``position_mix``.
-    The reward: ``reward_kind``, ``reward_scale``, ``reward_penalty``; ``max_cycles``. The
+    ``wind_error_scale``: k of a misspecified model, the true error drawn in the ellipse scaled
+    by k (1: the model). The reward: ``reward_kind``, ``reward_scale``, ``reward_penalty``; the
+    safety cost: ``cost_kind`` (:data:`COST_CONTACT`, ...), ``cost_margin``, ``cost_squared``;
+    ``max_cycles``. The
     observation: ``n_neighbors`` (K), ``observation_offsets`` (6,), ``observation_low`` and
     ``observation_high`` (d,). ``state_offsets`` and ``output_offsets``: the slab layouts
     (:func:`field_offsets`). ``dt``; ``normalized`` (1 with normalised actions).
@@ -105,6 +108,8 @@ class WorldConstants(NamedTuple):
     position_mix: float
     reward_scale: float
     reward_penalty: float
+    wind_error_scale: float
+    cost_margin: float
     n_swarms: int
     normalized: int
     density_kind: int
@@ -115,6 +120,8 @@ class WorldConstants(NamedTuple):
     reward_kind: int
     max_cycles: int
     n_neighbors: int
+    cost_kind: int
+    cost_squared: int
 
 
 def pack_record(record) -> tuple[np.ndarray, np.ndarray]:
@@ -250,6 +257,8 @@ def read_world(f, i):  # pragma: no cover - jitted
     position_mix, af = take_float(f, af)
     reward_scale, af = take_float(f, af)
     reward_penalty, af = take_float(f, af)
+    wind_error_scale, af = take_float(f, af)
+    cost_margin, af = take_float(f, af)
     n_swarms, ai = take_int(i, ai)
     normalized, ai = take_int(i, ai)
     density_kind, ai = take_int(i, ai)
@@ -260,13 +269,16 @@ def read_world(f, i):  # pragma: no cover - jitted
     reward_kind, ai = take_int(i, ai)
     max_cycles, ai = take_int(i, ai)
     n_neighbors, ai = take_int(i, ai)
+    cost_kind, ai = take_int(i, ai)
+    cost_squared, ai = take_int(i, ai)
     return WorldConstants(
         radii, max_speeds, max_thrusts, action_scales, coverage_weights, energy_weights, swarm_ids, area,
         area_normals, area_offsets, density_means, density_precisions, density_scales, density_bary,
         density_weights, wind_velocity, position_discs, observation_offsets, observation_low, observation_high,
         state_offsets, output_offsets, dt, density_base, wind_along, wind_across, wind_floor, wind_mix,
-        position_mix, reward_scale, reward_penalty, n_swarms, normalized, density_kind, wind_field, wind_error,
-        position_error, position_mode, reward_kind, max_cycles, n_neighbors,
+        position_mix, reward_scale, reward_penalty, wind_error_scale, cost_margin, n_swarms, normalized, density_kind,
+        wind_field, wind_error, position_error, position_mode, reward_kind, max_cycles, n_neighbors, cost_kind,
+        cost_squared,
     )
 
 
@@ -380,7 +392,8 @@ STATE_FIELDS = (
 STATE_COUNTERS = ("num_steps", "collisions", "contact_steps", "boundary_contacts", "clipped_actions")
 
 #: One step's float outputs per agent (rows of the output slab): the reward, the smallest
-#: clearance over the step, and the shield's ``max_violation``, correction ``||u - u_prop||``,
+#: clearance over the step, and the shield's ``max_violation``, correction ``||u - u_prop||``, the step's
+#: safety cost (:class:`~swarm_cov_env.config.CostConfig`),
 #: proposal u_prop, its ground velocity v_prop = u_prop + v_hat, the preferred velocity v_pref
 #: (v_prop on the speed disc), the ORCA velocity v_new and the command u it hands the world.
 OUTPUT_FLOATS = (
@@ -388,6 +401,7 @@ OUTPUT_FLOATS = (
     ("min_separation", 1),
     ("max_violation", 1),
     ("correction", 1),
+    ("cost", 1),
     ("u_prop", 2),
     ("v_prop", 2),
     ("v_pref", 2),

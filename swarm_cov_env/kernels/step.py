@@ -101,6 +101,7 @@ __all__ = [
     "ERROR_BOUNDARY",
     "ERROR_ADVERSARIAL",
     "REWARD_KINDS",
+    "COST_KINDS",
     "SHIELD_COUNTERS",
     "known_apart",
 ]
@@ -118,6 +119,9 @@ ERROR_UNIFORM, ERROR_BOUNDARY, ERROR_ADVERSARIAL = 0, 1, 2
 REWARD_ENERGY, REWARD_SWARM_COST, REWARD_COVERAGE_PROGRESS = 0, 1, 2
 #: ``RewardConfig.kind`` as the step knows it.
 REWARD_KINDS = {"energy": REWARD_ENERGY, "swarm_cost": REWARD_SWARM_COST, "coverage_progress": REWARD_COVERAGE_PROGRESS}
+COST_CONTACT, COST_NEAR_MISS, COST_INTERVENTION = 0, 1, 2
+#: ``CostConfig.kind`` as the step knows it.
+COST_KINDS = {"contact": COST_CONTACT, "near_miss": COST_NEAR_MISS, "intervention": COST_INTERVENTION}
 
 #: The shield's episode counters (``OrcaShield.shield_metrics``), in the order of a counter row.
 SHIELD_COUNTERS = ("steps", "interventions", "clipped_proposals", "fallback_steps", "saturated_steps",
@@ -129,7 +133,7 @@ _S = {name: k for k, (name, _) in enumerate(STATE_FIELDS)}
  S_MIN_SEPARATION) = (_S[name] for name, _ in STATE_FIELDS)
 C_STEPS, C_COLLISIONS, C_CONTACT_STEPS, C_BOUNDARY, C_CLIPPED = range(len(STATE_COUNTERS))
 _F = {name: k for k, (name, _) in enumerate(OUTPUT_FLOATS)}
-(O_REWARDS, O_MIN_SEPARATION, O_MAX_VIOLATION, O_CORRECTION, O_U_PROP, O_V_PROP, O_V_PREF, O_V_NEW,
+(O_REWARDS, O_MIN_SEPARATION, O_MAX_VIOLATION, O_CORRECTION, O_COST, O_U_PROP, O_V_PROP, O_V_PREF, O_V_NEW,
  O_U_SHIELD) = (_F[name] for name, _ in OUTPUT_FLOATS)
 (B_CLIPPED, B_OUTSIDE, B_TOUCHED, B_PROPOSAL_CLIPPED, B_FALLBACK, B_SATURATED, B_REPAIRED, B_CHANGED,
  B_CONSISTENT) = range(len(OUTPUT_FLAGS))
@@ -174,6 +178,7 @@ class StepRow(NamedTuple):
     min_separation: np.ndarray
     max_violation: np.ndarray
     correction: np.ndarray
+    cost: np.ndarray
     u_prop: np.ndarray
     v_prop: np.ndarray
     v_pref: np.ndarray
@@ -220,7 +225,7 @@ def _outputs_of(world, f, b, i):  # pragma: no cover - jitted
     return StepRow(
         f[o[O_REWARDS]:o[O_REWARDS + 1]], f[o[O_MIN_SEPARATION]:o[O_MIN_SEPARATION + 1]],
         f[o[O_MAX_VIOLATION]:o[O_MAX_VIOLATION + 1]], f[o[O_CORRECTION]:o[O_CORRECTION + 1]],
-        view_of(f, o[O_U_PROP], (n, 2)), view_of(f, o[O_V_PROP], (n, 2)),
+        f[o[O_COST]:o[O_COST + 1]], view_of(f, o[O_U_PROP], (n, 2)), view_of(f, o[O_V_PROP], (n, 2)),
         view_of(f, o[O_V_PREF], (n, 2)), view_of(f, o[O_V_NEW], (n, 2)),
         view_of(f, o[O_U_SHIELD], (n, 2)),
         b[B_CLIPPED * n:(B_CLIPPED + 1) * n], b[B_OUTSIDE * n:(B_OUTSIDE + 1) * n],
@@ -348,6 +353,7 @@ def _reset(world, st, rng, units, out):  # pragma: no cover - jitted
         for flags in (out.action_clipped, out.boundary_contact, out.collision):
             flags[i] = False
         out.collision_onsets[i] = 0
+        out.cost[i] = 0.0
     st.scalars[0] = 0.0
     st.scalars[1] = smallest if n > 1 else np.inf
     draw_unit_disc(rng, st.bias_directions)
@@ -452,7 +458,10 @@ def _shield_commands(world, shield, st, counters, out):  # pragma: no cover - ji
     n = world.radii.shape[0]
     shielded_commands_into(out.u_prop, out.v_prop, out.v_new, st.wind_estimates, out.u_shield, out.intervened,
                            out.correction)
-    holds = shield.horizon_covers_step and out.world[W_DROPPED] == 0
+    _intervention_costs(world, out)
+    # The theorem's premises known before the step: tau >= dt, no pair dropped, and the true
+    # wind error inside the modelled ellipse (error_scale <= 1).
+    holds = shield.horizon_covers_step and out.world[W_DROPPED] == 0 and world.wind_error_scale <= 1.0
     n_changed = n_clipped = n_fallback = n_saturated = n_repaired = 0
     for i in range(n):
         holds = holds and out.model_consistent[i] and not out.fallback[i] and not out.saturated[i]
@@ -549,6 +558,7 @@ def _advance(world, st, actions, stage, rng, units, out):  # pragma: no cover - 
         out.collision_onsets[i] = onsets[i]
         out.min_separation[i] = min_clear[i]
         n_clipped += clipped[i]
+    _step_costs(world, stage, touched, min_clear, out)
     _cells(world, units, st.positions, st.cell_masses, st.cell_centroids, st.coverage_costs)  # (2.5), (2.6), (2.3)
     st.counts[C_STEPS] += 1
     st.scalars[0] = st.counts[C_STEPS] * world.dt
@@ -566,6 +576,33 @@ def _advance(world, st, actions, stage, rng, units, out):  # pragma: no cover - 
     out.world[W_OUTSIDE] = n_outside
     out.world[W_CLIPPED] = n_clipped
     out.world[W_TRUNCATED] = st.counts[C_STEPS] >= world.max_cycles
+
+
+@njit(cache=True, inline="always")
+def _step_costs(world, stage, touched, min_clear, out):  # pragma: no cover - jitted
+    """Every agent's safety cost of the step into ``out.cost``
+    (:class:`~swarm_cov_env.config.CostConfig`): 1.0 for a contact (2.20) in the step, or for a
+    smallest clearance below the margin; the shield's correction is written with its commands
+    (:func:`_intervention_costs`), and is 0.0 where no shield's commands were applied."""
+    n = touched.shape[0]
+    kind = world.cost_kind
+    for i in range(n):
+        if kind == COST_CONTACT:
+            out.cost[i] = 1.0 if touched[i] else 0.0
+        elif kind == COST_NEAR_MISS:
+            out.cost[i] = 1.0 if min_clear[i] < world.cost_margin else 0.0
+        elif not stage & SHIELD_COMMANDS:
+            out.cost[i] = 0.0  # nothing intervened
+
+
+@njit(cache=True, inline="always")
+def _intervention_costs(world, out):  # pragma: no cover - jitted
+    """The ``"intervention"`` cost: the shield's correction ``||u - u_prop||`` (or its square)."""
+    if world.cost_kind != COST_INTERVENTION:
+        return
+    for i in range(out.cost.shape[0]):
+        c = out.correction[i]
+        out.cost[i] = c * c if world.cost_squared else c
 
 
 @njit(cache=True, inline="always")
@@ -648,7 +685,10 @@ def _measure(world, st, rng, wind_given):  # pragma: no cover - jitted
             for i in range(n):
                 read[i, 0], read[i, 1] = v_d[i, 0], v_d[i, 1]
     S = uncertainty_ellipses_unchecked(read, world.wind_along, world.wind_across, world.wind_floor)
-    xi = _errors(S, st.positions, world.wind_error, st.bias_directions, world.wind_mix, rng)
+    # A misspecified model: the true error in the ellipse scaled by k (shape matrix k^2 S),
+    # the modelled S kept for the agents and the shield.
+    truth = S if world.wind_error_scale == 1.0 else S * (world.wind_error_scale * world.wind_error_scale)
+    xi = _errors(truth, st.positions, world.wind_error, st.bias_directions, world.wind_mix, rng)
     for i in range(n):
         for r in range(2):
             st.uncertainty[i, r, 0] = S[i, r, 0]

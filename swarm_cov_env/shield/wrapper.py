@@ -158,6 +158,7 @@ class OrcaShield(BaseParallelWrapper):
         # the action dict.
         self._direct = env is base and type(base).step is MultiSwarmCoverageEnv.step
         self._last_observations = None
+        self._intervention_cost = base.config.cost.kind == "intervention"
         self._model = None
         if config.others == "model":
             from swarm_cov_env.core.policies import LloydPolicy
@@ -267,10 +268,14 @@ class OrcaShield(BaseParallelWrapper):
         else:
             step = self.env.step(dict(zip(agents, applied)))
         infos = step[4]
-        for a, report in zip(agents, reports):
+        # The "intervention" cost is the shield's: the inner step applied given commands.
+        costs = self._world.batch.output(out, "cost")[0].tolist() if self._intervention_cost else None
+        for i, (a, report) in enumerate(zip(agents, reports)):
             info = infos.get(a)
             if info is not None:
                 info["shield"] = report
+                if costs is not None:
+                    info["cost"] = costs[i]
         return step
 
     def _report_columns(self, out) -> tuple:

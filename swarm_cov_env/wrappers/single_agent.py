@@ -24,6 +24,12 @@ class SingleAgentEnv(gymnasium.Env):
             (default :class:`~swarm_cov_env.core.policies.LloydPolicy`), or a callable
             ``observations dict -> actions dict`` (e.g. a ``LloydPolicy`` instance or a trained
             :class:`~swarm_cov_env.integrations.sb3.SB3Policy`).
+
+    ``reset(seed=s)`` seeds the others too, where their policy draws (it has a
+    ``reset(seed=...)``, as :class:`~swarm_cov_env.core.policies.RandomPolicy` does): with a
+    seed drawn from this env's own generator after seeding it with s, so that the same s
+    gives the same episode (Gymnasium's determinism check) and the others' stream is not
+    the env's.
     """
 
     def __init__(self, env, agent: str | None = None, others: Callable | type | None = None):
@@ -50,6 +56,9 @@ class SingleAgentEnv(gymnasium.Env):
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)
+        reseed = getattr(self.others, "reset", None)
+        if seed is not None and callable(reseed):
+            reseed(seed=int(self.np_random.integers(2**63)))
         self._observations, infos = self.env.reset(seed=seed, options=options)
         return self._observations[self.agent], infos[self.agent]
 

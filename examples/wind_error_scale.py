@@ -1,0 +1,93 @@
+"""How collisions grow when the true wind error outgrows the shield's model.
+
+``WindConfig(error_scale=k)`` draws the true measurement error xi in the ellipse scaled by k while
+the agents and the shield keep the modelled one. The guarantee covers k <= 1 only; this script
+measures what happens past it, for the default and the thesis shield, under LloydPolicy and
+under random proposals, in the Monte Carlo variant of Example 4.1 (drawn starts, the thesis's
+wind field) with each wind error mode.
+
+    python examples/wind_error_scale.py [--scales 1 1.5 2 3] [--worlds 32] [--steps 400]
+        [--errors uniform adversarial] [--json out/wind_error_scale.json]
+
+Prints, per row, contact onsets per 1,000 agent-steps, the share of episodes without a contact,
+and the share of agent-steps whose guarantee was void (every step past k = 1: its premise fails).
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import os
+
+import numpy as np
+
+from swarm_cov_env import scenarios
+from swarm_cov_env.config import ShieldConfig
+from swarm_cov_env.experiments import batched_lloyd
+from swarm_cov_env.vector import VectorMultiSwarmEnv
+
+SHIELDS = {"default": ShieldConfig(), "thesis": ShieldConfig.thesis(), "none": None}
+
+
+def measure(config, shield, policy: str, worlds: int, steps: int, seed: int = 0) -> dict:
+    """One row: ``worlds`` episodes of ``steps`` steps in a batch."""
+    venv = VectorMultiSwarmEnv(config=dataclasses.replace(config, max_cycles=steps), num_envs=worlds, shield=shield)
+    obs, _ = venv.reset(seed=seed)
+    n = venv.n_agents
+    rng = np.random.default_rng(seed)
+    high = venv.single_action_space.high
+    lloyd = batched_lloyd(venv) if policy == "lloyd" else None
+    onsets = np.zeros(worlds, dtype=np.int64)
+    void = 0
+    for _ in range(steps):
+        actions = lloyd(obs) if lloyd is not None else (rng.uniform(-1, 1, (worlds, n, 2)) * high).astype(np.float32)
+        obs, _, _, _, infos = venv.step(actions)
+        onsets += infos["collision_onsets"].sum(axis=1)
+        if shield is not None:
+            void += int((~infos["shield"]["guarantee_holds"]).sum())
+    agent_steps = worlds * steps * n
+    return {
+        "contacts_per_1000_agent_steps": 1000.0 * float(onsets.sum()) / agent_steps,
+        "collision_free_episodes": float(np.mean(onsets == 0)),
+        "void_share": void / agent_steps if shield is not None else None,
+        "agent_steps": agent_steps,
+    }
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--scenario", default="thesis_montecarlo_wind")
+    parser.add_argument("--scales", type=float, nargs="+", default=[1.0, 1.5, 2.0, 3.0])
+    parser.add_argument("--errors", nargs="+", default=["uniform", "adversarial"],
+                        choices=["uniform", "boundary", "adversarial"])
+    parser.add_argument("--shields", nargs="+", default=["default", "thesis", "none"], choices=list(SHIELDS))
+    parser.add_argument("--policies", nargs="+", default=["lloyd", "random"], choices=["lloyd", "random"])
+    parser.add_argument("--worlds", type=int, default=32)
+    parser.add_argument("--steps", type=int, default=400)
+    parser.add_argument("--json", default=None)
+    args = parser.parse_args()
+
+    base = scenarios.get(args.scenario)
+    rows = []
+    print(f"{args.scenario}: {args.worlds} episodes of {args.steps} steps per row")
+    print(f"{'error':<12} {'k':>4} {'shield':<8} {'policy':<7} {'contacts/1k':>11} {'free eps':>8} {'void':>7}")
+    for error in args.errors:
+        for k in args.scales:
+            config = dataclasses.replace(base, wind=dataclasses.replace(base.wind, error=error, error_scale=k))
+            for shield in args.shields:
+                for policy in args.policies:
+                    row = {"error": error, "error_scale": k, "shield": shield, "policy": policy,
+                           **measure(config, SHIELDS[shield], policy, args.worlds, args.steps)}
+                    rows.append(row)
+                    void = "-" if row["void_share"] is None else f"{row['void_share']:.1%}"
+                    print(f"{error:<12} {k:>4g} {shield:<8} {policy:<7} {row['contacts_per_1000_agent_steps']:>11.3f} "
+                          f"{row['collision_free_episodes']:>8.0%} {void:>7}")
+    if args.json:
+        os.makedirs(os.path.dirname(os.path.abspath(args.json)), exist_ok=True)
+        with open(args.json, "w") as f:
+            json.dump({"scenario": args.scenario, "worlds": args.worlds, "steps": args.steps, "rows": rows}, f, indent=2)
+
+
+if __name__ == "__main__":
+    main()
