@@ -78,7 +78,9 @@ def evaluate(config: EnvConfig, policy_factory, seeds, *, horizon: int, shield: 
         ``contact_steps``, ``min_separation`` (over all episodes), ``interventions``,
         ``fallback_steps``, ``saturated_steps``, ``guarantee_violated_steps`` (sums over
         episodes), ``fallback_rate`` (fallback agent-steps / agent-steps), ``energy`` (sum over
-        agents of sum ||u||^2 dt, mean over episodes) and ``per_episode`` rows; plus
+        agents of sum ||u||^2 dt, mean over episodes), ``episode_cost`` (an agent's episode sum
+        of ``infos[a]["cost"]``, mean over agents and episodes), ``contacts_per_1000_agent_steps``
+        (contact onsets) and ``per_episode`` rows; plus
         ``coverage_cost_curve``, the (horizon + 1,) total cost over time, mean over episodes.
     """
     config = dataclasses.replace(config, max_cycles=int(horizon))
@@ -86,7 +88,12 @@ def evaluate(config: EnvConfig, policy_factory, seeds, *, horizon: int, shield: 
     rows, curves = [], []
     for seed in seeds:
         policy = policy_factory(probe, seed)
-        r = run_episode(config, shield=shield, seed=int(seed), steps=int(horizon), policy=policy)
+        costs = []  # the safety cost of every agent-step (CostConfig), summed per episode below
+
+        def record_cost(env, infos, costs=costs):
+            costs.append(sum(float(info["cost"]) for info in infos.values()))
+
+        r = run_episode(config, shield=shield, seed=int(seed), steps=int(horizon), policy=policy, observer=record_cost)
         s = r.summary()
         rows.append(
             {
@@ -102,6 +109,7 @@ def evaluate(config: EnvConfig, policy_factory, seeds, *, horizon: int, shield: 
                 "guarantee_violated_steps": int(r.shield_metrics.get("guarantee_violated_steps", 0)),
                 "energy": s["energy"],
                 "steps": s["steps"],
+                "episode_cost": float(np.sum(costs)) / config.n_agents,
             }
         )
         curves.append(r.coverage_costs.sum(axis=1))
@@ -119,6 +127,8 @@ def evaluate(config: EnvConfig, policy_factory, seeds, *, horizon: int, shield: 
         "guarantee_violated_steps": int(sum(row["guarantee_violated_steps"] for row in rows)),
         "fallback_rate": float(sum(row["fallback_steps"] for row in rows) / max(n_agent_steps, 1)),
         "energy": float(np.mean([row["energy"] for row in rows])),
+        "episode_cost": float(np.mean([row["episode_cost"] for row in rows])),
+        "contacts_per_1000_agent_steps": 1000.0 * sum(row["collisions"] for row in rows) / max(n_agent_steps, 1),
         "per_episode": rows,
         "coverage_cost_curve": np.mean(curves, axis=0).tolist(),
     }

@@ -5,8 +5,13 @@
 Writes to ``--out``: ``model.zip`` (the SB3 PPO model), ``vecnormalize.pkl`` (its observation
 statistics; :meth:`swarm_cov_env.sb3.SB3Policy.load` picks it up), ``eval.json`` (PPO,
 LloydPolicy and random actions on the same held-out seeds, with the shield as in training),
-``learning_curve.png``, ``training.json`` (the curve's data) and, with ``--tensorboard``,
-TensorBoard logs in ``tensorboard/``. ``--timesteps`` counts agent-steps (SB3 timesteps of the
+``learning_curve.png``, ``training.json`` (the curve's data), ``cost_curve.png`` (the training
+episodes' cost per agent, with ``--lagrangian`` the cost limit and the multiplier) and, with
+``--tensorboard``, TensorBoard logs in ``tensorboard/``.
+
+``--lagrangian --cost-limit C`` trains PPO-Lagrangian (``baselines/lagrangian.py``): the reward
+``r - lam c`` with the env's per-step cost c (``--cost``: contact by default) and the multiplier
+lam updated after every rollout against C, the cost of an agent's episode. ``--timesteps`` counts agent-steps (SB3 timesteps of the
 parameter-sharing VecEnv): one env step of the thesis scenario is 8 of them.
 
 Hyperparameters and why: ``docs/training.md``.
@@ -24,10 +29,11 @@ from pathlib import Path
 
 import numpy as np
 
-from swarm_cov_env.config import REWARD_KINDS, RewardConfig  # noqa: E402
+from swarm_cov_env.config import COST_KINDS, REWARD_KINDS, CostConfig, RewardConfig  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import rollouts  # noqa: E402  (baselines/rollouts.py, beside this script)
+from lagrangian import LagrangianCost, MultiplierUpdate  # noqa: E402  (baselines/lagrangian.py)
 
 # Defaults chosen for the thesis scenario on 2 CPU cores (docs/training.md says why).
 HYPERPARAMETERS = {
@@ -62,6 +68,16 @@ def parse_args(argv=None) -> argparse.Namespace:
     p.add_argument("--reward", choices=REWARD_KINDS, default=RewardConfig().kind,
                    help="RewardConfig kind: coverage_progress (the env's default: decrease of the swarm's coverage cost "
                         "per step), energy (the (2.10) integrand), swarm_cost (-dt H_j)")
+    p.add_argument("--cost", choices=COST_KINDS, default=CostConfig().kind,
+                   help="CostConfig kind of infos[a]['cost']: contact (1 in a step with a contact), near_miss "
+                        "(1 below --cost-margin of clearance), intervention (the shield's correction)")
+    p.add_argument("--cost-margin", type=float, default=None, help="the near miss's clearance (--cost near_miss)")
+    p.add_argument("--lagrangian", action="store_true",
+                   help="PPO-Lagrangian: rewards r - lam c, lam learned against --cost-limit")
+    p.add_argument("--cost-limit", type=float, default=1.0,
+                   help="d: the allowed cost of an agent's episode (--lagrangian)")
+    p.add_argument("--multiplier-lr", type=float, default=0.05,
+                   help="the multiplier's step per rollout: lam <- max(0, lam + lr (episode cost - d))")
     p.add_argument("--eval-episodes", type=int, default=EVAL_EPISODES, help="held-out episodes per policy")
     p.add_argument("--eval-horizon", type=int, default=EVAL_HORIZON, help="steps per evaluation episode (final cost at this step)")
     p.add_argument("--tensorboard", action="store_true", help="write TensorBoard logs to OUT/tensorboard")
@@ -159,6 +175,32 @@ def plot_learning_curve(curve: dict, references: dict, path: Path, title: str, m
     plt.close(fig)
 
 
+def plot_cost_curve(rows: list[dict], cost_limit: float | None, path: Path, title: str) -> None:
+    """The training episodes' cost per agent after every rollout, the cost limit (PPO-Lagrangian)
+    and the multiplier."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(7, 4))
+    t = [r["timesteps"] for r in rows]
+    ax.plot(t, [r["episode_cost"] for r in rows], "o-", ms=3, color="C3", label="episode cost per agent (rollout mean)")
+    if cost_limit is not None:
+        ax.axhline(cost_limit, color="k", ls="--", lw=1, label=f"cost limit d = {cost_limit:g}")
+        twin = ax.twinx()
+        twin.plot(t, [r["multiplier"] for r in rows], "-", color="C0", label="multiplier lam")
+        twin.set_ylabel("multiplier lam")
+        twin.legend(loc="upper center")
+    ax.set_xlabel("agent-steps")
+    ax.set_ylabel("cost of an agent's episode")
+    ax.legend(loc="upper right")
+    ax.set_title(title, fontsize=10)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
 def main(argv=None) -> dict:
     args = parse_args(argv)
     import torch
@@ -175,14 +217,18 @@ def main(argv=None) -> dict:
     hp = dict(HYPERPARAMETERS, n_envs=args.n_envs, max_cycles=args.max_cycles, n_steps=args.n_steps)
     # Normalised actions (u / u_max) in training and in the evaluation alike.
     config = dataclasses.replace(
-        scenarios.get(args.scenario), reward=RewardConfig(kind=args.reward), normalized_actions=True
+        scenarios.get(args.scenario), reward=RewardConfig(kind=args.reward), normalized_actions=True,
+        cost=CostConfig(kind=args.cost, margin=args.cost_margin),
     )
 
     venv = make_vec_env(
         config, n_envs=hp["n_envs"], shield=shield, seed=args.seed, max_cycles=hp["max_cycles"],
         correction_penalty=args.correction_penalty,
     )
-    venv = VecNormalize(venv, norm_obs=True, norm_reward=True, gamma=hp["gamma"])
+    # The episode costs are recorded in every run; only PPO-Lagrangian's multiplier moves.
+    costs = LagrangianCost(venv)
+    cost_cb = MultiplierUpdate(costs, args.cost_limit, args.multiplier_lr if args.lagrangian else None)
+    venv = VecNormalize(costs, norm_obs=True, norm_reward=True, gamma=hp["gamma"])
     n_agents = config.n_agents
     batch = min(hp["batch_size"], hp["n_steps"] * venv.num_envs)
     model = PPO(
@@ -199,11 +245,12 @@ def main(argv=None) -> dict:
     timesteps = -(-args.timesteps // rollout) * rollout
     curve_cb, bar = _callbacks(timesteps, not args.no_progress)
     rounded = f" ({args.timesteps:,} rounded up to whole rollouts of {rollout:,})" if timesteps != args.timesteps else ""
-    print(f"training PPO on {args.scenario} ({'shielded' if shield else 'no shield'}, reward {args.reward}): "
+    algorithm = "PPO-Lagrangian" if args.lagrangian else "PPO"
+    print(f"training {algorithm} on {args.scenario} ({'shielded' if shield else 'no shield'}, reward {args.reward}): "
           f"{timesteps:,} agent-steps{rounded}, "
           f"{venv.num_envs} sub-environments ({hp['n_envs']} copies x {n_agents} agents)", flush=True)
     start = time.time()
-    model.learn(timesteps, callback=curve_cb, progress_bar=bar, tb_log_name="ppo")
+    model.learn(timesteps, callback=[curve_cb, cost_cb], progress_bar=bar, tb_log_name="ppo")
     train_seconds = time.time() - start
     model.save(out / "model.zip")
     venv.save(str(out / VECNORMALIZE_FILE))
@@ -241,13 +288,23 @@ def main(argv=None) -> dict:
         "random_collisions": results["random"]["collisions"],
         "reward": args.reward,
         "correction_penalty": args.correction_penalty,
+        "algorithm": algorithm,
+        "cost": {"kind": args.cost, "margin": args.cost_margin},
+        "lagrangian": {"cost_limit": args.cost_limit, "multiplier_lr": args.multiplier_lr,
+                       "final_multiplier": costs.multiplier} if args.lagrangian else None,
+        "ppo_episode_cost": results["ppo"]["episode_cost"],
+        "ppo_contacts_per_1000_agent_steps": results["ppo"]["contacts_per_1000_agent_steps"],
         "hyperparameters": dict(hp, batch_size=batch),
         "policies": {k: {kk: vv for kk, vv in v.items() if kk != "coverage_cost_curve"} for k, v in results.items()},
     }
     (out / "eval.json").write_text(json.dumps(report, indent=2))
 
     curve = _episode_curve(curve_cb.rows)
-    (out / "training.json").write_text(json.dumps({"hyperparameters": report["hyperparameters"], **curve}, indent=2))
+    (out / "training.json").write_text(json.dumps({"hyperparameters": report["hyperparameters"], **curve,
+                                                   "cost_updates": cost_cb.rows}, indent=2))
+    plot_cost_curve(cost_cb.rows, args.cost_limit if args.lagrangian else None, out / "cost_curve.png",
+                    f"{algorithm} on {args.scenario}, {'shielded' if shield else 'no shield'}, seed {args.seed}, "
+                    f"cost {args.cost}")
     n_swarms = config.n_swarms
     references = {
         f"PPO deterministic, eval (step {args.eval_horizon})": (results["ppo"]["final_coverage_cost"] / n_swarms, "-.", "C1"),

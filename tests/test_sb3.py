@@ -324,3 +324,103 @@ def test_evaluate_main_runs_mixed_play(tmp_path):
     assert rows["Lloyd, no shield"]["interventions"] == 0
     assert (tmp_path / "eval" / "evaluation.png").is_file()
     assert json.loads((tmp_path / "eval" / "evaluation.json").read_text())["seeds"] == [1, 2]
+
+
+# ---------------------------------------------------------------------- PPO-Lagrangian, safety evaluation
+
+def _near_miss_config(margin):
+    import dataclasses
+
+    from swarm_cov_env import scenarios
+    from swarm_cov_env.config import CostConfig
+
+    return dataclasses.replace(scenarios.get("thesis"), cost=CostConfig(kind="near_miss", margin=margin))
+
+
+def test_lagrangian_cost_shapes_the_rewards_and_sums_each_episodes_cost():
+    """``r - lam c`` step by step against an unwrapped twin, and each ended episode's cost is the
+    sum of its steps' ``infos["cost"]`` (a margin that every pair is within: c = 1 a step)."""
+    lag = load_script("lagrangian")
+    config = _near_miss_config(margin=20.0)
+    raw = make_vec_env(config, n_envs=1, shield=None, seed=5, max_cycles=7)
+    twin = lag.LagrangianCost(make_vec_env(config, n_envs=1, shield=None, seed=5, max_cycles=7), multiplier=2.5)
+    raw.reset(), twin.reset()
+    rng = np.random.default_rng(0)
+    for _ in range(15):
+        actions = rng.uniform(-1, 1, (raw.num_envs, 2)).astype(np.float32)
+        raw.step_async(actions), twin.step_async(actions)
+        _, r, _, infos = raw.step_wait()
+        _, shaped, _, _ = twin.step_wait()
+        costs = np.array([info["cost"] for info in infos])
+        assert (costs == 1.0).all()
+        np.testing.assert_array_equal(shaped, r - 2.5 * costs)
+    assert twin.finished == [7.0] * (2 * raw.num_envs)  # two episodes of 7 steps ended per agent
+    with pytest.raises(ValueError, match="multiplier must be finite"):
+        lag.LagrangianCost(raw, multiplier=-1.0)
+
+
+def test_multiplier_update_is_projected_gradient_ascent_on_the_cost():
+    lag = load_script("lagrangian")
+
+    class Holder:
+        multiplier, finished = 1.0, []
+
+    holder = Holder()
+    update = lag.MultiplierUpdate(holder, cost_limit=2.0, lr=0.25)
+    holder.finished = [3.0, 5.0]
+    update._on_rollout_end()
+    assert holder.multiplier == 1.0 + 0.25 * (4.0 - 2.0) and holder.finished == []
+    update._on_rollout_end()  # no episode ended: lam stays
+    assert holder.multiplier == 1.5 and len(update.rows) == 1
+    holder.finished = [0.0]
+    for _ in range(10):
+        holder.finished = [0.0]
+        update._on_rollout_end()
+    assert holder.multiplier == 0.0  # projected onto lam >= 0
+    record_only = lag.MultiplierUpdate(holder, cost_limit=0.0, lr=None)
+    holder.multiplier, holder.finished = 0.0, [9.0]
+    record_only._on_rollout_end()
+    assert holder.multiplier == 0.0 and record_only.rows[0]["episode_cost"] == 9.0
+    with pytest.raises(ValueError, match="learning rate"):
+        lag.MultiplierUpdate(holder, cost_limit=0.0, lr=0.0)
+
+
+def test_train_ppo_lagrangian_learns_its_multiplier_from_the_episode_costs(tmp_path):
+    """Every step costs 1 (a near-miss margin wider than the area), so every ended episode costs
+    max_cycles per agent and each update adds lr (max_cycles - d)."""
+    train = load_script("train_ppo")
+    out = tmp_path / "lag"
+    report = train.main([
+        "--scenario", "thesis", "--timesteps", "1024", "--seed", "0", "--out", str(out), "--n-envs", "1",
+        "--n-steps", "32", "--max-cycles", "16", "--eval-episodes", "1", "--eval-horizon", "10", "--no-progress",
+        "--no-shield", "--lagrangian", "--cost", "near_miss", "--cost-margin", "20", "--cost-limit", "4",
+        "--multiplier-lr", "0.125",
+    ])
+    rows = json.loads((out / "training.json").read_text())["cost_updates"]
+    assert len(rows) >= 3 and all(r["episode_cost"] == 16.0 for r in rows)
+    assert report["lagrangian"]["final_multiplier"] == len(rows) * 0.125 * (16.0 - 4.0)
+    assert report["algorithm"] == "PPO-Lagrangian" and report["ppo_episode_cost"] == 10.0  # 10 steps at 1 each
+    assert (out / "cost_curve.png").stat().st_size > 0
+
+
+def test_safety_eval_writes_the_table_and_marl_eval_layout(tmp_path):
+    safety = load_script("safety_eval")
+    out = tmp_path / "safety"
+    rows = safety.main([
+        "--scenario", "thesis", "--shield", "default", "none", "--wind-error-scale", "1", "2", "--episodes", "2",
+        "--horizon", "40", "--baselines", "lloyd", "random", "--out", str(out),
+    ])
+    assert len(rows) == 2 * 2 * 2
+    by = {(r["policy"], r["shield"], r["wind_error_scale"]): r for r in rows}
+    for policy in ("LloydPolicy", "random"):
+        assert by[(policy, "default", 1.0)]["guarantee_void_share"] == 0.0
+        assert by[(policy, "default", 2.0)]["guarantee_void_share"] == 1.0  # past the model: no promise
+        assert by[(policy, "none", 1.0)]["interventions_per_agent_step"] == 0.0
+        for k in (1.0, 2.0):
+            shielded = by[(policy, "default", k)]
+            assert shielded["collision_free_episode_rate"] == 1.0 and shielded["contacts_per_1000_agent_steps"] == 0.0
+    marl = json.loads((out / "marl_eval.json").read_text())
+    run = marl["swarm_cov_env"]["thesis|shield=default|k=2"]["LloydPolicy"]["seed_0"]
+    assert run["step_0"]["step_count"] == 40 and len(run["absolute_metrics"]["collisions"]) == 2
+    table = (out / "safety_eval.md").read_text()
+    assert table.count("\n") == 2 + len(rows) and "| random | none | 2 |" in table
