@@ -31,6 +31,7 @@ MOVED_MODULES = {
     "coverage": "kernels.coverage", "observations": "kernels.observations",
     "world": "core.world", "vector": "core.vector", "policies": "core.policies", "render": "core.render",
     "sb3": "integrations.sb3", "vector_sb3": "integrations.vector_sb3", "rllib": "integrations.rllib",
+    "benchmarl": "integrations.benchmarl",
     "experiments": "tools.experiments", "cli": "tools.cli", "figures": "tools.figures",
     "wrappers.shield": "shield.wrapper",
 }
