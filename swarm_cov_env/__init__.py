@@ -31,23 +31,29 @@ MOVED_MODULES = {
     "coverage": "kernels.coverage", "observations": "kernels.observations",
     "world": "core.world", "vector": "core.vector", "policies": "core.policies", "render": "core.render",
     "sb3": "integrations.sb3", "vector_sb3": "integrations.vector_sb3", "rllib": "integrations.rllib",
-    "benchmarl": "integrations.benchmarl",
     "experiments": "tools.experiments", "cli": "tools.cli", "figures": "tools.figures",
     "wrappers.shield": "shield.wrapper",
 }
 
 
+#: Short import paths of the integrations that never lived at the top level
+#: (``swarm_cov_env.benchmarl is swarm_cov_env.integrations.benchmarl``).
+SHORT_PATHS = {"benchmarl": "integrations.benchmarl"}
+_PATHS = {**MOVED_MODULES, **SHORT_PATHS}
+
+
 class _MovedModuleFinder(importlib.abc.MetaPathFinder, importlib.abc.Loader):
-    """Resolves an old import path of :data:`MOVED_MODULES` to the module at its new path."""
+    """Resolves an old import path of :data:`MOVED_MODULES` (or a path of :data:`SHORT_PATHS`) to
+    the module at its path in the layers."""
 
     def find_spec(self, fullname, path=None, target=None):
         prefix = __name__ + "."
-        if fullname.startswith(prefix) and fullname[len(prefix):] in MOVED_MODULES:
+        if fullname.startswith(prefix) and fullname[len(prefix):] in _PATHS:
             return importlib.util.spec_from_loader(fullname, self)
         return None
 
     def create_module(self, spec):
-        module = import_module(f"{__name__}.{MOVED_MODULES[spec.name[len(__name__) + 1:]]}")
+        module = import_module(f"{__name__}.{_PATHS[spec.name[len(__name__) + 1:]]}")
         sys.modules[spec.name] = module
         return module
 
@@ -56,7 +62,7 @@ class _MovedModuleFinder(importlib.abc.MetaPathFinder, importlib.abc.Loader):
 
     def get_code(self, fullname):
         """The moved module's code (``python -m swarm_cov_env.cli`` runs it as ``__main__``)."""
-        target = f"{__name__}.{MOVED_MODULES[fullname[len(__name__) + 1:]]}"
+        target = f"{__name__}.{_PATHS[fullname[len(__name__) + 1:]]}"
         return importlib.util.find_spec(target).loader.get_code(target)
 
 

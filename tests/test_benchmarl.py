@@ -78,3 +78,10 @@ def test_task_configs_are_checked():
     assert sorted(env.group_map) == ["swarm0", "swarm1"] and len(env.group_map["swarm0"]) == 4
     rollout = env.rollout(12, break_when_any_done=False)
     assert rollout["next", "swarm0", "info", "cost"].shape == (12, 4)
+
+
+def test_a_task_config_from_a_yaml_file(tmp_path):
+    path = tmp_path / "task.yaml"
+    path.write_text("max_cycles: 40\nshield: thesis\n")
+    task = SwarmCoverageTask.THESIS_WIND.get_from_yaml(str(path))
+    assert task.config == dict(TASK_DEFAULTS, max_cycles=40, shield="thesis")

@@ -113,6 +113,17 @@ def test_every_compiled_kernel_is_where_the_cache_key_looks():
     assert any(_compiles(p) for p in listed)
 
 
+def test_a_short_path_is_its_integration_or_says_what_to_install():
+    try:
+        import benchmarl  # noqa: F401
+    except ImportError:
+        with pytest.raises(ImportError, match="needs BenchMARL.*venv of its own"):
+            importlib.import_module("swarm_cov_env.benchmarl")
+    else:
+        assert importlib.import_module("swarm_cov_env.benchmarl") is importlib.import_module(
+            "swarm_cov_env.integrations.benchmarl")
+
+
 @pytest.mark.parametrize("old", sorted(swarm_cov_env.MOVED_MODULES))
 def test_a_moved_module_keeps_its_import_path(old):
     moved = importlib.import_module(f"swarm_cov_env.{old}")

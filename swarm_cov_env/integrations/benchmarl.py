@@ -182,7 +182,8 @@ class SwarmCoverageTask(Task):
 
     def get_from_yaml(self, path: str | None = None) -> SwarmCoverageClass:
         if path is not None:
-            from benchmarl.utils import _read_yaml_config
+            import yaml  # BenchMARL's Hydra brings PyYAML
 
-            return self.get_task(config=_read_yaml_config(path))
+            with open(path) as f:
+                return self.get_task(config=yaml.safe_load(f) or {})
         return self.get_task(config={})
