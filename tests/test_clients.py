@@ -8,7 +8,8 @@ has to change when those libraries do.
 Clients that CI installs (extras ``rl``, ``ray``, ``clients``) are skipped only when missing
 and ``SWARM_COV_REQUIRE_CLIENTS`` is unset; ``.ci/run`` sets it to 1, so that in CI a missing
 client fails instead of skipping. AgileRL is not installed in CI (its pins conflict with
-pettingzoo 1.28 and TorchRL's tensordict): its test skips without it.
+pettingzoo 1.28 and TorchRL's tensordict): its test skips without it. BenchMARL's test runs in
+its own CI venv (``.ci/benchmarl.sh``) and skips elsewhere.
 """
 
 from __future__ import annotations
@@ -232,6 +233,28 @@ def test_recipe_agilerl_ippo_trains_on_the_async_vec_env():
     population, fitnesses = ns["population"], ns["fitnesses"]
     assert len(population) == 1 and int(np.ravel(population[0].steps)[-1]) >= 128
     assert len(fitnesses) == 1 and all(math.isfinite(f) for f in np.ravel(fitnesses))
+
+
+def test_recipe_benchmarl_mappo_logs_the_cost_and_the_shield():
+    """One MAPPO iteration of BenchMARL on the shielded env; its CSV logs hold every swarm's cost
+    and shield report. BenchMARL has its own venv: ``.ci/benchmarl.sh`` runs this test there with
+    ``SWARM_COV_REQUIRE_BENCHMARL=1`` (a missing BenchMARL then fails)."""
+    import csv
+
+    if os.environ.get("SWARM_COV_REQUIRE_BENCHMARL") == "1":
+        importlib.import_module("benchmarl")
+    else:
+        pytest.importorskip("benchmarl", reason="BenchMARL has its own venv (docs/clients.md, .ci/benchmarl.sh)")
+    ns = run_recipe("benchmarl")
+    assert ns["experiment"].n_iters_performed == 1
+    logs = {p.stem: p for p in Path(ns["config"].save_folder).rglob("*.csv")}
+    for group in ("swarm0", "swarm1"):
+        for key in ("cost", "collision", "shield_intervened", "shield_correction", "shield_guarantee_holds"):
+            path = logs[f"collection_{group}_info_{key}"]
+            with open(path) as f:
+                value = float([row for row in csv.reader(f) if row][-1][-1])
+            assert math.isfinite(value) and 0.0 <= value <= (1.0 if key != "shield_correction" else math.inf), key
+    assert "collection_cost" in logs and "collection_shield_intervened" in logs
 
 
 # ---------------------------------------------------------------- Gymnasium, one learner
