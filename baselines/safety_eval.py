@@ -141,6 +141,11 @@ def main(argv=None) -> list[dict]:
     args = parse_args(argv)
     from swarm_cov_env import scenarios
 
+    if args.model:
+        import torch
+
+        torch.set_num_threads(1)  # small networks, one observation row at a time: one thread is faster
+
     base = scenarios.get(args.scenario)
     base = dataclasses.replace(base, normalized_actions=True, cost=CostConfig(kind=args.cost, margin=args.cost_margin))
     seeds = rollouts.eval_seeds(args.seed, args.episodes)

@@ -7,7 +7,7 @@ under random proposals, in the Monte Carlo variant of Example 4.1 (drawn starts,
 wind field) with each wind error mode.
 
     python examples/wind_error_scale.py [--scales 1 1.5 2 3] [--worlds 32] [--steps 400]
-        [--errors uniform adversarial] [--json out/wind_error_scale.json]
+        [--errors uniform adversarial] [--json out/wind_error_scale.json] [--plot out/wind_error_scale.png]
 
 Prints, per row, contact onsets per 1,000 agent-steps, the share of episodes without a contact,
 and the share of agent-steps whose guarantee was void (every step past k = 1: its premise fails).
@@ -55,6 +55,38 @@ def measure(config, shield, policy: str, worlds: int, steps: int, seed: int = 0)
     }
 
 
+def plot_rows(rows: list[dict], path: str) -> None:
+    """Contacts per 1,000 agent-steps against k, one panel per error mode, one line per shield and
+    policy; k = 1 marked."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    errors = sorted({r["error"] for r in rows}, key=[r["error"] for r in rows].index)
+    fig, axes = plt.subplots(1, len(errors), figsize=(5.5 * len(errors), 4.2), sharey=True, squeeze=False)
+    styles = {"lloyd": "-", "random": "--"}
+    colors = {"default": "C2", "thesis": "C3", "none": "0.4"}
+    for ax, error in zip(axes[0], errors):
+        mine = [r for r in rows if r["error"] == error]
+        for shield in sorted({r["shield"] for r in mine}, key=list(colors).index):
+            for policy in sorted({r["policy"] for r in mine}):
+                line = sorted((r for r in mine if r["shield"] == shield and r["policy"] == policy),
+                              key=lambda r: r["error_scale"])
+                ax.plot([r["error_scale"] for r in line], [r["contacts_per_1000_agent_steps"] for r in line],
+                        styles.get(policy, "-"), marker="o", ms=4, color=colors.get(shield, "k"),
+                        label=f"{shield} shield, {policy}" if shield != "none" else f"no shield, {policy}")
+        ax.axvline(1.0, color="k", lw=0.8, ls=":", label="k = 1: the modelled ellipse (the guarantee ends here)")
+        ax.set_xlabel("error scale k (true error in the ellipse scaled by k)")
+        ax.set_title(f"wind error mode {error!r}", fontsize=10)
+        ax.grid(alpha=0.3)
+    axes[0][0].set_ylabel("contact onsets per 1,000 agent-steps")
+    axes[0][0].legend(fontsize=8, loc="upper right")  # the uniform panel has room above its lines
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--scenario", default="thesis_montecarlo_wind")
@@ -66,6 +98,7 @@ def main() -> None:
     parser.add_argument("--worlds", type=int, default=32)
     parser.add_argument("--steps", type=int, default=400)
     parser.add_argument("--json", default=None)
+    parser.add_argument("--plot", default=None, help="a PNG of contacts against k")
     args = parser.parse_args()
 
     base = scenarios.get(args.scenario)
@@ -83,6 +116,9 @@ def main() -> None:
                     void = "-" if row["void_share"] is None else f"{row['void_share']:.1%}"
                     print(f"{error:<12} {k:>4g} {shield:<8} {policy:<7} {row['contacts_per_1000_agent_steps']:>11.3f} "
                           f"{row['collision_free_episodes']:>8.0%} {void:>7}")
+    if args.plot:
+        os.makedirs(os.path.dirname(os.path.abspath(args.plot)), exist_ok=True)
+        plot_rows(rows, args.plot)
     if args.json:
         os.makedirs(os.path.dirname(os.path.abspath(args.json)), exist_ok=True)
         with open(args.json, "w") as f:
