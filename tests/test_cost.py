@@ -196,6 +196,25 @@ def test_misspecified_errors_lie_in_the_scaled_ellipse_and_leave_the_modelled_on
                                   uncertainty_ellipses(world.wind_at_estimates, w.along, w.across, w.uncertainty_floor))
 
 
+def test_observations_keep_the_wind_estimates_past_the_model():
+    """The observation bounds grow with k, so a wind estimate with an error k times the model's
+    is observed as it is (never clipped to the modelled bound)."""
+    base = scenarios.get("thesis_wind")
+    config = dataclasses.replace(base, wind=dataclasses.replace(base.wind, error="boundary", error_scale=3.0,
+                                                                 along=0.5, across=0.5))
+    env = msc.parallel_env(config=config)
+    wind = dict(env.unwrapped.world.setup.observation_layout)["wind_estimate"]
+    policy = LloydPolicy(env)
+    obs, _ = env.reset(seed=1)
+    space = env.observation_space(env.possible_agents[0])
+    for _ in range(30):
+        obs, _, _, _, _ = env.step(policy(obs))
+        estimates = env.unwrapped.world.wind_estimates
+        for i, a in enumerate(env.possible_agents):
+            assert space.contains(obs[a])
+            np.testing.assert_allclose(obs[a][wind], estimates[i], rtol=1e-6)  # float32 of the estimate
+
+
 def test_error_scale_one_is_the_model_and_below_one_keeps_the_guarantee():
     base = scenarios.get("thesis_wind")
     for k in (1.0, 0.5):

@@ -141,8 +141,9 @@ class WorldSetup:
         return wind_field(self.wind.field, velocity=velocity, validate=False)
 
     def _wind_speed_bound(self) -> float:
-        """An upper bound of ``||v_hat||`` over Q: the largest wind speed plus the largest error.
-        For a user wind callable: from its declared ``WindConfig.max_speed``, else ``inf``."""
+        """An upper bound of ``||v_hat||`` over Q: the largest wind speed plus the largest error
+        (the ellipse's semi-axes scaled by ``error_scale``). For a user wind callable: from its
+        declared ``WindConfig.max_speed``, else ``inf``."""
         w = self.wind
         if callable(w.field):
             if w.max_speed is None:
@@ -152,7 +153,10 @@ class WorldSetup:
             speed = float(np.linalg.norm(self.wind_at(self.area, 0.0), axis=1).max())
         else:
             speed = float(np.linalg.norm(w.velocity))
-        return speed * (1.0 + max(w.along, w.across)) + w.uncertainty_floor + 1e-6 * (1 + speed)
+        k = w.error_scale
+        if k == 1.0:  # the modelled ellipse (the bound as it always was, bit for bit)
+            return speed * (1.0 + max(w.along, w.across)) + w.uncertainty_floor + 1e-6 * (1 + speed)
+        return speed * (1.0 + k * max(w.along, w.across)) + k * w.uncertainty_floor + 1e-6 * (1 + speed)
 
     def _reward_and_observation(self, config: EnvConfig) -> None:
         self.reward_kind = config.reward.kind
