@@ -217,9 +217,10 @@ class WindConfig:
         error_scale: k >= 0, a misspecified model: the true error xi is drawn in the ellipse
             scaled by k (semi-axes k a1, k a2) while the agents, their observations and the
             shield keep the modelled ellipse (4.71)-(4.72). ``1.0`` (default) is the thesis's
-            model, bit for bit. Past k = 1 the shield's guarantee promises nothing (its premise,
-            xi in the modelled ellipse, fails): ``guarantee_holds`` is then False on every step
-            (docs/safety.md).
+            model, bit for bit. Past k = 1 the shield's guarantee promises nothing where its
+            premise, xi in the modelled ellipse, fails: ``guarantee_holds`` is then False in
+            every step in which some error the shield planned with lies outside its modelled
+            ellipse (docs/safety.md, section 9).
     """
 
     field: str | Callable = "none"

@@ -323,10 +323,24 @@ class ReferenceShield:
         assert LloydPolicy  # the policy this models
         return clip_to_disc(commands.astype(np.float64) + w.wind_estimates, w.max_speeds)[0]
 
+    @staticmethod
+    def _errors_in_model(w) -> bool:
+        """Every wind error of the estimates planned with in its modelled ellipse (always, unless
+        WindConfig.error_scale > 1): z^T S^-1 z <= 1 + 1e-9, z = 0 for S = 0."""
+        if w.wind.error_scale <= 1.0:
+            return True
+        for z, S in zip(w.measurement_errors, w.uncertainty):
+            if not S.any():
+                if z.any():
+                    return False
+            elif np.linalg.det(S) <= 1e-12 * np.trace(S) ** 2 or z @ np.linalg.solve(S, z) > 1.0 + 1e-9:
+                return False
+        return True
+
     def _holds(self, result, consistent) -> bool:
         w, plan = self.env.world, self.plan
         holds = (plan.time_horizon >= w.dt and not result.fallback.any() and not result.saturated.any()
-                 and not len(result.dropped_pairs) and all(consistent) and w.wind.error_scale <= 1.0)
+                 and not len(result.dropped_pairs) and all(consistent) and self._errors_in_model(w))
         if w.position_error is not None:  # docs/safety.md, section 8: conditions 8 and 9
             radii = w.radii + w.position_radii
             x = w.position_estimates

@@ -184,10 +184,14 @@ def test_misspecified_errors_lie_in_the_scaled_ellipse_and_leave_the_modelled_on
     for _ in range(100):
         S, xi = world.uncertainty.copy(), world.measurement_errors.copy()
         assert _inside(xi, S, 2.0).all()
-        outside += int((~_inside(xi, S, 1.0)).sum())
+        inside = _inside(xi, S, 1.0)
+        outside += int((~inside).sum())
         obs, _, _, _, infos = env.step(policy(obs))
-        assert not any(info["shield"]["guarantee_holds"] for info in infos.values())  # its premise fails
+        # The premise of the step: every error the shield planned with in its modelled ellipse.
+        assert all(info["shield"]["guarantee_holds"] == bool(inside.all()) for info in infos.values())
     assert outside > 0
+    if mode != "uniform":  # on the scaled ellipse's edge: outside the model in every step
+        assert env.shield_metrics["guarantee_violated_steps"] == 100
     # The modelled ellipse is the thesis's: the same as with k = 1 at the same readings.
     from swarm_cov_env.wind import uncertainty_ellipses
 
@@ -229,3 +233,42 @@ def test_error_scale_one_is_the_model_and_below_one_keeps_the_guarantee():
             assert all(info["shield"]["guarantee_holds"] for info in infos.values())
     with pytest.raises(ValueError, match="error_scale must be finite and >= 0"):
         dataclasses.replace(base.wind, error_scale=-1.0)
+
+
+def test_in_calm_air_the_error_scale_changes_nothing():
+    """Every ellipse is the point 0 without wind: the error is 0 whatever k, the premise holds,
+    and the episode is the k = 1 episode bit for bit."""
+    base = scenarios.get("thesis")
+    episodes = []
+    for k in (1.0, 3.0):
+        config = dataclasses.replace(base, wind=dataclasses.replace(base.wind, error_scale=k))
+        env = OrcaShield(msc.parallel_env(config=config))
+        policy = LloydPolicy(env)
+        obs, _ = env.reset(seed=0)
+        rows = []
+        for _ in range(60):
+            obs, rewards, _, _, infos = env.step(policy(obs))
+            assert all(info["shield"]["guarantee_holds"] for info in infos.values())
+            rows.append(np.stack([obs[a] for a in env.possible_agents]))
+        episodes.append(np.stack(rows))
+    np.testing.assert_array_equal(episodes[0], episodes[1])
+
+
+def test_errors_in_ellipses_against_the_inverse():
+    """The compiled premise check against z^T S^-1 z <= 1 on random ellipses and points."""
+    from swarm_cov_env.kernels.step import errors_in_ellipses
+
+    rng = np.random.default_rng(3)
+    for _ in range(300):
+        a = rng.uniform(0.01, 2.0, 2)
+        theta = rng.uniform(0, np.pi)
+        R = np.array([[np.cos(theta), -np.sin(theta)], [np.sin(theta), np.cos(theta)]])
+        S = R @ np.diag(a ** 2) @ R.T
+        z = rng.normal(size=2) * a.max()
+        expected = float(z @ np.linalg.solve(S, z)) <= 1.0
+        if abs(float(z @ np.linalg.solve(S, z)) - 1.0) > 1e-6:
+            assert errors_in_ellipses(z[None], S[None]) == expected
+    zero = np.zeros((1, 2, 2))
+    assert errors_in_ellipses(np.zeros((1, 2)), zero) and not errors_in_ellipses(np.array([[1e-300, 0.0]]), zero)
+    segment = np.array([[[1.0, 0.0], [0.0, 0.0]]])  # singular, not zero: counted as outside
+    assert not errors_in_ellipses(np.array([[0.1, 0.0]]), segment)

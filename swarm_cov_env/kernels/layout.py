@@ -386,6 +386,7 @@ STATE_FIELDS = (
     ("coverage_costs", PER_SWARM),
     ("time", SCALAR),
     ("min_separation", SCALAR),
+    ("wind_errors_in_model", SCALAR),  # 1.0: every error of the last measurement in its modelled ellipse
 )
 
 #: World b's integer state (the episode counters of ``SwarmWorld.metrics`` and the step count).

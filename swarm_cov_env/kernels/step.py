@@ -104,6 +104,7 @@ __all__ = [
     "COST_KINDS",
     "SHIELD_COUNTERS",
     "known_apart",
+    "errors_in_ellipses",
 ]
 
 #: Stages, bits of ``stages[b]``. With :data:`COMMANDS_GIVEN` an unshielded :data:`ADVANCE`
@@ -130,7 +131,7 @@ SHIELD_COUNTERS = ("steps", "interventions", "clipped_proposals", "fallback_step
 _S = {name: k for k, (name, _) in enumerate(STATE_FIELDS)}
 (S_POSITIONS, S_VELOCITIES, S_COMMANDS, S_TRUE_WIND, S_UNCERTAINTY, S_ERRORS, S_ESTIMATES, S_BIAS, S_POSITION_BIAS,
  S_X_HAT, S_WIND_AT_X_HAT, S_EST_MASSES, S_EST_CENTROIDS, S_MASSES, S_CENTROIDS, S_COSTS, S_TIME,
- S_MIN_SEPARATION) = (_S[name] for name, _ in STATE_FIELDS)
+ S_MIN_SEPARATION, S_IN_MODEL) = (_S[name] for name, _ in STATE_FIELDS)
 C_STEPS, C_COLLISIONS, C_CONTACT_STEPS, C_BOUNDARY, C_CLIPPED = range(len(STATE_COUNTERS))
 _F = {name: k for k, (name, _) in enumerate(OUTPUT_FLOATS)}
 (O_REWARDS, O_MIN_SEPARATION, O_MAX_VIOLATION, O_CORRECTION, O_COST, O_U_PROP, O_V_PROP, O_V_PREF, O_V_NEW,
@@ -146,7 +147,8 @@ I_ONSETS, I_NEIGHBORS, I_DROPPED = range(len(OUTPUT_COUNTS))
 
 class WorldState(NamedTuple):
     """World b's state as views of its slab rows (:data:`~.layout.STATE_FIELDS`; ``scalars`` is
-    (time, min_separation), ``counts`` the episode counters, ``in_contact`` (n, n))."""
+    (time, min_separation, wind_errors_in_model), ``counts`` the episode counters,
+    ``in_contact`` (n, n))."""
 
     positions: np.ndarray
     velocities: np.ndarray
@@ -213,7 +215,7 @@ def _state_of(world, row, counts, in_contact):  # pragma: no cover - jitted
         view_of(row, o[S_WIND_AT_X_HAT], (n, 2)), row[o[S_EST_MASSES]:o[S_EST_MASSES + 1]],
         view_of(row, o[S_EST_CENTROIDS], (n, 2)), row[o[S_MASSES]:o[S_MASSES + 1]],
         view_of(row, o[S_CENTROIDS], (n, 2)), row[o[S_COSTS]:o[S_COSTS + 1]],
-        row[o[S_TIME]:o[S_MIN_SEPARATION + 1]], counts, in_contact,
+        row[o[S_TIME]:o[S_IN_MODEL + 1]], counts, in_contact,
     )
 
 
@@ -459,9 +461,9 @@ def _shield_commands(world, shield, st, counters, out):  # pragma: no cover - ji
     shielded_commands_into(out.u_prop, out.v_prop, out.v_new, st.wind_estimates, out.u_shield, out.intervened,
                            out.correction)
     _intervention_costs(world, out)
-    # The theorem's premises known before the step: tau >= dt, no pair dropped, and the true
-    # wind error inside the modelled ellipse (error_scale <= 1).
-    holds = shield.horizon_covers_step and out.world[W_DROPPED] == 0 and world.wind_error_scale <= 1.0
+    # The theorem's premises known before the step: tau >= dt, no pair dropped, and every true
+    # wind error of the estimates planned with inside its modelled ellipse.
+    holds = shield.horizon_covers_step and out.world[W_DROPPED] == 0 and st.scalars[2] != 0.0
     n_changed = n_clipped = n_fallback = n_saturated = n_repaired = 0
     for i in range(n):
         holds = holds and out.model_consistent[i] and not out.fallback[i] and not out.saturated[i]
@@ -689,6 +691,9 @@ def _measure(world, st, rng, wind_given):  # pragma: no cover - jitted
     # the modelled S kept for the agents and the shield.
     truth = S if world.wind_error_scale == 1.0 else S * (world.wind_error_scale * world.wind_error_scale)
     xi = _errors(truth, st.positions, world.wind_error, st.bias_directions, world.wind_mix, rng)
+    # The guarantee's premise for the next step: every xi in its modelled ellipse (true by
+    # construction unless the model is misspecified past it).
+    st.scalars[2] = 1.0 if world.wind_error_scale <= 1.0 else (1.0 if errors_in_ellipses(xi, S) else 0.0)
     for i in range(n):
         for r in range(2):
             st.uncertainty[i, r, 0] = S[i, r, 0]
@@ -696,6 +701,26 @@ def _measure(world, st, rng, wind_given):  # pragma: no cover - jitted
         st.measurement_errors[i, 0], st.measurement_errors[i, 1] = xi[i, 0], xi[i, 1]
         st.wind_estimates[i, 0] = read[i, 0] + xi[i, 0]  # (4.10)
         st.wind_estimates[i, 1] = read[i, 1] + xi[i, 1]
+
+
+@njit(cache=True)
+def errors_in_ellipses(xi, S):  # pragma: no cover - jitted
+    """Whether every error ``xi[i]`` lies in its ellipse ``{z : z^T S_i^-1 z <= 1}`` (4.9), to a
+    relative 1e-9: ``z^T adj(S) z <= det(S)`` for an invertible S; a zero S holds only z = 0; a
+    singular, non-zero S (a segment) is not checked and counts as outside."""
+    for i in range(xi.shape[0]):
+        a, b, d = S[i, 0, 0], S[i, 0, 1], S[i, 1, 1]
+        x, y = xi[i, 0], xi[i, 1]
+        det = a * d - b * b
+        if det > 1e-12 * (a + d) * (a + d):
+            if d * x * x - 2.0 * b * x * y + a * y * y > det * (1.0 + 1e-9):
+                return False
+        elif a + d == 0.0:
+            if x != 0.0 or y != 0.0:
+                return False
+        else:
+            return False
+    return True
 
 
 @njit(cache=True, inline="always")
