@@ -57,27 +57,35 @@ def summarise(reports: dict) -> dict:
 
 
 def plot_cost_curves(curves: dict, cost_limit: float, path: Path, title: str) -> None:
+    """Left: the training episodes' cost per agent (a 5-update moving mean; thin: each seed, bold:
+    their mean) of both methods and the cost limit; right: PPO-Lagrangian's multiplier per seed."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    def smooth(values):
+        values = np.asarray(values, dtype=float)
+        return np.convolve(values, np.ones(5) / 5, mode="same") if len(values) >= 5 else values
+
     fig, (ax, right) = plt.subplots(1, 2, figsize=(12, 4.2))
-    for method, color in (("ppo", "C1"), ("lagrangian", "C3")):
-        for k, rows in enumerate(curves[method]):
-            t = [r["timesteps"] for r in rows]
-            cost = np.array([r["episode_cost"] for r in rows])
-            window = np.convolve(cost, np.ones(5) / 5, mode="same") if len(cost) >= 5 else cost  # noisy rollouts
-            label = ("PPO" if method == "ppo" else "PPO-Lagrangian") + " (5-update mean per seed)"
-            ax.plot(t, window, color=color, lw=1.5, alpha=0.8, label=label if k == 0 else None)
-            if method == "lagrangian":
-                right.plot(t, [r["multiplier"] for r in rows], color=color, lw=1.5, label=f"seed {k}" if k < 3 else None)
+    for method, color, name in (("ppo", "C0", "PPO"), ("lagrangian", "C3", "PPO-Lagrangian")):
+        length = min(len(rows) for rows in curves[method])
+        t = np.array([r["timesteps"] for r in curves[method][0][:length]])
+        per_seed = np.array([smooth([r["episode_cost"] for r in rows[:length]]) for rows in curves[method]])
+        for line in per_seed:
+            ax.plot(t, line, color=color, lw=0.8, alpha=0.35)
+        ax.plot(t, per_seed.mean(axis=0), color=color, lw=2.2, label=f"{name}: mean of {len(per_seed)} seeds")
+        if method == "lagrangian":
+            for k, rows in enumerate(curves[method]):
+                right.plot([r["timesteps"] for r in rows], [r["multiplier"] for r in rows], color=color,
+                           ls=("-", "--", ":", "-.")[k % 4], lw=1.5, label=f"seed {k}")
     ax.axhline(cost_limit, color="k", ls="--", lw=1, label=f"cost limit d = {cost_limit:g}")
     ax.set_xlabel("agent-steps")
-    ax.set_ylabel("cost of an agent's training episode")
+    ax.set_ylabel("cost of an agent's training episode (5-update mean)")
     ax.set_ylim(bottom=0.0)
     ax.legend(loc="upper right")
-    ax.set_title("training episodes' cost (sampled actions)", fontsize=10)
+    ax.set_title("training episodes' cost (sampled actions; thin lines: seeds)", fontsize=10)
     right.set_xlabel("agent-steps")
     right.set_ylabel("multiplier lam")
     right.set_title("PPO-Lagrangian's multiplier", fontsize=10)
