@@ -407,20 +407,21 @@ def test_safety_eval_writes_the_table_and_marl_eval_layout(tmp_path):
     safety = load_script("safety_eval")
     out = tmp_path / "safety"
     rows = safety.main([
-        "--scenario", "thesis", "--shield", "default", "none", "--wind-error-scale", "1", "2", "--episodes", "2",
+        "--scenario", "thesis_wind", "--shield", "default", "none", "--wind-error-scale", "1", "2", "--episodes", "2",
         "--horizon", "40", "--baselines", "lloyd", "random", "--out", str(out),
     ])
     assert len(rows) == 2 * 2 * 2
     by = {(r["policy"], r["shield"], r["wind_error_scale"]): r for r in rows}
     for policy in ("LloydPolicy", "random"):
         assert by[(policy, "default", 1.0)]["guarantee_void_share"] == 0.0
-        assert by[(policy, "default", 2.0)]["guarantee_void_share"] == 1.0  # past the model: no promise
+        # Past the model most steps have an error outside its modelled ellipse: no promise there.
+        assert 0.5 < by[(policy, "default", 2.0)]["guarantee_void_share"] <= 1.0
         assert by[(policy, "none", 1.0)]["interventions_per_agent_step"] == 0.0
         for k in (1.0, 2.0):
             shielded = by[(policy, "default", k)]
             assert shielded["collision_free_episode_rate"] == 1.0 and shielded["contacts_per_1000_agent_steps"] == 0.0
     marl = json.loads((out / "marl_eval.json").read_text())
-    run = marl["swarm_cov_env"]["thesis|shield=default|k=2"]["LloydPolicy"]["seed_0"]
+    run = marl["swarm_cov_env"]["thesis_wind|shield=default|k=2"]["LloydPolicy"]["seed_0"]
     assert run["step_0"]["step_count"] == 40 and len(run["absolute_metrics"]["collisions"]) == 2
     table = (out / "safety_eval.md").read_text()
     assert table.count("\n") == 2 + len(rows) and "| random | none | 2 |" in table
