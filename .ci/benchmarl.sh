@@ -15,8 +15,7 @@ start=$SECONDS
 python3 -m venv "$work/venv"
 py="$work/venv/bin/python"
 "$py" -m pip install -q torch==2.13.0
-"$py" -m pip install -q "benchmarl==1.5.2" torch==2.13.0
-"$py" -m pip install -q -e "$repo[test]"
+"$py" -m pip install -q -e "$repo[test,benchmarl]" torch==2.13.0
 "$py" -c "import torch; assert torch.__version__.startswith('2.13.0'), torch.__version__"
 "$py" -m pytest -q -p no:cacheprovider tests/test_benchmarl.py tests/test_clients.py -k "benchmarl"
 echo "benchmarl: ok in $((SECONDS - start)) s"

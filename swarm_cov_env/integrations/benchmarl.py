@@ -45,8 +45,7 @@ try:
 except ImportError as error:  # pragma: no cover - depends on the venv
     raise ImportError(
         "swarm_cov_env.benchmarl needs BenchMARL, which pins torchrl<0.12 and so has a venv of its own: "
-        "pip install torch==2.13.0 && pip install benchmarl==1.5.2 torch==2.13.0 && pip install -e . "
-        "(docs/clients.md, BenchMARL)"
+        "pip install torch==2.13.0 && pip install -e \".[benchmarl]\" torch==2.13.0 (docs/clients.md, BenchMARL)"
     ) from error
 
 from swarm_cov_env import scenarios
