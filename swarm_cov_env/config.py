@@ -214,8 +214,9 @@ class WindConfig:
             times. It makes the observation bounds finite (normalisers need them); a field
             that exceeds it raises a ValueError. None: the bounds of the wind entries are
             infinite (the env warns).
-        error_scale: k >= 0, a misspecified model: the true error xi is drawn in the ellipse
-            scaled by k (semi-axes k a1, k a2) while the agents, their observations and the
+        error_scale: k >= 0, a misspecified model: the true error xi is k times the error
+            drawn (in the configured mode) in the modelled ellipse, so it lies in the ellipse
+            scaled by k (semi-axes k a1, k a2), while the agents, their observations and the
             shield keep the modelled ellipse (4.71)-(4.72). ``1.0`` (default) is the thesis's
             model, bit for bit. Past k = 1 the shield's guarantee promises nothing where its
             premise, xi in the modelled ellipse, fails: ``guarantee_holds`` is then False in

@@ -141,9 +141,10 @@ class ReferenceWorld:
         self.wind_at_estimates = np.asarray(read, dtype=np.float64)
         self.uncertainty = uncertainty_ellipses(self.wind_at_estimates, w.along, w.across, w.uncertainty_floor)
         toward = nearest_other_directions(self.positions) if w.error == "adversarial" else None
-        truth = self.uncertainty if w.error_scale == 1.0 else self.uncertainty * w.error_scale ** 2  # misspecified
         self.measurement_errors = sample_measurement_errors(
-            rng, truth, w.error, bias_directions=self.bias_directions, mix=w.bias_mix, toward=toward)
+            rng, self.uncertainty, w.error, bias_directions=self.bias_directions, mix=w.bias_mix, toward=toward)
+        if w.error_scale != 1.0:  # misspecified: k times the error drawn in the modelled ellipse
+            self.measurement_errors = self.measurement_errors * w.error_scale
         self.wind_estimates = self.wind_at_estimates + self.measurement_errors  # (4.10)
 
 

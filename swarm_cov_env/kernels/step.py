@@ -687,13 +687,18 @@ def _measure(world, st, rng, wind_given):  # pragma: no cover - jitted
             for i in range(n):
                 read[i, 0], read[i, 1] = v_d[i, 0], v_d[i, 1]
     S = uncertainty_ellipses_unchecked(read, world.wind_along, world.wind_across, world.wind_floor)
-    # A misspecified model: the true error in the ellipse scaled by k (shape matrix k^2 S),
-    # the modelled S kept for the agents and the shield.
-    truth = S if world.wind_error_scale == 1.0 else S * (world.wind_error_scale * world.wind_error_scale)
-    xi = _errors(truth, st.positions, world.wind_error, st.bias_directions, world.wind_mix, rng)
+    xi = _errors(S, st.positions, world.wind_error, st.bias_directions, world.wind_mix, rng)
+    k = world.wind_error_scale
+    if k != 1.0:
+        # A misspecified model: the true error is k times the one drawn in the modelled ellipse
+        # (in the ellipse scaled by k, every mode's draw being linear in the ellipse's factor);
+        # the modelled S stays the agents' and the shield's.
+        for i in range(n):
+            xi[i, 0] *= k
+            xi[i, 1] *= k
     # The guarantee's premise for the next step: every xi in its modelled ellipse (true by
     # construction unless the model is misspecified past it).
-    st.scalars[2] = 1.0 if world.wind_error_scale <= 1.0 else (1.0 if errors_in_ellipses(xi, S) else 0.0)
+    st.scalars[2] = 1.0 if k <= 1.0 or errors_in_ellipses(xi, S) else 0.0
     for i in range(n):
         for r in range(2):
             st.uncertainty[i, r, 0] = S[i, r, 0]
