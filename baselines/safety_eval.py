@@ -34,9 +34,8 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import rollouts  # noqa: E402  (baselines/rollouts.py, beside this script)
 
-from swarm_cov_env.config import COST_KINDS, CostConfig, ShieldConfig  # noqa: E402
-
-SHIELDS = {"default": ShieldConfig(), "thesis": ShieldConfig.thesis(), "none": None}
+from swarm_cov_env.config import COST_KINDS, CostConfig  # noqa: E402
+from swarm_cov_env.factory import SHIELD_NAMES, resolve_shield  # noqa: E402
 
 
 def parse_args(argv=None) -> argparse.Namespace:
@@ -45,7 +44,7 @@ def parse_args(argv=None) -> argparse.Namespace:
     p.add_argument("--label", nargs="*", default=None, help="one row label per --model (default from its eval.json)")
     p.add_argument("--baselines", nargs="*", default=["lloyd", "random"], choices=["lloyd", "random"])
     p.add_argument("--scenario", default="thesis_montecarlo", help="scenario name")
-    p.add_argument("--shield", nargs="+", default=["default", "thesis", "none"], choices=list(SHIELDS))
+    p.add_argument("--shield", nargs="+", default=["default", "thesis", "none"], choices=SHIELD_NAMES)
     p.add_argument("--wind-error-scale", type=float, nargs="+", default=[1.0, 1.5, 2.0],
                    help="k of WindConfig(error_scale=k): the true wind error in the ellipse scaled by k")
     p.add_argument("--cost", choices=COST_KINDS, default="contact", help="CostConfig kind of the reported cost")
@@ -86,7 +85,7 @@ def _model_label(folder: Path) -> str:
     return f"{data.get('algorithm', 'PPO')}, trained {trained}"
 
 
-def row_of(result: dict, horizon: int, n_agents: int) -> dict:
+def row_of(result: dict, n_agents: int) -> dict:
     """The table's metrics of one :func:`rollouts.evaluate` result."""
     episodes = result["per_episode"]
     agent_steps = sum(e["steps"] for e in episodes) * n_agents
@@ -154,9 +153,9 @@ def main(argv=None) -> list[dict]:
         for k in args.wind_error_scale:
             config = dataclasses.replace(base, wind=dataclasses.replace(base.wind, error_scale=k))
             for shield in args.shield:
-                result = rollouts.evaluate(config, factory, seeds, horizon=args.horizon, shield=SHIELDS[shield])
+                result = rollouts.evaluate(config, factory, seeds, horizon=args.horizon, shield=resolve_shield(shield))
                 row = {"policy": label, "shield": shield, "wind_error_scale": k,
-                       **row_of(result, args.horizon, config.n_agents)}
+                       **row_of(result, config.n_agents)}
                 rows.append(row)
                 print(markdown_table([row]).splitlines()[-1], flush=True)
     args.out.mkdir(parents=True, exist_ok=True)

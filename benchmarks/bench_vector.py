@@ -45,13 +45,11 @@ from _common import describe_machine  # noqa: E402  (benchmarks/_common.py, besi
 
 from swarm_cov_env import multiswarm_coverage_v0 as msc  # noqa: E402
 from swarm_cov_env import scenarios  # noqa: E402
-from swarm_cov_env.config import ShieldConfig  # noqa: E402
+from swarm_cov_env.factory import SHIELD_NAMES, resolve_shield  # noqa: E402
 from swarm_cov_env.experiments import batched_lloyd  # noqa: E402  (LloydPolicy over a batch)
 from swarm_cov_env.policies import LloydPolicy  # noqa: E402
 from swarm_cov_env.vector import VectorMultiSwarmEnv  # noqa: E402
 from swarm_cov_env.wrappers import OrcaShield  # noqa: E402
-
-SHIELDS = {"default": ShieldConfig(), "thesis": ShieldConfig.thesis(), "none": None}
 
 
 class SingleRunner:
@@ -173,7 +171,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--scenario", default="thesis_wind")
     parser.add_argument("--policy", choices=("lloyd", "random"), default="lloyd")
-    parser.add_argument("--shield", choices=tuple(SHIELDS), default="default")
+    parser.add_argument("--shield", choices=SHIELD_NAMES, default="default")
     parser.add_argument("--sizes", type=int, nargs="+", default=[1, 16, 256, 1024])
     parser.add_argument("--rounds", type=int, default=3)
     parser.add_argument("--steps", type=int, default=150, help="steps of each world from its reset, per round")
@@ -182,7 +180,7 @@ def main() -> None:
     args = parser.parse_args()
 
     config = dataclasses.replace(scenarios.get(args.scenario), max_cycles=1000)
-    shield = SHIELDS[args.shield]
+    shield = resolve_shield(args.shield)
     n = config.n_agents
     runners = {"single env": SingleRunner(config, shield, args.policy)}
     for B in args.sizes:

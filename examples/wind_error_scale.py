@@ -23,11 +23,9 @@ import os
 import numpy as np
 
 from swarm_cov_env import scenarios
-from swarm_cov_env.config import ShieldConfig
 from swarm_cov_env.experiments import batched_lloyd
+from swarm_cov_env.factory import SHIELD_NAMES, resolve_shield
 from swarm_cov_env.vector import VectorMultiSwarmEnv
-
-SHIELDS = {"default": ShieldConfig(), "thesis": ShieldConfig.thesis(), "none": None}
 
 
 def measure(config, shield, policy: str, worlds: int, steps: int, seed: int = 0) -> dict:
@@ -93,7 +91,7 @@ def main() -> None:
     parser.add_argument("--scales", type=float, nargs="+", default=[1.0, 1.5, 2.0, 3.0])
     parser.add_argument("--errors", nargs="+", default=["uniform", "adversarial"],
                         choices=["uniform", "boundary", "adversarial"])
-    parser.add_argument("--shields", nargs="+", default=["default", "thesis", "none"], choices=list(SHIELDS))
+    parser.add_argument("--shields", nargs="+", default=["default", "thesis", "none"], choices=SHIELD_NAMES)
     parser.add_argument("--policies", nargs="+", default=["lloyd", "random"], choices=["lloyd", "random"])
     parser.add_argument("--worlds", type=int, default=32)
     parser.add_argument("--steps", type=int, default=400)
@@ -111,7 +109,7 @@ def main() -> None:
             for shield in args.shields:
                 for policy in args.policies:
                     row = {"error": error, "error_scale": k, "shield": shield, "policy": policy,
-                           **measure(config, SHIELDS[shield], policy, args.worlds, args.steps)}
+                           **measure(config, resolve_shield(shield), policy, args.worlds, args.steps)}
                     rows.append(row)
                     void = "-" if row["void_share"] is None else f"{row['void_share']:.1%}"
                     print(f"{error:<12} {k:>4g} {shield:<8} {policy:<7} {row['contacts_per_1000_agent_steps']:>11.3f} "

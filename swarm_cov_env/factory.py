@@ -10,7 +10,11 @@ from swarm_cov_env import scenarios
 from swarm_cov_env.config import EnvConfig, ShieldConfig
 from swarm_cov_env.wrappers import OrcaShield
 
-__all__ = ["make_env", "resolve_config", "resolve_shield", "shield_with"]
+__all__ = ["make_env", "resolve_config", "resolve_shield", "shield_with", "SHIELD_NAMES"]
+
+#: The shields by name (the scripts' ``--shield`` values, BenchMARL's task config):
+#: ``ShieldConfig()``, ``ShieldConfig.thesis()`` and no shield.
+SHIELD_NAMES = ("default", "thesis", "none")
 
 
 def resolve_config(scenario_or_config: str | EnvConfig, *, max_cycles: int | None = None) -> EnvConfig:
@@ -29,16 +33,18 @@ def resolve_config(scenario_or_config: str | EnvConfig, *, max_cycles: int | Non
     return config
 
 
-def resolve_shield(shield: ShieldConfig | bool | None) -> ShieldConfig | None:
+def resolve_shield(shield: ShieldConfig | bool | str | None) -> ShieldConfig | None:
     """A ShieldConfig, or None for no shield. ``True`` means ``ShieldConfig()`` (the default
-    shield) and ``False`` means None."""
-    if shield is True:
+    shield) and ``False`` means None; a name of :data:`SHIELD_NAMES` its shield."""
+    if shield is True or shield == "default":
         return ShieldConfig()
-    if shield is False or shield is None:
+    if shield is False or shield is None or shield == "none":
         return None
+    if shield == "thesis":
+        return ShieldConfig.thesis()
     if isinstance(shield, ShieldConfig):
         return shield
-    raise ValueError(f"shield must be a ShieldConfig, True, False or None, got {shield!r}")
+    raise ValueError(f"shield must be a ShieldConfig, True, False, None or one of {SHIELD_NAMES}, got {shield!r}")
 
 
 def shield_with(shield: ShieldConfig | bool | None, **overrides) -> ShieldConfig | None:

@@ -4,7 +4,7 @@ import pytest
 
 from swarm_cov_env import scenarios
 from swarm_cov_env.config import ShieldConfig
-from swarm_cov_env.factory import make_env, shield_with
+from swarm_cov_env.factory import SHIELD_NAMES, make_env, resolve_shield, shield_with
 from swarm_cov_env.wrappers import OrcaShield
 
 
@@ -15,6 +15,15 @@ def test_make_env_builds_the_default_shield_or_none():
     assert not isinstance(make_env("thesis", False), OrcaShield)
     thesis = make_env(scenarios.get("thesis_wind"), ShieldConfig.thesis(), max_cycles=7)
     assert thesis.config == ShieldConfig.thesis() and thesis.unwrapped.max_cycles == 7
+
+
+def test_shields_by_name():
+    assert SHIELD_NAMES == ("default", "thesis", "none")
+    assert resolve_shield("default") == ShieldConfig() and resolve_shield("thesis") == ShieldConfig.thesis()
+    assert resolve_shield("none") is None and not isinstance(make_env("thesis", "none"), OrcaShield)
+    assert make_env("thesis", "thesis").config == ShieldConfig.thesis()
+    with pytest.raises(ValueError, match=r"one of \('default', 'thesis', 'none'\), got 'orca'"):
+        resolve_shield("orca")
 
 
 def test_make_env_rejects_unknown_inputs():

@@ -153,9 +153,7 @@ class WorldSetup:
             speed = float(np.linalg.norm(self.wind_at(self.area, 0.0), axis=1).max())
         else:
             speed = float(np.linalg.norm(w.velocity))
-        k = w.error_scale
-        if k == 1.0:  # the modelled ellipse (the bound as it always was, bit for bit)
-            return speed * (1.0 + max(w.along, w.across)) + w.uncertainty_floor + 1e-6 * (1 + speed)
+        k = w.error_scale  # k = 1: exactly the modelled bound (a product by 1.0 is exact)
         return speed * (1.0 + k * max(w.along, w.across)) + k * w.uncertainty_floor + 1e-6 * (1 + speed)
 
     def _reward_and_observation(self, config: EnvConfig) -> None:

@@ -34,7 +34,6 @@ venv of its own (docs/clients.md; ``.ci/benchmarl.sh``).
 
 from __future__ import annotations
 
-import copy
 import dataclasses
 from typing import Callable
 
@@ -49,21 +48,19 @@ except ImportError as error:  # pragma: no cover - depends on the venv
     ) from error
 
 from swarm_cov_env import scenarios
-from swarm_cov_env.config import COST_KINDS, CostConfig, ShieldConfig
+from swarm_cov_env.config import CostConfig
+from swarm_cov_env.factory import SHIELD_NAMES, make_env, resolve_shield
 
-__all__ = ["SwarmCoverageTask", "SwarmCoverageClass", "TASK_DEFAULTS", "SHIELDS"]
+__all__ = ["SwarmCoverageTask", "SwarmCoverageClass", "TASK_DEFAULTS"]
 
 #: Every task's config where ``get_task`` is not told otherwise.
 TASK_DEFAULTS = {"max_cycles": 300, "shield": "default", "cost": "contact", "cost_margin": None,
                  "wind_error_scale": 1.0}
-#: The ``shield`` values of a task config.
-SHIELDS = {"default": ShieldConfig(), "thesis": ShieldConfig.thesis(), "none": None}
 
 
 def _env_config(scenario: str, config: dict):
-    """The scenario's EnvConfig with the task config's cost and wind-error scale."""
-    if config["cost"] not in COST_KINDS:
-        raise ValueError(f"task config 'cost' must be one of {COST_KINDS}, got {config['cost']!r}")
+    """The scenario's EnvConfig with the task config's cost and wind-error scale (CostConfig and
+    WindConfig check them)."""
     env_config = scenarios.get(scenario)
     wind = dataclasses.replace(env_config.wind, error_scale=float(config["wind_error_scale"]))
     return dataclasses.replace(env_config, cost=CostConfig(kind=config["cost"], margin=config["cost_margin"]),
@@ -78,8 +75,8 @@ class SwarmCoverageClass(TaskClass):
         if unknown:
             raise ValueError(f"unknown task config keys {unknown}; the keys are {sorted(TASK_DEFAULTS)}")
         full = dict(TASK_DEFAULTS, **(config or {}))
-        if full["shield"] not in SHIELDS:
-            raise ValueError(f"task config 'shield' must be one of {sorted(SHIELDS)}, got {full['shield']!r}")
+        if full["shield"] not in SHIELD_NAMES:
+            raise ValueError(f"task config 'shield' must be one of {SHIELD_NAMES}, got {full['shield']!r}")
         super().__init__(name=name, config=full)
 
     @property
@@ -90,12 +87,10 @@ class SwarmCoverageClass(TaskClass):
         if not continuous_actions:
             raise ValueError("swarm_cov_env's actions are continuous (the control input u); "
                              "use an algorithm with continuous actions")
-        from swarm_cov_env.factory import make_env
         from swarm_cov_env.wrappers import FlatInfos
 
-        config = copy.deepcopy(self.config)
-        env_config = _env_config(self.scenario, config)
-        shield = SHIELDS[config["shield"]]
+        env_config = _env_config(self.scenario, self.config)
+        shield = resolve_shield(self.config["shield"])
 
         def make() -> EnvBase:
             env = make_env(env_config, shield=shield)
