@@ -203,10 +203,24 @@ def plot_cost_curve(rows: list[dict], cost_limit: float | None, path: Path, titl
     plt.close(fig)
 
 
+def build_ppo(venv, hp: dict, seed: int, tensorboard_log: str | None = None):
+    """The PPO model of these hyperparameters on ``venv`` (CPU); returns (model, batch size)."""
+    from stable_baselines3 import PPO
+
+    batch = min(hp["batch_size"], hp["n_steps"] * venv.num_envs)
+    model = PPO(
+        "MlpPolicy", venv,
+        n_steps=hp["n_steps"], batch_size=batch, n_epochs=hp["n_epochs"], learning_rate=hp["learning_rate"],
+        gamma=hp["gamma"], gae_lambda=hp["gae_lambda"], clip_range=hp["clip_range"], ent_coef=hp["ent_coef"],
+        policy_kwargs={"net_arch": list(hp["net_arch"]), "log_std_init": hp["log_std_init"]},
+        tensorboard_log=tensorboard_log, seed=seed, device="cpu", verbose=0,
+    )
+    return model, batch
+
+
 def main(argv=None) -> dict:
     args = parse_args(argv)
     import torch
-    from stable_baselines3 import PPO
     from stable_baselines3.common.vec_env import VecNormalize
 
     from swarm_cov_env import scenarios
@@ -232,15 +246,7 @@ def main(argv=None) -> dict:
     cost_cb = MultiplierUpdate(costs, args.cost_limit, args.multiplier_lr if args.lagrangian else None)
     venv = VecNormalize(costs, norm_obs=True, norm_reward=True, gamma=hp["gamma"])
     n_agents = config.n_agents
-    batch = min(hp["batch_size"], hp["n_steps"] * venv.num_envs)
-    model = PPO(
-        "MlpPolicy", venv,
-        n_steps=hp["n_steps"], batch_size=batch, n_epochs=hp["n_epochs"], learning_rate=hp["learning_rate"],
-        gamma=hp["gamma"], gae_lambda=hp["gae_lambda"], clip_range=hp["clip_range"], ent_coef=hp["ent_coef"],
-        policy_kwargs={"net_arch": list(hp["net_arch"]), "log_std_init": hp["log_std_init"]},
-        tensorboard_log=str(out / "tensorboard") if args.tensorboard else None,
-        seed=args.seed, device="cpu", verbose=0,
-    )
+    model, batch = build_ppo(venv, hp, args.seed, str(out / "tensorboard") if args.tensorboard else None)
     # PPO collects whole rollouts: round the budget up to one, and say so, rather than let the
     # progress bar end past its total.
     rollout = hp["n_steps"] * venv.num_envs

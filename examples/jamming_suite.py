@@ -5,12 +5,14 @@ unequal swarms, thesis or uniform wind in every error mode, tau = dt and 3 dt; p
 common point, nearest rival, nearest corner, bang-bang, uniform random) under a shield and
 prints a per-policy table.
 
-    python examples/jamming_suite.py [--profile short|long] [--workers W]
+    python examples/jamming_suite.py [--profile short|long|tier0|tier1|tier2] [--workers W]
         [--shield default|thesis] [--buffer B] [--no-repair] [--timing]
         [--position-error uniform|boundary|adversarial|all] [--position-radius RHO]
         [--ignore-position-error]
 
-``--shield default`` is ``OrcaShield(env)`` as it comes (``ShieldConfig()``: joint repair on,
+``--profile tier0`` (``tier1``, ``tier2``) runs the worlds of that scenario family's tier
+(:func:`swarm_cov_env.scenarios.family`; their own winds, errors and densities) under the same
+policies. ``--shield default`` is ``OrcaShield(env)`` as it comes (``ShieldConfig()``: joint repair on,
 buffer 2 v_max dt); ``--shield thesis`` is ``ShieldConfig.thesis()`` (per-agent LP and RVO2's
 fallback, no buffer). ``--buffer`` and ``--no-repair`` change one setting of either.
 ``--position-error`` gives the agents position estimates off by up to rho per swarm
@@ -111,7 +113,7 @@ def main():
     p = SuiteProfile(
         worlds=args.worlds or p.worlds, steps=args.steps or p.steps,
         horizon_factors=tuple(args.horizons) if args.horizons else p.horizon_factors, seed=p.seed,
-        position_error=args.position_error, position_radius=args.position_radius,
+        position_error=args.position_error, position_radius=args.position_radius, tier=p.tier,
     )
     config = ShieldConfig.thesis() if args.shield == "thesis" else ShieldConfig()
     if args.buffer is not None:

@@ -525,6 +525,14 @@ class EnvConfig:
                 "EnvConfig.density must be None, UniformDensity or GaussianMixtureDensity, "
                 f"got {self.density!r}"
             )
+        if isinstance(self.density, GaussianMixtureDensity) and self.density.velocities is not None:
+            inside = points_in_convex_polygon(self.density.means, area)
+            if not np.all(inside):
+                k = int(np.flatnonzero(~inside)[0])
+                raise ValueError(
+                    f"a moving density's means must start inside EnvConfig.area (they bounce off its edges); "
+                    f"mean {k} is {self.density.means[k].tolist()}"
+                )
         set_(self, "dt", _finite_positive("EnvConfig.dt", self.dt))
         if isinstance(self.max_cycles, bool) or not isinstance(self.max_cycles, (int, np.integer)) or self.max_cycles < 1:
             raise ValueError(f"EnvConfig.max_cycles must be an int >= 1, got {self.max_cycles!r}")

@@ -8,6 +8,7 @@ import dataclasses
 from swarm_cov_env import multiswarm_coverage_v0 as msc
 from swarm_cov_env import scenarios
 from swarm_cov_env.config import EnvConfig, ShieldConfig
+from swarm_cov_env.families import ScenarioFamily, resolve_family
 from swarm_cov_env.wrappers import OrcaShield
 
 __all__ = ["make_env", "resolve_config", "resolve_shield", "shield_with", "SHIELD_NAMES"]
@@ -62,7 +63,7 @@ def shield_with(shield: ShieldConfig | bool | None, **overrides) -> ShieldConfig
 
 
 def make_env(
-    scenario_or_config: str | EnvConfig,
+    scenario_or_config: str | EnvConfig | ScenarioFamily,
     shield: ShieldConfig | bool | None = True,
     *,
     max_cycles: int | None = None,
@@ -75,15 +76,22 @@ def make_env(
     """The ParallelEnv of a scenario or config, under :class:`OrcaShield` unless ``shield`` is None.
 
     Args:
-        scenario_or_config: a scenario name (:func:`swarm_cov_env.scenarios.names`) or an
-            :class:`~swarm_cov_env.config.EnvConfig`.
+        scenario_or_config: a scenario name (:func:`swarm_cov_env.scenarios.names`), an
+            :class:`~swarm_cov_env.config.EnvConfig`, or a scenario family
+            (:class:`~swarm_cov_env.families.ScenarioFamily` or its name, ``"tier1"``).
         shield: a :class:`~swarm_cov_env.config.ShieldConfig`; ``True`` (default) for
             ``ShieldConfig()``, ``None`` or ``False`` for the bare env.
         max_cycles, render_mode, render_ellipses: the env's.
         time_horizon, others, safety_buffer: when not None, replace the shield's settings of
             the same names (a ValueError without a shield).
     """
-    config = resolve_config(scenario_or_config, max_cycles=max_cycles)
     shield = shield_with(shield, time_horizon=time_horizon, others=others, safety_buffer=safety_buffer)
-    env = msc.parallel_env(config=config, render_mode=render_mode, render_ellipses=render_ellipses)
+    family = resolve_family(scenario_or_config if isinstance(scenario_or_config, str) else None, None,
+                            scenario_or_config if isinstance(scenario_or_config, ScenarioFamily) else None)
+    if family is not None:
+        env = msc.parallel_env(family=family, max_cycles=max_cycles, render_mode=render_mode,
+                               render_ellipses=render_ellipses)
+    else:
+        config = resolve_config(scenario_or_config, max_cycles=max_cycles)
+        env = msc.parallel_env(config=config, render_mode=render_mode, render_ellipses=render_ellipses)
     return env if shield is None else OrcaShield(env, shield)

@@ -27,6 +27,10 @@ Choices the thesis leaves open (documented in ``docs/results.md``):
 
 Add your own with :func:`register`; :func:`get` returns a fresh, validated
 :class:`~swarm_cov_env.config.EnvConfig`.
+
+Scenario families, a new world at every reset in difficulty tiers 0-2, are :func:`family`
+(``"tier0"``, ``"tier1"``, ``"tier2"`` by name: :func:`family_names`); their module is
+:mod:`swarm_cov_env.families`.
 """
 
 from __future__ import annotations
@@ -34,8 +38,10 @@ from __future__ import annotations
 from collections.abc import Callable
 
 from swarm_cov_env.config import EnvConfig, PositionErrorConfig, SwarmConfig, WindConfig
+from swarm_cov_env.families import ScenarioFamily, family, family_names, get_family
 
-__all__ = ["get", "register", "names", "THESIS_AREA", "THESIS_STARTS", "MONTECARLO_REGIONS"]
+__all__ = ["get", "register", "names", "THESIS_AREA", "THESIS_STARTS", "MONTECARLO_REGIONS", "family",
+           "family_names", "get_family", "ScenarioFamily"]
 
 THESIS_AREA = ((1.0, 0.0), (6.0, 0.0), (8.0, 5.0), (5.0, 8.0), (0.0, 4.0))
 THESIS_STARTS = (

@@ -14,6 +14,8 @@ One home for the held-out jamming worlds, used by ``tests/test_jamming.py`` and
   ``metrics["collisions"]``, of the TRUE positions), agent-steps, fallback, saturated,
   repaired and guarantee-void agent-steps (fallback or saturated after the shield), and the
   steps whose ``guarantee_holds`` was False (``shield_metrics``), per policy;
+* scenario families (``SuiteProfile.tier``, profiles ``"tier0"`` to ``"tier2"``): the worlds
+  :func:`swarm_cov_env.families.family` draws for that tier (seeds ``seed + index``) instead;
 * position errors (``SuiteProfile.position_error``): each world's agents know only estimates
   off by up to rho_j per swarm (``position_radius`` times 0.5, 1 or 1.5 in turn), in the mode
   given, or with ``"all"`` in the three modes in turn, crossed with the wind's error modes.
@@ -35,6 +37,7 @@ from scipy.spatial import ConvexHull
 
 from swarm_cov_env import multiswarm_coverage_v0 as msc
 from swarm_cov_env.config import EnvConfig, PositionErrorConfig, SwarmConfig, WindConfig
+from swarm_cov_env.families import family
 
 WINDS = tuple((f, e) for f in ("thesis", "uniform") for e in ("uniform", "boundary", "adversarial"))
 POLICY_NAMES = ("common_point", "nearest_rival", "nearest_corner", "bang_bang", "uniform_random")
@@ -94,11 +97,14 @@ def jamming_world(rng: np.random.Generator, field: str, error: str, *, thin: boo
 
 
 def _commands(base, v_des):
+    """The actions (in the env's units: ``u / u_max`` with normalised actions) of the commands
+    that fly ``v_des`` in the estimated wind, within the actuator disc."""
     u = v_des - base.wind_estimates
     lim = 0.999 * base.max_thrusts
     norm = np.linalg.norm(u, axis=1)
     u *= np.minimum(1.0, lim / np.maximum(norm, 1e-300))[:, None]
-    return {a: u[i].astype(np.float32) for i, a in enumerate(base.possible_agents)}
+    a = base.actions_from_commands(u)
+    return {name: a[i].astype(np.float32) for i, name in enumerate(base.possible_agents)}
 
 
 def _toward(base, targets):
@@ -154,7 +160,7 @@ def bang_bang(base, rng):
 
 def uniform_random(base, rng):
     """Commands uniform in the action box [-u_max, u_max]^2 (the env clips them to the disc)."""
-    lim = base.max_thrusts[:, None]
+    lim = base.max_thrusts[:, None] if base.action_scales is None else np.ones((base.n_agents, 1))
     return lambda obs: {a: (rng.uniform(-1, 1, 2) * lim[i]).astype(np.float32) for i, a in enumerate(base.possible_agents)}
 
 
@@ -204,12 +210,15 @@ class SuiteProfile:
     seed: int = 20240
     position_error: str | None = None  # None, one of POSITION_MODES, or "all" (in turn)
     position_radius: float = 0.02
+    tier: int | None = None  # the worlds of a scenario family's tier instead (its draws seed + index)
 
 
 PROFILES = {
     "test": SuiteProfile(worlds=6, steps=80),
     "short": SuiteProfile(worlds=18, steps=200),
     "long": SuiteProfile(worlds=36, steps=300),  # ~1.8e6 agent-steps
+    # A scenario family's worlds (2 swarms of 4): 24 x 5 policies x 2 horizons x 300 steps x 8 agents.
+    **{f"tier{t}": SuiteProfile(worlds=24, steps=300, tier=t) for t in (0, 1, 2)},  # 576k agent-steps each
 }
 
 
@@ -225,6 +234,8 @@ def position_mode(profile: SuiteProfile, index: int) -> str | None:
 
 
 def world_config(profile: SuiteProfile, index: int) -> EnvConfig:
+    if profile.tier is not None:
+        return family(profile.tier, max_cycles=profile.steps).draw(profile.seed + index)
     field, error = WINDS[index % len(WINDS)]
     rng = np.random.default_rng(profile.seed + index)
     cfg = jamming_world(rng, field, error, thin=index % 3 == 2, max_cycles=profile.steps)

@@ -21,7 +21,7 @@ from swarm_cov_env.wrappers import OrcaShield
 
 from conftest import three_swarm_config
 
-SCENARIOS = ["thesis", "thesis_wind", "thesis_montecarlo", "custom3"]
+SCENARIOS = ["thesis", "thesis_wind", "thesis_montecarlo", "custom3", "tier0", "tier1", "tier2"]
 
 
 def make_parallel(name, shield=False, **kwargs):

@@ -24,10 +24,14 @@ from swarm_cov_env.kernels.linking import unit_addresses
 from swarm_cov_env.kernels.warmup import ensure_compiled
 from swarm_cov_env.kernels.layout import (
     NO_SHIELD,
+    pack_rows,
     OUTPUT_COUNTS,
     OUTPUT_FLAGS,
     OUTPUT_FLOATS,
     OUTPUT_WORLD_COUNTS,
+    PER_COMPONENT,
+    PER_SWARM,
+    SCALAR,
     STATE_COUNTERS,
     STATE_FIELDS,
 )
@@ -42,10 +46,11 @@ BARE_STEP = kernel.ADVANCE | kernel.MEASURE
 SHIELD_ONLY = kernel.SHIELD_PASS | kernel.SHIELD_COMMANDS
 SHIELDED_STEP = SHIELD_ONLY | BARE_STEP
 
-#: Each state field's shape for one world, from n and N.
+#: Each state field's shape for one world, from n, N and the density's components c.
 STATE_SHAPES = {
-    name: (lambda n, N: ()) if width == 0 else (lambda n, N: (N,)) if width < 0 else
-    (lambda n, N, w=width: (n,) if w == 1 else (n, 2) if w == 2 else (n, 2, 2))
+    name: (lambda n, N, c: ()) if width == SCALAR else (lambda n, N, c: (N,)) if width == PER_SWARM else
+    (lambda n, N, c: (c, 2)) if width == PER_COMPONENT else
+    (lambda n, N, c, w=width: (n,) if w == 1 else (n, 2) if w == 2 else (n, 2, 2))
     for name, width in STATE_FIELDS
 }
 _STATE_INDEX = {name: k for k, (name, _) in enumerate(STATE_FIELDS)}
@@ -103,6 +108,10 @@ class WorldBatch:
         self._dtypes = (np.dtype(np.float64), np.dtype(np.bool_), np.dtype(np.int64), np.dtype(np.float32))
         self._outputs = self._output_table()
         self._fields = {name: self.field_slice(name) for name, _ in STATE_FIELDS}
+        #: Each world's own setup where they differ (:meth:`use_setups`), else None: every
+        #: world is :attr:`setup`'s.
+        self.world_setups = None
+        self._world_rows = None
         #: Where world b's outcome is in the count slab.
         self.outcome_column = len(OUTPUT_COUNTS) * n + _WORLD_INDEX["outcome"]
 
@@ -111,13 +120,38 @@ class WorldBatch:
         state["_generators"] = [None] * self.num_worlds  # addresses belong to this process's objects
         return state
 
+    def use_setups(self, setups) -> None:
+        """Give world b the setup ``setups[b]`` from its next reset on (a scenario family's
+        worlds: each its own area, wind, density and agents' bodies), or None: every world
+        :attr:`setup`'s again. Every setup must have this batch's layout (agents, swarms,
+        density components, observation size)."""
+        if setups is None:
+            self.world_setups = self._world_rows = None
+            return
+        setups = list(setups)
+        if len(setups) != self.num_worlds:
+            raise ValueError(f"use_setups needs one setup per world ({self.num_worlds}), got {len(setups)}")
+        for s in setups:
+            if not (s.n_agents == self.n_agents and s.n_swarms == self.setup.n_swarms
+                    and np.array_equal(s.state_offsets, self.setup.state_offsets)
+                    and s.observation_size == self.setup.observation_size):
+                raise ValueError("use_setups: every world's setup must have the batch's agents, swarms, density "
+                                 "components and observation size")
+        self.world_setups = setups
+        self._world_rows = pack_rows([s.constants for s in setups])
+
+    def setup_of(self, b: int) -> WorldSetup:
+        """World b's setup (:attr:`setup` unless :meth:`use_setups` gave each world its own)."""
+        return self.setup if self.world_setups is None else self.world_setups[b]
+
     # ------------------------------------------------------------------ views
 
     def field_slice(self, name: str) -> tuple:
         """(columns of :attr:`state_f`, shape per world) of state field ``name``."""
         k = _STATE_INDEX[name]
         off = self.setup.state_offsets
-        return slice(int(off[k]), int(off[k + 1])), STATE_SHAPES[name](self.n_agents, self.setup.n_swarms)
+        shape = STATE_SHAPES[name](self.n_agents, self.setup.n_swarms, self.setup.n_components)
+        return slice(int(off[k]), int(off[k + 1])), shape
 
     def field(self, name: str) -> np.ndarray:
         """State field ``name`` of every world, (B, ...) (a view of :attr:`state_f`)."""
@@ -192,7 +226,7 @@ class WorldBatch:
         """
         floats, flags, counts, observations = self.new_outputs() if outputs is None else outputs
         shield_f, shield_i = shield.packed if shield is not None else NO_SHIELD
-        world_f, world_i = self.setup.packed
+        world_f, world_i = self.setup.packed if self._world_rows is None else self._world_rows
         args = (world_f, world_i, shield_f, shield_i, self.state_f, self.state_i, self.contacts,
                 self._no_counters if counters is None else counters, actions,
                 self._no_others if others is None else others, self.rng_addresses(generators), unit_addresses(),

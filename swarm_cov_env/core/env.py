@@ -20,6 +20,7 @@ from pettingzoo import ParallelEnv
 
 from swarm_cov_env import scenarios
 from swarm_cov_env.config import EnvConfig
+from swarm_cov_env.families import ScenarioFamily, resolve_family
 from swarm_cov_env.kernels.observations import observation_layout
 
 from .setup import WorldSetup
@@ -152,9 +153,21 @@ class MultiSwarmCoverageEnv(ParallelEnv, EzPickle):
     ``||x_A - x_B|| - r_A - r_B`` to any other agent during the step), ``coverage_cost`` (H_j of
     its swarm), ``action_clipped``, ``boundary_contact``.
 
+    ## Scenario families
+    With ``family`` (a :class:`~swarm_cov_env.families.ScenarioFamily`, or ``scenario`` one of
+    :func:`swarm_cov_env.families.family_names`: ``"tier0"``, ``"tier1"``, ``"tier2"``) the env
+    draws a new world at every reset: ``reset(seed=s)`` makes it ``family.draw(s)`` (a reset
+    without a seed draws a training world's seed from :attr:`np_random`;
+    :meth:`~swarm_cov_env.families.ScenarioFamily.world_seed`), and :attr:`config`,
+    :attr:`area` and the other fixed data are that world's. The agents, the spaces and
+    ``max_cycles`` are the family's and never change; the observation bounds are the family's
+    (:meth:`~swarm_cov_env.families.ScenarioFamily.observation_scale`). The reward's scale and
+    penalty are each world's own (from its J_Q). Before the first reset the env holds world 0.
+
     ## Arguments
-    ``scenario`` (a name from :func:`swarm_cov_env.scenarios.names`; default ``"thesis"``) or ``config`` (an
-    :class:`~swarm_cov_env.config.EnvConfig`), ``max_cycles`` (overrides the config's),
+    ``scenario`` (a name from :func:`swarm_cov_env.scenarios.names` or a family's name; default
+    ``"thesis"``), ``config`` (an :class:`~swarm_cov_env.config.EnvConfig`) or ``family``,
+    ``max_cycles`` (overrides the config's or the family's),
     ``render_mode`` (None, ``"human"`` or ``"rgb_array"``), ``render_ellipses`` (draw each
     agent's wind-uncertainty ellipse).
 
@@ -203,15 +216,21 @@ class MultiSwarmCoverageEnv(ParallelEnv, EzPickle):
         scenario: str | None = None,
         *,
         config: EnvConfig | None = None,
+        family: ScenarioFamily | None = None,
         max_cycles: int | None = None,
         render_mode: str | None = None,
         render_ellipses: bool = False,
     ):
         EzPickle.__init__(
-            self, scenario=scenario, config=config, max_cycles=max_cycles, render_mode=render_mode,
+            self, scenario=scenario, config=config, family=family, max_cycles=max_cycles, render_mode=render_mode,
             render_ellipses=render_ellipses,
         )
-        if config is None:
+        family = resolve_family(scenario, config, family)
+        if family is not None:
+            if max_cycles is not None:
+                family = dataclasses.replace(family, max_cycles=max_cycles)
+            config = family.draw(0)
+        elif config is None:
             config = scenarios.get("thesis" if scenario is None else scenario)
         elif not isinstance(config, EnvConfig):
             raise ValueError(f"config must be an EnvConfig, got {type(config).__name__}")
@@ -220,8 +239,9 @@ class MultiSwarmCoverageEnv(ParallelEnv, EzPickle):
                 f"give a scenario name or a config, not both (got scenario={scenario!r} and a config); "
                 "to change a scenario, dataclasses.replace(scenarios.get(name), ...) it"
             )
-        if max_cycles is not None:
+        if max_cycles is not None and family is None:
             config = dataclasses.replace(config, max_cycles=max_cycles)
+        self.family = family
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(
                 f"render_mode must be None or one of {self.metadata['render_modes']}, got {render_mode!r}"
@@ -231,7 +251,8 @@ class MultiSwarmCoverageEnv(ParallelEnv, EzPickle):
         self.render_ellipses = bool(render_ellipses)
         # Positions of every step of the episode, kept only when rendering (for the trails).
         self.trajectory: list[np.ndarray] = []
-        setup = WorldSetup(config)  # the config resolved once; the world and the spaces read it
+        # The config resolved once; the world and the spaces read it.
+        setup = WorldSetup(config, None if family is None else family.observation_scale())
         self.world = SwarmWorld(setup)
         self.possible_agents = list(setup.agent_names)
         self.agents = []
@@ -275,7 +296,7 @@ class MultiSwarmCoverageEnv(ParallelEnv, EzPickle):
                 boxes[u] = spaces.Box(-np.float32(u), np.float32(u), shape=(2,), dtype=np.float32)
         self.action_spaces = {a: copy.copy(boxes[float(u)]) for a, u in zip(self.possible_agents, setup.action_limits)}
         n, lo, hi = setup.n_agents, setup.area_low, setup.area_high
-        rel, wind, mass = setup.relative_speed, setup.wind_bound, setup.area_mass
+        rel, wind, mass = setup.relative_speed, setup.scale.wind_bound, setup.scale.total_mass
         state_low = np.concatenate([np.tile(lo, n), np.full(2 * n, -rel / 2), np.full(2 * n, -wind), np.tile(lo, n), np.zeros(n)])
         state_high = np.concatenate([np.tile(hi, n), np.full(2 * n, rel / 2), np.full(2 * n, wind), np.tile(hi, n), np.full(n, mass * (1 + 1e-9))])
         self.state_space = spaces.Box(state_low.astype(np.float32), state_high.astype(np.float32), dtype=np.float32)
@@ -321,6 +342,8 @@ class MultiSwarmCoverageEnv(ParallelEnv, EzPickle):
     def reset(self, seed: int | None = None, options: dict | None = None):
         if seed is not None:
             self.np_random, self._np_random_seed = seeding.np_random(seed)
+        if self.family is not None:  # a new world: the family's draw for this reset
+            self.use_config(self.family.draw(self.family.world_seed(seed, self.np_random)))
         options = dict(options or {})
         positions = options.pop("positions", None)
         if options:  # Gymnasium convention: other options are ignored, but never silently
@@ -338,6 +361,22 @@ class MultiSwarmCoverageEnv(ParallelEnv, EzPickle):
         no = [False] * n
         infos = self._infos((no, no, no), [0] * n, self._start_clearance.tolist(), [0.0] * n)
         return dict(zip(self.possible_agents, out.observations[0])), infos
+
+    def use_config(self, config: EnvConfig) -> None:
+        """Make the env's world ``config``'s from now on (a family env's draw at a reset; the
+        next :meth:`reset` starts it). ``config`` must have the env's agents; the spaces and the
+        observation bounds stay the env's."""
+        if config.agent_names() != self.possible_agents:
+            raise ValueError(f"use_config: the config's agents {config.agent_names()} are not the env's "
+                             f"{self.possible_agents}")
+        setup = WorldSetup(config, self.world.setup.scale)
+        if setup.observation_size != self.world.setup.observation_size:
+            raise ValueError(f"use_config: the config's observations have {setup.observation_size} entries, the "
+                             f"env's {self.world.setup.observation_size}")
+        self.world.use_setup(setup)
+        self.config = config
+        self.action_scales = setup.action_scales
+        self.agents = []
 
     # ------------------------------------------------------------------ step
 

@@ -38,15 +38,8 @@ class LloydPolicy:
         self._slices = dict(
             centroid_slice=layout["centroid_offset"], mass_slice=layout["cell_mass"], wind_slice=layout["wind_estimate"]
         )
-        self._params = dict(
-            lloyd_gains=base.lloyd_gains,
-            coverage_weights=base.coverage_weights,
-            energy_weights=base.energy_weights,
-            max_thrusts=base.max_thrusts,
-        )
+        self._base = base  # its gains and limits are read at each call: a family's change per world
         self._obs_dim = base.observation_space(self.agents[0]).shape[0]
-        scales = getattr(base, "action_scales", None)  # normalised actions: u / u_max
-        self._action_scales = None if scales is None else scales.astype(np.float32)
 
     def commands(self, agents, observations: np.ndarray) -> np.ndarray:
         """(m, 2) float32 control inputs u for ``agents`` from their stacked (m, d) observations
@@ -57,7 +50,9 @@ class LloydPolicy:
         return np.fromiter((self._index[a] for a in agents), dtype=int, count=len(agents))
 
     def _commands(self, rows: np.ndarray, observations: np.ndarray) -> np.ndarray:
-        params = {k: v[rows] for k, v in self._params.items()}
+        base = self._base
+        params = dict(lloyd_gains=base.lloyd_gains[rows], coverage_weights=base.coverage_weights[rows],
+                      energy_weights=base.energy_weights[rows], max_thrusts=base.max_thrusts[rows])
         return observation_commands(observations, energy_efficient=self.energy_efficient, **self._slices, **params)
 
     def __call__(self, observations: dict) -> dict:
@@ -72,8 +67,14 @@ class LloydPolicy:
             raise ValueError(f"LloydPolicy: observations must be ({self._obs_dim},) vectors, got shape {obs.shape[1:]}")
         rows = self._rows(agents)
         commands = self._commands(rows, obs)
-        if self._action_scales is not None:
-            commands = commands / self._action_scales[rows, None]
+        scales = getattr(self._base, "action_scales", None)  # normalised actions: u / u_max
+        if scales is not None:
+            commands = commands / scales.astype(np.float32)[rows, None]
+            # float32 rounding of u / u_max may leave a saturated command a hair outside the unit
+            # disc (the env would report it clipped): pulled back in, as the commands are.
+            wide = np.einsum("ij,ij->i", commands.astype(np.float64), commands.astype(np.float64)) > 1.0
+            if wide.any():
+                commands[wide] = (commands[wide].astype(np.float64) * (1 - 1e-6)).astype(np.float32)
         return dict(zip(agents, commands))
 
 

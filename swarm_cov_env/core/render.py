@@ -172,6 +172,8 @@ def draw_world(
     text: str | None = None,
     swarm_names=None,
     legend: bool = False,
+    density=None,
+    frame=None,
 ) -> WorldMarks:
     """Draw area, per-swarm Voronoi cells, agents with safety discs, starts, trails, centroids,
     wind, uncertainty ellipses and collisions; return the legend entries of what was drawn.
@@ -193,6 +195,11 @@ def draw_world(
         swarm_names: legend labels per swarm (default ``"swarm j"``).
         legend: also draw the legend outside the axes, to their right (figures made with
             :func:`area_figure` put it in the side panel instead, :func:`draw_side_panel`).
+        density: None, or a density phi (``evaluate(points)``) drawn as grey shading inside
+            the area (darker: denser), a Gaussian mixture's means as grey diamonds; a uniform
+            density is not drawn.
+        frame: None, or (m, 2) points whose bounding box sets the axes' limits instead of the
+            area's (a scenario family's box, so every world's frame is the same).
     """
     from matplotlib.lines import Line2D
     from matplotlib.patches import Circle, Ellipse, Polygon
@@ -209,6 +216,8 @@ def draw_world(
         for j in range(n_swarms)
     ]
     ax.add_patch(Polygon(area, closed=True, fill=False, edgecolor="black", linewidth=1.5, zorder=1))
+    if density is not None and hasattr(density, "means"):
+        handles.append(_draw_density(ax, area, density))
     if cells:
         for j in range(n_swarms):
             members = np.flatnonzero(swarm_ids == j)
@@ -262,7 +271,7 @@ def draw_world(
     full_title = "\n".join(t for t in (title, text) if t)
     if full_title:
         ax.set_title(full_title, fontsize=9)
-    xlim, ylim = _limits(area)
+    xlim, ylim = _limits(area if frame is None else frame)
     ax.set_xlim(*xlim)
     ax.set_ylim(*ylim)
     ax.set_aspect("equal")
@@ -275,6 +284,24 @@ def draw_world(
             ax.quiverkey(quiver, 1.06, 0.02, reference, f"wind speed {reference:g}", labelpos="E", coordinates="axes",
                          fontproperties={"size": 7})
     return marks
+
+
+def _draw_density(ax, area, density, resolution: int = 160):
+    """Grey shading of phi over the area (masked outside it) and the mixture's means; returns
+    the legend entry."""
+    from matplotlib.lines import Line2D
+
+    lo, hi = area.min(axis=0), area.max(axis=0)
+    xs, ys = np.linspace(lo[0], hi[0], resolution), np.linspace(lo[1], hi[1], resolution)
+    points = np.stack(np.meshgrid(xs, ys), axis=-1).reshape(-1, 2)
+    values = density.evaluate(points).reshape(resolution, resolution)
+    inside = points_in_convex_polygon(points, area).reshape(resolution, resolution)
+    ax.imshow(np.ma.masked_where(~inside, values), extent=(lo[0], hi[0], lo[1], hi[1]), origin="lower",
+              cmap="Greys", alpha=0.45, vmin=0.0, interpolation="bilinear", zorder=0)
+    means = np.asarray(density.means, float)
+    ax.plot(means[:, 0], means[:, 1], "D", color="0.35", markersize=5, zorder=1)
+    return Line2D([], [], marker="D", linestyle="", color="0.35", markersize=5,
+                  label="density (grey) and its means")
 
 
 # Figure layout, in inches.
@@ -389,7 +416,12 @@ class Renderer:
     def __init__(self, env):
         self.env = env
         self._ellipse_scale = None  # fixed at the first frame, so the legend's factor stays put
-        self.fig, (self.ax,), self.side = area_figure(env.area, panel_in=self.PANEL_IN, dpi=self.DPI,
+        # A family's worlds differ: the frame is the family's box, the same for every world.
+        family = getattr(env, "family", None)
+        self.frame = None if family is None else np.array([family.observation_scale().area_low,
+                                                             family.observation_scale().area_high])
+        self.fig, (self.ax,), self.side = area_figure(env.area if self.frame is None else self.frame,
+                                                      panel_in=self.PANEL_IN, dpi=self.DPI,
                                                       pyplot=env.render_mode == "human")
         self._was_interactive = None
         if env.render_mode == "human":
@@ -422,6 +454,8 @@ class Renderer:
             ellipse_scale=self._ellipse_scale,
             centroids=env.cell_centroids,
             swarm_names=names,
+            density=world.density_now,
+            frame=self.frame,
         )
         draw_side_panel(self.side, marks, text)
 

@@ -23,7 +23,7 @@ from swarm_cov_env.geometry import (
 )
 from swarm_cov_env.geometry.quadrature import composite_rule
 from swarm_cov_env.geometry.voronoi import DEFAULT_QUADRATURE_ORDER
-from swarm_cov_env.kernels.layout import OUTPUT_FLOATS, STATE_FIELDS, WorldConstants, field_offsets, pack_record
+from swarm_cov_env.kernels.layout import OUTPUT_FLOATS, STATE_FIELDS, WorldConstants, field_offsets, pack_rows
 from swarm_cov_env.kernels.step import (
     ERROR_ADVERSARIAL,
     ERROR_BOUNDARY,
@@ -35,7 +35,12 @@ from swarm_cov_env.kernels.step import (
     WIND_THESIS,
     WIND_UNIFORM,
 )
-from swarm_cov_env.kernels.observations import observation_bounds, observation_layout, observation_offsets
+from swarm_cov_env.kernels.observations import (
+    ObservationScale,
+    observation_bounds,
+    observation_layout,
+    observation_offsets,
+)
 from swarm_cov_env.kernels.position import disc_shape_matrices, wind_lipschitz
 from swarm_cov_env.kernels.wind import wind_field
 
@@ -51,6 +56,12 @@ ERROR_CODES = {"uniform": ERROR_UNIFORM, "boundary": ERROR_BOUNDARY, "adversaria
 class WorldSetup:
     """A config resolved for its worlds (read-only; one per config, shared by B worlds).
 
+    Args:
+        config: the :class:`~swarm_cov_env.config.EnvConfig`.
+        scale: the :class:`~swarm_cov_env.kernels.observations.ObservationScale` the
+            observation's bounds are built from; None: the world's own (a scenario family
+            passes its fixed one, so that every world it draws has the same spaces).
+
     Attributes:
         config: the :class:`~swarm_cov_env.config.EnvConfig`.
         agent_names: ``"swarm{j}_{i}"``, swarm by swarm; ``n_agents``, ``n_swarms``.
@@ -65,8 +76,9 @@ class WorldSetup:
             mass, :meth:`area_spread`'s definition); wind_bound: a bound of ``||v_hat||`` over Q.
         reward_kind, reward_scale, reward_collision_penalty: the resolved :class:`~swarm_cov_env.config.RewardConfig`.
         n_neighbors, observation_layout, observation_low, observation_high (float32): the
-            observation (:mod:`swarm_cov_env.kernels.observations`); relative_speed: its bound of the
-            relative-velocity entries.
+            observation (:mod:`swarm_cov_env.kernels.observations`), from ``scale`` (its
+            ``area_low``, ``area_high``, ``relative_speed`` are the ones of the observation).
+        n_components: the density's mixture components (0 for a uniform density).
         action_scales: u_max per agent with normalised actions, else None; action_limits: the
             action Box's bound per agent.
         start_samplers: one :class:`~swarm_cov_env.core.starts.StartSampler` per swarm.
@@ -75,7 +87,7 @@ class WorldSetup:
         state_offsets, output_offsets: the slab layouts (:mod:`swarm_cov_env.kernels.layout`).
     """
 
-    def __init__(self, config: EnvConfig):
+    def __init__(self, config: EnvConfig, scale: ObservationScale | None = None):
         if not isinstance(config, EnvConfig):
             raise ValueError(f"config must be an EnvConfig, got {type(config).__name__}")
         self.config = config
@@ -84,12 +96,13 @@ class WorldSetup:
         self._agents(config)
         self._geometry(config)
         self._wind(config)
-        self._reward_and_observation(config)
+        self._reward_and_observation(config, scale)
         self.start_samplers = [StartSampler(s, self.area, config.start_clearance) for s in config.swarms]
-        self.state_offsets = field_offsets(STATE_FIELDS, self.n_agents, self.n_swarms)
+        self.n_components = self.density.weights.shape[0] if isinstance(self.density, GaussianMixtureDensity) else 0
+        self.state_offsets = field_offsets(STATE_FIELDS, self.n_agents, self.n_swarms, self.n_components)
         self.output_offsets = field_offsets(OUTPUT_FLOATS, self.n_agents, self.n_swarms)
         self.constants = self._constants()
-        self.packed = pack_record(self.constants)
+        self.packed = pack_rows([self.constants])
 
     def __getstate__(self) -> dict:
         state = self.__dict__.copy()
@@ -156,32 +169,41 @@ class WorldSetup:
         k = w.error_scale  # k = 1: exactly the modelled bound (a product by 1.0 is exact)
         return speed * (1.0 + k * max(w.along, w.across)) + k * w.uncertainty_floor + 1e-6 * (1 + speed)
 
-    def _reward_and_observation(self, config: EnvConfig) -> None:
+    def own_scale(self) -> ObservationScale:
+        """The world's own :class:`~swarm_cov_env.kernels.observations.ObservationScale`: Q's
+        bounding box, the wind bound, Q's mass, twice the largest ``u_max`` plus the wind bound."""
+        return ObservationScale(tuple(self.area.min(axis=0)), tuple(self.area.max(axis=0)), self.wind_bound,
+                                self.area_mass, 2.0 * (float(self.max_thrusts.max()) + self.wind_bound))
+
+    def _reward_and_observation(self, config: EnvConfig, scale: ObservationScale | None) -> None:
         self.reward_kind = config.reward.kind
         self.reward_scale, self.reward_collision_penalty = config.reward.resolve(self.area_spread)
         self.n_neighbors = config.observation.neighbor_count(self.n_agents)
-        self.area_low, self.area_high = self.area.min(axis=0), self.area.max(axis=0)
-        self.relative_speed = 2.0 * (float(self.max_thrusts.max()) + self.wind_bound)
+        self.scale = self.own_scale() if scale is None else scale
+        self.area_low, self.area_high = (np.array(a, dtype=np.float64) for a in (self.scale.area_low, self.scale.area_high))
+        self.relative_speed = float(self.scale.relative_speed)
         self.observation_low, self.observation_high = observation_bounds(
             self.n_swarms, self.n_neighbors, area_low=self.area_low, area_high=self.area_high,
-            wind_bound=self.wind_bound, total_mass=self.area_mass, relative_speed=self.relative_speed,
+            wind_bound=float(self.scale.wind_bound), total_mass=float(self.scale.total_mass),
+            relative_speed=self.relative_speed,
         )
         self.observation_layout = observation_layout(self.n_swarms, self.n_neighbors)
         self.observation_size = int(self.observation_low.shape[0])
 
     def _density_arrays(self) -> tuple:
-        """(kind, means, precisions, scales, base, barycentric points, weights) of the density,
+        """(kind, means, precisions, scales, base, barycentric points, weights, velocities) of the density,
         as :func:`swarm_cov_env.geometry.swarm_cell_moments` takes it (a Gaussian mixture with
         the default quadrature order)."""
         d = self.density
         if isinstance(d, GaussianMixtureDensity):
             bary, weights = (np.array(a, dtype=np.float64) for a in composite_rule(DEFAULT_QUADRATURE_ORDER))
+            velocities = np.zeros_like(d.means) if d.velocities is None else np.array(d.velocities, dtype=np.float64)
             return 1, np.array(d.means, dtype=np.float64), np.array(d.precisions, dtype=np.float64), \
-                np.array(d.scales, dtype=np.float64), float(d.base), bary, weights
-        return 0, np.zeros((0, 2)), np.zeros((0, 3)), np.zeros(0), 0.0, np.zeros((0, 3)), np.zeros(0)
+                np.array(d.scales, dtype=np.float64), float(d.base), bary, weights, velocities
+        return 0, np.zeros((0, 2)), np.zeros((0, 3)), np.zeros(0), 0.0, np.zeros((0, 3)), np.zeros(0), np.zeros((0, 2))
 
     def _constants(self) -> WorldConstants:
-        kind, means, precisions, scales, base, bary, weights = self._density_arrays()
+        kind, means, precisions, scales, base, bary, weights, velocities = self._density_arrays()
         w, pe, cost = self.wind, self.position_error, self.config.cost
         return WorldConstants(
             radii=self.radii, max_speeds=self.max_speeds, max_thrusts=self.max_thrusts,
@@ -189,7 +211,7 @@ class WorldSetup:
             coverage_weights=self.coverage_weights, energy_weights=self.energy_weights, swarm_ids=self.swarm_ids,
             area=self.area, area_normals=self.area_normals, area_offsets=self.area_offsets, density_means=means,
             density_precisions=precisions, density_scales=scales, density_bary=bary, density_weights=weights,
-            wind_velocity=np.array(w.velocity, dtype=np.float64),
+            density_velocities=velocities, wind_velocity=np.array(w.velocity, dtype=np.float64),
             position_discs=disc_shape_matrices(self.position_radii), observation_offsets=observation_offsets(self.n_swarms),
             observation_low=self.observation_low.astype(np.float64),
             observation_high=self.observation_high.astype(np.float64), state_offsets=self.state_offsets,
@@ -199,6 +221,7 @@ class WorldSetup:
             reward_penalty=float(self.reward_collision_penalty), wind_error_scale=float(w.error_scale),
             cost_margin=float(cost.margin or 0.0), n_swarms=int(self.n_swarms),
             normalized=int(self.action_scales is not None), density_kind=kind,
+            density_moving=int(isinstance(self.density, GaussianMixtureDensity) and self.density.moving),
             wind_field=WIND_CALLABLE if callable(w.field) else WIND_CODES[w.field], wind_error=ERROR_CODES[w.error],
             position_error=int(pe is not None), position_mode=ERROR_CODES[pe.error] if pe is not None else 0,
             reward_kind=REWARD_KINDS[self.config.reward.kind], max_cycles=int(self.config.max_cycles),
@@ -215,7 +238,7 @@ class WorldSetup:
         other.reward_kind = self.reward_kind if kind is None else kind
         other.constants = self.constants._replace(reward_scale=float(scale), reward_penalty=float(collision_penalty),
                                                   reward_kind=REWARD_KINDS[other.reward_kind])
-        other.packed = pack_record(other.constants)
+        other.packed = pack_rows([other.constants])
         return other
 
     # ------------------------------------------------------------------ derived

@@ -22,6 +22,7 @@ B * n agents over it, as :func:`swarm_cov_env.integrations.sb3.make_vec_env` is 
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import warnings
 
@@ -37,7 +38,8 @@ from swarm_cov_env.core.setup import WorldSetup
 from swarm_cov_env.core.starts import sample_starts
 from swarm_cov_env.factory import resolve_shield
 from swarm_cov_env.kernels.step import SHIELD_COUNTERS
-from swarm_cov_env.shield import SHIELD_REPORT_AT_RESET, ShieldPlan
+from swarm_cov_env.families import ScenarioFamily, resolve_family
+from swarm_cov_env.shield import SHIELD_REPORT_AT_RESET, ShieldPlan, ShieldPlans
 
 __all__ = ["VectorMultiSwarmEnv", "AGENT_INFO_KEYS", "SHIELD_INFO_KEYS"]
 
@@ -68,6 +70,12 @@ class VectorMultiSwarmEnv:
             :meth:`reset` without a seed; ``None``: fresh entropy.
         correction_penalty: lam >= 0 of :class:`~swarm_cov_env.wrappers.CorrectionPenalty`
             (shield only): rewards lose ``lam ||u - u_prop||^2``.
+        family: a :class:`~swarm_cov_env.families.ScenarioFamily` (or ``scenario`` a family's
+            name) instead of one config: world b draws its own world at each of its resets, as
+            the single family env does (``reset(seed=s)`` gives world b ``family.draw(s + b)``;
+            an auto-reset draws its seed from the world's generator). :attr:`world_configs`
+            are the worlds' current configs.
+        max_cycles: overrides the config's or the family's.
 
     Spaces: :attr:`single_observation_space` is one agent's observation Box (d,) and
     :attr:`observation_space` the batch's (B, n, d); :attr:`single_action_space` one world's
@@ -115,8 +123,15 @@ class VectorMultiSwarmEnv:
         shield: ShieldConfig | bool | None = True,
         seed: int | None = None,
         correction_penalty: float = 0.0,
+        family: ScenarioFamily | None = None,
+        max_cycles: int | None = None,
     ):
-        config = _resolve_config(scenario, config)
+        family = resolve_family(scenario, config, family)
+        if family is not None and max_cycles is not None:
+            family = dataclasses.replace(family, max_cycles=max_cycles)
+        config = family.draw(0) if family is not None else _resolve_config(scenario, config)
+        if max_cycles is not None and family is None:
+            config = dataclasses.replace(config, max_cycles=max_cycles)
         if isinstance(num_envs, bool) or not isinstance(num_envs, (int, np.integer)) or num_envs < 1:
             raise ValueError(f"num_envs must be an int >= 1, got {num_envs!r}")
         if callable(config.wind.field):
@@ -141,11 +156,16 @@ class VectorMultiSwarmEnv:
         self.shield = shield
         self.correction_penalty = lam
         self.num_envs = B = int(num_envs)
-        self.setup = setup = WorldSetup(config)
+        self.family = family
+        self.setup = setup = WorldSetup(config, None if family is None else family.observation_scale())
         self.batch = WorldBatch(setup, B)
         self.plan = None
+        #: Each world's setup and shield plan (a family's worlds differ; else all the one setup's).
+        self._setups = [setup] * B
+        self._plans = None
         if shield is not None:
             self.plan = ShieldPlan(setup, shield)
+            self._plans = [self.plan] * B
             if self.plan.time_horizon < setup.dt:
                 warnings.warn(f"time_horizon {self.plan.time_horizon} < dt {setup.dt}: the collision guarantee "
                               "needs tau >= dt", stacklevel=2)
@@ -174,6 +194,12 @@ class VectorMultiSwarmEnv:
         d = obs.shape[0]
         self.observation_space = spaces.Box(np.broadcast_to(obs.low, (B, n, d)), np.broadcast_to(obs.high, (B, n, d)),
                                             dtype=np.float32)
+
+    @property
+    def world_configs(self) -> list[EnvConfig]:
+        """Each world's current :class:`~swarm_cov_env.config.EnvConfig` (all :attr:`config`
+        without a family)."""
+        return [s.config for s in self._setups]
 
     # ------------------------------------------------------------------ state, read-only
 
@@ -272,7 +298,7 @@ class VectorMultiSwarmEnv:
             raise ValueError(f"reset: unknown options {sorted(options)}; known: 'positions' ((B, n, 2) array)")
         starts = self._start_options(positions)
         everyone = np.ones(B, dtype=bool)
-        out = self._run(self._reset_stages(everyone, starts))
+        out = self._run(self._reset_stages(everyone, starts, seeds if seed is not None else None))
         self._started = True
         self._needs_reset[:] = False
         infos = self._new_infos()
@@ -309,16 +335,25 @@ class VectorMultiSwarmEnv:
             self._needs_reset[b] = False
         mask = np.zeros(self.num_envs, dtype=bool)
         mask[worlds] = True
-        out = self._run(self._reset_stages(mask, [None] * self.num_envs))
+        world_seeds = None
+        if seeds is not None:
+            world_seeds = [None] * self.num_envs
+            for k, b in enumerate(worlds):
+                world_seeds[b] = seeds[k]
+        out = self._run(self._reset_stages(mask, [None] * self.num_envs, world_seeds))
         return out.observations[worlds]
 
-    def _reset_stages(self, mask: np.ndarray, starts: list) -> np.ndarray:
+    def _reset_stages(self, mask: np.ndarray, starts: list, seeds=None) -> np.ndarray:
         """World b's start positions (drawn by ``SwarmWorld``'s sampler on its own generator, as
         the single env draws them) written into its state, for every b in ``mask``; the stages
-        that reset them."""
+        that reset them. With a family, world b first draws its new world (``seeds[b]``, or
+        a seed from its generator)."""
         stages = np.zeros(self.num_envs, dtype=np.int64)
-        setup, positions = self.setup, self.batch.field("positions")
+        if self.family is not None:
+            self._draw_worlds(mask, seeds)
+        positions = self.batch.field("positions")
         for b in np.flatnonzero(mask).tolist():
+            setup = self._setups[b]
             p = starts[b]
             if p is None:
                 p = sample_starts(setup.config, setup.start_samplers, setup.radii, setup.swarm_ids, self._rngs[b])
@@ -328,6 +363,19 @@ class VectorMultiSwarmEnv:
             stages[b] = RESET
             self._counters[b] = 0
         return stages
+
+    def _draw_worlds(self, mask: np.ndarray, seeds) -> None:
+        """A family's new world for every b in ``mask`` (its setup and shield plan), as the single
+        env's ``reset`` draws it."""
+        scale = self.setup.scale
+        for b in np.flatnonzero(mask).tolist():
+            seed = None if seeds is None else seeds[b]
+            self._setups[b] = WorldSetup(self.family.draw(self.family.world_seed(seed, self._rngs[b])), scale)
+            if self._plans is not None:
+                self._plans[b] = ShieldPlan(self._setups[b], self.shield)
+        self.batch.use_setups(self._setups)
+        if self._plans is not None:
+            self.plan = ShieldPlans(self._plans)
 
     # ------------------------------------------------------------------ step
 

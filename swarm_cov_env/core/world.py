@@ -124,7 +124,12 @@ class SwarmWorld:
     coverage_costs = _State("coverage_costs", "(N,) H_j (2.3)")
 
     def __init__(self, config: EnvConfig | WorldSetup):
-        setup = config if isinstance(config, WorldSetup) else WorldSetup(config)
+        self.use_setup(config if isinstance(config, WorldSetup) else WorldSetup(config))
+
+    def use_setup(self, setup: WorldSetup) -> None:
+        """Make this world ``setup``'s (a scenario family's next draw, at a reset): its fixed data
+        and its batch of one come from ``setup``, and its state is zero until the next
+        :meth:`reset`."""
         self.setup = setup
         self.config = setup.config
         for name in ("area", "area_normals", "area_offsets", "n_agents", "n_swarms", "swarm_ids", "radii",
@@ -168,6 +173,21 @@ class SwarmWorld:
         if self.position_error is None:
             return self._no_position_errors
         return self.position_estimates - self.positions
+
+    @property
+    def density_means(self) -> np.ndarray:
+        """(c, 2) the density's mixture means at this step's time (they move with a moving
+        density; (0, 2) for a uniform one)."""
+        return self.state_array("density_means")
+
+    @property
+    def density_now(self):
+        """The density at this step's time: :attr:`density` itself unless its means move, then
+        that mixture with its means at :attr:`density_means`."""
+        d = self.density
+        if d is None or not getattr(d, "moving", False):
+            return d
+        return d.at(self.density_means.copy())
 
     @property
     def in_contact(self) -> np.ndarray:

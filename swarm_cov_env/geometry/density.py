@@ -1,7 +1,9 @@
 """Density functions phi(q) on the area (section 2.3, (2.2)-(2.6)).
 
 The thesis uses phi = 1 (:class:`UniformDensity`). :class:`GaussianMixtureDensity` goes
-beyond the thesis (its future-work item: priority regions).
+beyond the thesis (its future-work item: priority regions); with ``velocities`` its means move
+(a moving target, a drifting plume), and the env's cells, coverage cost, rewards and
+observations follow the density at each step's time (:meth:`GaussianMixtureDensity.at`).
 """
 
 from __future__ import annotations
@@ -42,6 +44,12 @@ class GaussianMixtureDensity:
         means: (c, 2) mu_c.
         covariances: (c, 2, 2) symmetric positive definite Sigma_c.
         base: constant floor >= 0 added everywhere.
+        velocities: (c, 2) or None (static, the default). Given, each mean moves at its
+            velocity, mu_c(t + dt) = mu_c(t) + dt v_c per env step, and bounces off the area's
+            edges (the mean is reflected back across the edge it crossed, its velocity with
+            it), so the means stay inside the area; the covariances and weights stay fixed.
+            The means given are those at t = 0 and must lie inside the area (checked by the
+            env's config).
     Not all of weights and base may be zero. The arrays are stored read-only; equality and
     hashing compare values, so a config holding a density stays comparable.
     """
@@ -50,6 +58,7 @@ class GaussianMixtureDensity:
     means: np.ndarray
     covariances: np.ndarray
     base: float = 0.0
+    velocities: np.ndarray | None = None
     # Derived, for the jitted quadrature: precision (c, 3) = (P00, P01, P11), and the
     # normalisation w_c / (2 pi sqrt(det Sigma_c)).
     _precisions: np.ndarray = field(init=False, repr=False, compare=False)
@@ -98,9 +107,26 @@ class GaussianMixtureDensity:
         sym[:, 0, 1] = sym[:, 1, 0] = b
         object.__setattr__(self, "covariances", _readonly(sym))
         object.__setattr__(self, "base", base)
+        if self.velocities is not None:
+            v = np.asarray(self.velocities, dtype=np.float64)
+            if v.shape != (c, 2):
+                raise ValueError(f"velocities must have shape ({c}, 2) (one per component) or be None, got shape {v.shape}")
+            if not np.all(np.isfinite(v)):
+                raise ValueError(f"velocities must be finite, got {v.tolist()}")
+            object.__setattr__(self, "velocities", _readonly(v))
         prec = np.stack([d / det, -b / det, a / det], axis=1)
         object.__setattr__(self, "_precisions", _readonly(prec))
         object.__setattr__(self, "_scales", _readonly(w / (2.0 * math.pi * np.sqrt(det))))
+
+    @property
+    def moving(self) -> bool:
+        """Whether the means move (``velocities`` given and not all zero)."""
+        return self.velocities is not None and bool(np.any(self.velocities != 0.0))
+
+    def at(self, means) -> "GaussianMixtureDensity":
+        """This density with its means at ``means`` (c, 2) (the env's ``density_means`` at a
+        time: ``env.unwrapped.density_now``); the same weights, covariances and base, no motion."""
+        return GaussianMixtureDensity(self.weights, means, self.covariances, self.base)
 
     @property
     def precisions(self) -> np.ndarray:
@@ -135,6 +161,7 @@ class GaussianMixtureDensity:
             self.covariances.tobytes(),
             self.weights.shape,
             self.base,
+            None if self.velocities is None else self.velocities.tobytes(),
         )
 
     def __eq__(self, other):

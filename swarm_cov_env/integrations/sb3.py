@@ -46,6 +46,7 @@ except ImportError as error:  # pragma: no cover - exercised only without the ex
     ) from error
 
 from swarm_cov_env.config import EnvConfig, RewardConfig, ShieldConfig
+from swarm_cov_env.families import ScenarioFamily, resolve_family
 from swarm_cov_env.tools.experiments import repetition_seeds as copy_seeds
 from swarm_cov_env.factory import make_env, resolve_config, shield_with
 from swarm_cov_env.wrappers import CorrectionPenalty, CoverageProgressReward
@@ -281,9 +282,16 @@ def training_config(
     """The config the SB3 adapters train on (:func:`make_vec_env` and
     :func:`swarm_cov_env.integrations.vector_sb3.make_vector_vec_env` alike): ``n_envs`` checked, the
     scenario resolved, ``max_cycles`` and ``reward`` replaced when given, actions normalised
-    unless ``normalized_actions=False``."""
+    unless ``normalized_actions=False``. A scenario family (or its name) comes back as the
+    family (``max_cycles`` replaced): its draws have normalised actions and the default reward."""
     if isinstance(n_envs, bool) or not isinstance(n_envs, (int, np.integer)) or n_envs < 1:
         raise ValueError(f"n_envs must be an int >= 1, got {n_envs!r}")
+    family = resolve_family(scenario_or_config if isinstance(scenario_or_config, str) else None, None,
+                            scenario_or_config if isinstance(scenario_or_config, ScenarioFamily) else None)
+    if family is not None:  # its worlds: normalised actions and the default reward already
+        if reward is not None:
+            raise ValueError("a scenario family's worlds keep their default reward; reward= is not supported with one")
+        return family if max_cycles is None else dataclasses.replace(family, max_cycles=max_cycles)
     config = resolve_config(scenario_or_config, max_cycles=max_cycles)
     if normalized_actions:
         config = dataclasses.replace(config, normalized_actions=True)

@@ -31,6 +31,7 @@ except ImportError as error:  # pragma: no cover - exercised only without the ex
 from swarm_cov_env.config import EnvConfig, RewardConfig, ShieldConfig
 from swarm_cov_env.tools.experiments import repetition_seeds as copy_seeds
 from swarm_cov_env.factory import shield_with
+from swarm_cov_env.families import ScenarioFamily
 from swarm_cov_env.integrations.sb3 import training_config
 from swarm_cov_env.core.vector import AGENT_INFO_KEYS, VectorMultiSwarmEnv
 
@@ -220,10 +221,11 @@ def make_vector_vec_env(
     config = training_config(
         scenario_or_config, n_envs, max_cycles=max_cycles, reward=reward, normalized_actions=normalized_actions
     )
-    if coverage_progress:
+    if coverage_progress and not isinstance(config, ScenarioFamily):  # a family's reward is this kind already
         config = dataclasses.replace(config, reward=dataclasses.replace(config.reward, kind="coverage_progress"))
     shield = shield_with(shield, time_horizon=time_horizon, safety_buffer=safety_buffer)
     # VectorMultiSwarmEnv checks the penalty (finite, >= 0, and only with a shield).
-    batch = VectorMultiSwarmEnv(config=config, num_envs=int(n_envs), shield=shield, correction_penalty=correction_penalty)
+    world = {"family": config} if isinstance(config, ScenarioFamily) else {"config": config}
+    batch = VectorMultiSwarmEnv(**world, num_envs=int(n_envs), shield=shield, correction_penalty=correction_penalty)
     view = VectorSwarmVecEnv(batch, seed=seed, agent_infos=agent_infos)
     return VecMonitor(view) if monitor else view

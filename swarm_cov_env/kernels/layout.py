@@ -29,6 +29,7 @@ __all__ = [
     "WorldConstants",
     "ShieldConstants",
     "pack_record",
+    "pack_rows",
     "read_world",
     "read_shield",
     "NO_SHIELD",
@@ -39,6 +40,7 @@ __all__ = [
     "OUTPUT_COUNTS",
     "PER_SWARM",
     "SCALAR",
+    "PER_COMPONENT",
     "field_offsets",
     "field_view",
     "take_vector",
@@ -49,8 +51,9 @@ __all__ = [
     "take_int",
 ]
 
-#: Table widths: one value per swarm, or one value for the whole world.
-PER_SWARM, SCALAR = -1, 0
+#: Table widths: one value per swarm, one value for the whole world, or a point (2 values) per
+#: component of the density's mixture.
+PER_SWARM, SCALAR, PER_COMPONENT = -1, 0, -2
 
 
 class WorldConstants(NamedTuple):
@@ -62,7 +65,9 @@ class WorldConstants(NamedTuple):
     swarm_ids: (n,) int. The area Q: ``area`` (k, 2) counter-clockwise, its half-planes
     ``area_normals . x <= area_offsets``. The density phi (2.5)-(2.6): ``density_kind`` (0
     uniform, 1 Gaussian mixture), its means (c, 2), precisions (c, 3), scales (c,), base, and the
-    quadrature's barycentric points (q, 3) and weights (q,). The wind (4.70)-(4.72):
+    quadrature's barycentric points (q, 3) and weights (q,); a moving mixture's
+    ``density_velocities`` (c, 2) and ``density_moving`` (1: the means move, from the state's
+    ``density_means``; 0: they stay the constants'). The wind (4.70)-(4.72):
     ``wind_field`` (:data:`~swarm_cov_env.kernels.wind.WIND_FIELD_CODES`; a callable is
     :data:`~swarm_cov_env.kernels.wind.WIND_CALLABLE`), ``wind_velocity`` (2,), the ellipse's
     ``wind_along``, ``wind_across``, ``wind_floor``, and the error's ``wind_error`` mode and
@@ -92,6 +97,7 @@ class WorldConstants(NamedTuple):
     density_scales: np.ndarray
     density_bary: np.ndarray
     density_weights: np.ndarray
+    density_velocities: np.ndarray
     wind_velocity: np.ndarray
     position_discs: np.ndarray
     observation_offsets: np.ndarray
@@ -113,6 +119,7 @@ class WorldConstants(NamedTuple):
     n_swarms: int
     normalized: int
     density_kind: int
+    density_moving: int
     wind_field: int
     wind_error: int
     position_error: int
@@ -149,6 +156,24 @@ def pack_record(record) -> tuple[np.ndarray, np.ndarray]:
     f = np.concatenate([np.asarray(v, dtype=np.float64) for v in floats]) if floats else np.zeros(0)
     i = np.concatenate([np.asarray(v, dtype=np.int64) for v in ints]) if ints else np.zeros(0, np.int64)
     return np.ascontiguousarray(f), np.ascontiguousarray(i)
+
+
+def pack_rows(records) -> tuple[np.ndarray, np.ndarray]:
+    """Records of one type packed (:func:`pack_record`) as the rows of two C-contiguous slabs,
+    (R, longest float part) and (R, longest int part), each row zero-padded at its end (a
+    reader stops where its record ends): what the compiled step takes, one row shared by every
+    world or one row per world."""
+    packed = [pack_record(r) for r in records]
+    if not packed:
+        raise ValueError("pack_rows needs at least one record")
+    rows = []
+    for part in (0, 1):
+        width = max(p[part].shape[0] for p in packed)
+        slab = np.zeros((len(packed), width), dtype=packed[0][part].dtype)
+        for k, p in enumerate(packed):
+            slab[k, : p[part].shape[0]] = p[part]
+        rows.append(slab)
+    return rows[0], rows[1]
 
 
 @intrinsic
@@ -241,6 +266,7 @@ def read_world(f, i):  # pragma: no cover - jitted
     density_scales, af, ai = take_vector(f, i, af, ai)
     density_bary, af, ai = take_matrix(f, i, af, ai)
     density_weights, af, ai = take_vector(f, i, af, ai)
+    density_velocities, af, ai = take_matrix(f, i, af, ai)
     wind_velocity, af, ai = take_vector(f, i, af, ai)
     position_discs, af, ai = take_array3(f, i, af, ai)
     observation_offsets, ai = take_ints(i, ai)
@@ -262,6 +288,7 @@ def read_world(f, i):  # pragma: no cover - jitted
     n_swarms, ai = take_int(i, ai)
     normalized, ai = take_int(i, ai)
     density_kind, ai = take_int(i, ai)
+    density_moving, ai = take_int(i, ai)
     wind_field, ai = take_int(i, ai)
     wind_error, ai = take_int(i, ai)
     position_error, ai = take_int(i, ai)
@@ -274,11 +301,11 @@ def read_world(f, i):  # pragma: no cover - jitted
     return WorldConstants(
         radii, max_speeds, max_thrusts, action_scales, coverage_weights, energy_weights, swarm_ids, area,
         area_normals, area_offsets, density_means, density_precisions, density_scales, density_bary,
-        density_weights, wind_velocity, position_discs, observation_offsets, observation_low, observation_high,
-        state_offsets, output_offsets, dt, density_base, wind_along, wind_across, wind_floor, wind_mix,
-        position_mix, reward_scale, reward_penalty, wind_error_scale, cost_margin, n_swarms, normalized, density_kind,
-        wind_field, wind_error, position_error, position_mode, reward_kind, max_cycles, n_neighbors, cost_kind,
-        cost_squared,
+        density_weights, density_velocities, wind_velocity, position_discs, observation_offsets, observation_low,
+        observation_high, state_offsets, output_offsets, dt, density_base, wind_along, wind_across, wind_floor,
+        wind_mix, position_mix, reward_scale, reward_penalty, wind_error_scale, cost_margin, n_swarms, normalized,
+        density_kind, density_moving, wind_field, wind_error, position_error, position_mode, reward_kind, max_cycles,
+        n_neighbors, cost_kind, cost_squared,
     )
 
 
@@ -353,13 +380,13 @@ def read_shield(f, i):  # pragma: no cover - jitted
     )
 
 
-#: The packed constants of no shield (every array empty, every number 0): what a bare batch
-#: passes for the shield's constants.
-NO_SHIELD = pack_record(ShieldConstants(
+#: The packed constants of no shield (every array empty, every number 0), one row: what a bare
+#: batch passes for the shield's constants.
+NO_SHIELD = pack_rows([ShieldConstants(
     *(np.zeros((0, 2)) if name in ("area_normals", "polygon_normals") else np.zeros(0)
       for name in ShieldConstants._fields[:7]),
     *(0.0 for _ in range(5)), *(0 for _ in range(8)),
-))
+)])
 
 
 # ------------------------------------------------------------------------------ slabs
@@ -387,6 +414,8 @@ STATE_FIELDS = (
     ("time", SCALAR),
     ("min_separation", SCALAR),
     ("wind_errors_in_model", SCALAR),  # 1.0: every error of the last measurement in its modelled ellipse
+    ("density_means", PER_COMPONENT),  # the mixture's means at this step's time (moving densities)
+    ("density_velocities", PER_COMPONENT),  # and their velocities (reversed at the area's walls)
 )
 
 #: World b's integer state (the episode counters of ``SwarmWorld.metrics`` and the step count).
@@ -425,9 +454,11 @@ OUTPUT_WORLD_COUNTS = ("outcome", "n_onsets", "n_contact_pairs", "n_outside", "n
                        "guarantee_holds")
 
 
-def field_offsets(table, n: int, n_swarms: int) -> np.ndarray:
-    """(len(table) + 1,) int64 start offsets of a slab table's fields for n agents and N swarms."""
-    sizes = [n * w if w > 0 else (n_swarms if w == PER_SWARM else 1) for _, w in table]
+def field_offsets(table, n: int, n_swarms: int, n_components: int = 0) -> np.ndarray:
+    """(len(table) + 1,) int64 start offsets of a slab table's fields for n agents, N swarms and
+    a density of ``n_components`` mixture components (0 for a uniform density)."""
+    widths = {PER_SWARM: n_swarms, SCALAR: 1, PER_COMPONENT: 2 * n_components}
+    sizes = [n * w if w > 0 else widths[w] for _, w in table]
     return np.concatenate([[0], np.cumsum(sizes)]).astype(np.int64)
 
 

@@ -16,12 +16,15 @@ from __future__ import annotations
 
 import math
 
+from typing import NamedTuple
+
 import numpy as np
 from numba import njit
 
 from swarm_cov_env.geometry.grid import k_nearest, unit_cell_side
 
 __all__ = [
+    "ObservationScale",
     "OWN_FEATURES",
     "NEIGHBOR_FEATURES",
     "observation_layout",
@@ -73,6 +76,18 @@ def observation_layout(n_swarms: int, n_neighbors: int) -> list[tuple[str, slice
         layout.append((name, slice(start, start + size)))
         start += size
     return layout
+
+
+class ObservationScale(NamedTuple):
+    """The five numbers the observation's bounds are built from (:func:`observation_bounds`):
+    a world's own (its area's bounding box, its wind bound, its mass, its relative speeds), or
+    a scenario family's, fixed for every world the family draws so that the spaces stay fixed."""
+
+    area_low: tuple
+    area_high: tuple
+    wind_bound: float
+    total_mass: float
+    relative_speed: float
 
 
 def observation_bounds(

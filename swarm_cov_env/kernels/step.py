@@ -105,6 +105,7 @@ __all__ = [
     "SHIELD_COUNTERS",
     "known_apart",
     "errors_in_ellipses",
+    "move_means",
 ]
 
 #: Stages, bits of ``stages[b]``. With :data:`COMMANDS_GIVEN` an unshielded :data:`ADVANCE`
@@ -131,7 +132,7 @@ SHIELD_COUNTERS = ("steps", "interventions", "clipped_proposals", "fallback_step
 _S = {name: k for k, (name, _) in enumerate(STATE_FIELDS)}
 (S_POSITIONS, S_VELOCITIES, S_COMMANDS, S_TRUE_WIND, S_UNCERTAINTY, S_ERRORS, S_ESTIMATES, S_BIAS, S_POSITION_BIAS,
  S_X_HAT, S_WIND_AT_X_HAT, S_EST_MASSES, S_EST_CENTROIDS, S_MASSES, S_CENTROIDS, S_COSTS, S_TIME,
- S_MIN_SEPARATION, S_IN_MODEL) = (_S[name] for name, _ in STATE_FIELDS)
+ S_MIN_SEPARATION, S_IN_MODEL, S_DENSITY_MEANS, S_DENSITY_VELOCITIES) = (_S[name] for name, _ in STATE_FIELDS)
 C_STEPS, C_COLLISIONS, C_CONTACT_STEPS, C_BOUNDARY, C_CLIPPED = range(len(STATE_COUNTERS))
 _F = {name: k for k, (name, _) in enumerate(OUTPUT_FLOATS)}
 (O_REWARDS, O_MIN_SEPARATION, O_MAX_VIOLATION, O_CORRECTION, O_COST, O_U_PROP, O_V_PROP, O_V_PREF, O_V_NEW,
@@ -147,8 +148,8 @@ I_ONSETS, I_NEIGHBORS, I_DROPPED = range(len(OUTPUT_COUNTS))
 
 class WorldState(NamedTuple):
     """World b's state as views of its slab rows (:data:`~.layout.STATE_FIELDS`; ``scalars`` is
-    (time, min_separation, wind_errors_in_model), ``counts`` the episode counters,
-    ``in_contact`` (n, n))."""
+    (time, min_separation, wind_errors_in_model), ``density_means`` and ``density_velocities``
+    (c, 2) the mixture's moving means, ``counts`` the episode counters, ``in_contact`` (n, n))."""
 
     positions: np.ndarray
     velocities: np.ndarray
@@ -167,6 +168,8 @@ class WorldState(NamedTuple):
     cell_centroids: np.ndarray
     coverage_costs: np.ndarray
     scalars: np.ndarray
+    density_means: np.ndarray
+    density_velocities: np.ndarray
     counts: np.ndarray
     in_contact: np.ndarray
 
@@ -205,6 +208,7 @@ class StepRow(NamedTuple):
 def _state_of(world, row, counts, in_contact):  # pragma: no cover - jitted
     """World b's :class:`WorldState` (views of ``row`` (F,), ``counts`` (5,) and ``in_contact``)."""
     n = world.radii.shape[0]
+    c = world.density_velocities.shape[0]
     o = world.state_offsets
     return WorldState(
         view_of(row, o[S_POSITIONS], (n, 2)), view_of(row, o[S_VELOCITIES], (n, 2)),
@@ -215,7 +219,8 @@ def _state_of(world, row, counts, in_contact):  # pragma: no cover - jitted
         view_of(row, o[S_WIND_AT_X_HAT], (n, 2)), row[o[S_EST_MASSES]:o[S_EST_MASSES + 1]],
         view_of(row, o[S_EST_CENTROIDS], (n, 2)), row[o[S_MASSES]:o[S_MASSES + 1]],
         view_of(row, o[S_CENTROIDS], (n, 2)), row[o[S_COSTS]:o[S_COSTS + 1]],
-        row[o[S_TIME]:o[S_IN_MODEL + 1]], counts, in_contact,
+        row[o[S_TIME]:o[S_IN_MODEL + 1]], view_of(row, o[S_DENSITY_MEANS], (c, 2)),
+        view_of(row, o[S_DENSITY_VELOCITIES], (c, 2)), counts, in_contact,
     )
 
 
@@ -250,9 +255,11 @@ def step_worlds(stages, world_f, world_i, shield_f, shield_i, state_f, state_i, 
 
     Args:
         stages: (B,) int64 bits (:data:`RESET`, ...).
-        world_f, world_i: the packed :class:`~.layout.WorldConstants`.
-        shield_f, shield_i: the packed :class:`~.layout.ShieldConstants` (a bare world's
-            batch passes :data:`~.layout.NO_SHIELD`, and asks for no stage of the shield).
+        world_f, world_i: the packed :class:`~.layout.WorldConstants`, (1, .) shared by every
+            world or (B, .) one row per world (a scenario family's worlds differ).
+        shield_f, shield_i: the packed :class:`~.layout.ShieldConstants`, (1, .) or (B, .) as
+            well (a bare world's batch passes :data:`~.layout.NO_SHIELD`, and asks for no stage
+            of the shield).
         state_f: (B, F) float state (:data:`~.layout.STATE_FIELDS`); state_i: (B, 5) int
             counters (:data:`~.layout.STATE_COUNTERS`); contacts: (B, n, n) bool pairs in
             contact. Updated in place.
@@ -275,12 +282,17 @@ def step_worlds(stages, world_f, world_i, shield_f, shield_i, state_f, state_i, 
         rows do not fit reports :data:`NEEDS_ROOM` (its count of them in its ``dropped`` count).
         (An int, not an array: returning an array costs a numpy object per call, 1.5 us.)
     """
-    world = read_world(world_f, world_i)
-    shield = read_shield(shield_f, shield_i)
+    world = read_world(world_f[0], world_i[0])
+    shield = read_shield(shield_f[0], shield_i[0])
+    worlds_differ, shields_differ = world_f.shape[0] > 1, shield_f.shape[0] > 1
     for b in range(stages.shape[0]):
         stage = stages[b]
         if stage == 0:
             continue
+        if worlds_differ:
+            world = read_world(world_f[b], world_i[b])
+        if shields_differ:
+            shield = read_shield(shield_f[b], shield_i[b])
         st = _state_of(world, state_f[b], state_i[b], contacts[b])
         out = _outputs_of(world, out_f[b], out_b[b], out_i[b])
         out.world[W_OUTCOME] = DONE
@@ -361,7 +373,11 @@ def _reset(world, st, rng, units, out):  # pragma: no cover - jitted
     draw_unit_disc(rng, st.bias_directions)
     if world.position_error:  # drawn only then: the stream is unchanged without one
         draw_unit_disc(rng, st.position_bias_directions)
-    _cells(world, units, st.positions, st.cell_masses, st.cell_centroids, st.coverage_costs)
+    for k in range(world.density_means.shape[0]):  # the mixture at t = 0
+        for c in range(2):
+            st.density_means[k, c] = world.density_means[k, c]
+            st.density_velocities[k, c] = world.density_velocities[k, c]
+    _cells(world, st, units, st.positions, st.cell_masses, st.cell_centroids, st.coverage_costs)
     _measure_positions(world, st, rng, units)
 
 
@@ -561,7 +577,9 @@ def _advance(world, st, actions, stage, rng, units, out):  # pragma: no cover - 
         out.min_separation[i] = min_clear[i]
         n_clipped += clipped[i]
     _step_costs(world, stage, touched, min_clear, out)
-    _cells(world, units, st.positions, st.cell_masses, st.cell_centroids, st.coverage_costs)  # (2.5), (2.6), (2.3)
+    if world.density_moving:  # the density at t + dt
+        move_means(st.density_means, st.density_velocities, world.dt, world.area_normals, world.area_offsets)
+    _cells(world, st, units, st.positions, st.cell_masses, st.cell_centroids, st.coverage_costs)  # (2.5), (2.6), (2.3)
     st.counts[C_STEPS] += 1
     st.scalars[0] = st.counts[C_STEPS] * world.dt
     _measure_positions(world, st, rng, units)
@@ -608,11 +626,12 @@ def _intervention_costs(world, out):  # pragma: no cover - jitted
 
 
 @njit(cache=True, inline="always")
-def _cells(world, units, positions, masses, centroids, costs):  # pragma: no cover - jitted
+def _cells(world, st, units, positions, masses, centroids, costs):  # pragma: no cover - jitted
     """Each swarm's Voronoi cells (2.1) at ``positions``: their masses (2.5) and centroids (2.6),
-    and each swarm's coverage cost (2.3), summed in agent order (``np.bincount``'s)."""
+    and each swarm's coverage cost (2.3), summed in agent order (``np.bincount``'s), under the
+    density at the state's time (its means ``st.density_means``)."""
     m, c, per_agent = call_cell_moments(units[AT_CELL_MOMENTS], positions, world.swarm_ids, world.area,
-                                        world.density_kind, world.density_means, world.density_precisions,
+                                        world.density_kind, st.density_means, world.density_precisions,
                                         world.density_scales, world.density_base, world.density_bary,
                                         world.density_weights)
     for j in range(costs.shape[0]):
@@ -622,6 +641,32 @@ def _cells(world, units, positions, masses, centroids, costs):  # pragma: no cov
         centroids[i, 0] = c[i, 0]
         centroids[i, 1] = c[i, 1]
         costs[world.swarm_ids[i]] += per_agent[i]
+
+
+@njit(cache=True)
+def move_means(means, velocities, dt, normals, offsets):  # pragma: no cover - jitted
+    """One step ``dt`` of a moving density's means, in place: ``mu += dt v``, and a mean the step
+    carries across an edge of the area ``normals . x <= offsets`` is reflected back across it,
+    its velocity with it (a specular bounce; repeated for a corner)."""
+    for k in range(means.shape[0]):
+        x = means[k, 0] + dt * velocities[k, 0]
+        y = means[k, 1] + dt * velocities[k, 1]
+        for _ in range(4):
+            bounced = False
+            for e in range(normals.shape[0]):
+                nx, ny = normals[e, 0], normals[e, 1]
+                excess = nx * x + ny * y - offsets[e]
+                if excess > 0.0:
+                    x -= 2.0 * excess * nx
+                    y -= 2.0 * excess * ny
+                    along = nx * velocities[k, 0] + ny * velocities[k, 1]
+                    if along > 0.0:
+                        velocities[k, 0] -= 2.0 * along * nx
+                        velocities[k, 1] -= 2.0 * along * ny
+                    bounced = True
+            if not bounced:
+                break
+        means[k, 0], means[k, 1] = x, y
 
 
 @njit(cache=True, inline="always")
@@ -643,7 +688,7 @@ def _measure_positions(world, st, rng, units):  # pragma: no cover - jitted
         x_hat[i, 0] = x[i, 0] + zeta[i, 0]
         x_hat[i, 1] = x[i, 1] + zeta[i, 1]
     onto_area(x_hat, world.area, world.area_normals, world.area_offsets, np.empty(n, dtype=np.bool_))
-    _cells(world, units, x_hat, st.estimate_cell_masses, st.estimate_cell_centroids, np.empty(world.n_swarms))
+    _cells(world, st, units, x_hat, st.estimate_cell_masses, st.estimate_cell_centroids, np.empty(world.n_swarms))
 
 
 @njit(cache=True, inline="always")

@@ -31,7 +31,7 @@ __all__ = ["ensure_compiled", "STEP_SIGNATURE", "compile_workers", "compile_plan
 _F3, _I2, _B2, _B3, _F32_3 = types.float64[:, :, ::1], types.int64[:, ::1], types.boolean[:, ::1], \
     types.boolean[:, :, ::1], types.float32[:, :, ::1]
 #: The world step's one signature (:func:`~swarm_cov_env.kernels.step.step_worlds`'s arguments).
-STEP_SIGNATURE = (I1, F1, I1, F1, I1, F2, _I2, _B3, _I2, _F3, _F3, _I2, I1, F2, _B2, _I2, _F32_3, _I2, types.int64)
+STEP_SIGNATURE = (I1, F2, _I2, F2, _I2, F2, _I2, _B3, _I2, _F3, _F3, _I2, I1, F2, _B2, _I2, _F32_3, _I2, types.int64)
 
 #: Seconds each compilation takes with the functions it compiles along (one process, empty
 #: cache, the 2-core machine of docs/design.md's table): what :func:`compile_plan` balances.

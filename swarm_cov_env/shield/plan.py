@@ -15,11 +15,11 @@ import warnings
 import numpy as np
 
 from swarm_cov_env.config import ShieldConfig
-from swarm_cov_env.kernels.layout import ShieldConstants, pack_record
+from swarm_cov_env.kernels.layout import ShieldConstants, pack_rows
 from swarm_cov_env.orca import actuator_polygon, area_halfplanes, repair_jointly, search_settings
 from swarm_cov_env.orca.repair import COMPILED_MAX_VARIABLES
 
-__all__ = ["ShieldPlan", "ACTUATOR_SIDES", "RADIUS_MARGIN"]
+__all__ = ["ShieldPlan", "ShieldPlans", "ACTUATOR_SIDES", "RADIUS_MARGIN"]
 
 #: safe_velocities' defaults, which the shield keeps (and the batched worlds with it): the sides
 #: of the inscribed actuator polygon and the relative inflation of R.
@@ -71,7 +71,7 @@ class ShieldPlan:
         self.search, self.neighbor_dist, self.max_neighbors = search_settings(
             config.neighbor_dist, config.max_neighbors, setup.n_agents)
         self.constants = self._constants()
-        self.packed = pack_record(self.constants)
+        self.packed = pack_rows([self.constants])
 
     def _constants(self) -> ShieldConstants:
         setup = self.setup
@@ -111,3 +111,21 @@ class ShieldPlan:
         v_new[:] = joint.velocities
         fallback &= ~joint.repaired
         batch.output(out, "repaired")[b] = joint.repaired
+
+
+class ShieldPlans:
+    """One :class:`ShieldPlan` per world of a batch whose worlds differ (a scenario family's
+    draws): their constants packed one row per world, and each world's repair seam its own plan's.
+
+    Args:
+        plans: B plans, world b's in position b.
+    """
+
+    def __init__(self, plans):
+        self.plans = list(plans)
+        self.time_horizon = min(p.time_horizon for p in self.plans)
+        self.packed = pack_rows([p.constants for p in self.plans])
+
+    def repair(self, batch, b: int, out) -> None:
+        """World b's repair seam: :meth:`ShieldPlan.repair` of its own plan."""
+        self.plans[b].repair(batch, b, out)

@@ -142,8 +142,8 @@ class OrcaShield(BaseParallelWrapper):
             raise ValueError(f"account_position_error must be True or False, got {account_position_error!r}")
         world = base.world
         self.config = config
-        self.plan = ShieldPlan(world.setup, config, account_position_error=bool(account_position_error))
-        self.time_horizon, self.safety_buffer = self.plan.time_horizon, self.plan.safety_buffer
+        self.account_position_error = bool(account_position_error)
+        self._plan_for(world)
         if self.time_horizon < world.dt:
             warnings.warn(
                 f"time_horizon {self.time_horizon} < dt {world.dt}: the collision guarantee needs tau >= dt",
@@ -173,6 +173,11 @@ class OrcaShield(BaseParallelWrapper):
         self._float_columns = [batch.output_slice(name)[1] for name in ("correction", "max_violation")]
         self._count_columns = [batch.output_slice(name)[1] for name in ("n_neighbors", "dropped_pairs")]
         self._holds_column = batch.output_slice("guarantee_holds")[1]
+
+    def _plan_for(self, world) -> None:
+        """The shield's plan for the world's setup (again at a reset that drew a new world)."""
+        self.plan = ShieldPlan(world.setup, self.config, account_position_error=self.account_position_error)
+        self.time_horizon, self.safety_buffer = self.plan.time_horizon, self.plan.safety_buffer
 
     @staticmethod
     def _check_wrapped(env):
@@ -223,6 +228,8 @@ class OrcaShield(BaseParallelWrapper):
 
     def reset(self, seed=None, options=None):
         observations, infos = self.env.reset(seed=seed, options=options)
+        if self._world.setup.config is not self.plan.setup.config:  # a family drew a new world
+            self._plan_for(self._world)
         self._last_observations = observations
         self._counters[:] = 0
         self._last = None
