@@ -129,7 +129,7 @@ def format_table(report: dict) -> str:
         s = report["summary"][split]
         c, k = s["mean_final_coverage_cost"], s["collisions"]
         lo, hi = s["gap_closed_ci95"]
-        lines.append(f"| {split} | {s['worlds']} x {len(report['seeds'])} seeds | {s['gap_closed_mean']:.3f} "
+        lines.append(f"| {split} | {report['eval_worlds']} x {len(report['seeds'])} seeds | {s['gap_closed_mean']:.3f} "
                      f"[{lo:.3f}, {hi:.3f}] | {s['pooled_gap_closed']:.3f} | {c['ppo']:.2f} / {c['lloyd']:.2f} / "
                      f"{c['random']:.2f} | {k['ppo']} / {k['lloyd']} / {k['random']} |")
     gap = report["summary"]["train"]["gap_closed_mean"] - report["summary"]["test"]["gap_closed_mean"]

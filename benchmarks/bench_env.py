@@ -1,5 +1,6 @@
 """Env step rate: the thesis scenarios (8 agents: bare, the thesis's shield, the default shield)
-beside MPE's simple_spread with N=8 (mpe2's simple_spread_v4; mpe2 1.2 has no v3; the old
+and the tier-1 scenario family (a new world at every reset; its step rate against
+thesis_wind's, and what a reset costs) beside MPE's simple_spread with N=8 (mpe2's simple_spread_v4; mpe2 1.2 has no v3; the old
 pettingzoo.mpe v3 where pettingzoo still ships it), in the same run on the same machine.
 Actions are uniform random in the action Box.
 
@@ -75,6 +76,13 @@ def main() -> None:
                               lambda: OrcaShield(msc.parallel_env(scenario, max_cycles=1000), ShieldConfig.thesis())))
         timed.append(TimedEnv(f"swarm_cov_env {scenario} + OrcaShield() (default)",
                               lambda: OrcaShield(msc.parallel_env(scenario, max_cycles=1000))))
+    # A scenario family's env (a new world at every reset) beside the fixed thesis_wind env.
+    families = {}
+    for shielded in (False, True):
+        label = f"swarm_cov_env tier1 family{' + OrcaShield() (default)' if shielded else ' (8 agents, no shield)'}"
+        timed.append(TimedEnv(label, lambda s=shielded: (OrcaShield if s else (lambda e: e))(
+            msc.parallel_env("tier1", max_cycles=1000))))
+        families[label] = timed[5 if shielded else 3].label  # thesis_wind's row of the same shield
     mpe = None
     for module, version in (("mpe2", "simple_spread_v4"), ("pettingzoo.mpe", "simple_spread_v3")):
         try:
@@ -110,6 +118,16 @@ def main() -> None:
         ratios = [a / b for a, b in zip(rates[t.label], rates[mpe.label])]
         spread_txt = f"({min(ratios):.1f}-{max(ratios):.1f})"
         print(f"{t.label:<62} {rate:10.0f} {statistics.median(ratios):7.1f}x {spread_txt:>15}")
+    for label, fixed in families.items():
+        ratios = [a / b for a, b in zip(rates[label], rates[fixed])]
+        print(f"{label} / {fixed}: {statistics.median(ratios):.2f}x (range {min(ratios):.2f}-{max(ratios):.2f})")
+    for name in ("thesis_wind", "tier1"):  # what a reset costs (a family's draws a new world)
+        env = OrcaShield(msc.parallel_env(name, max_cycles=1000))
+        env.reset(seed=0)
+        start = time.perf_counter()
+        for k in range(100):
+            env.reset(seed=k)
+        print(f"reset of {name} + OrcaShield(): {1e3 * (time.perf_counter() - start) / 100:.2f} ms")
 
 
 if __name__ == "__main__":

@@ -288,3 +288,43 @@ def test_the_registered_family_names_resolve():
     assert env.unwrapped.config == scenarios.family(2).draw(9).replace(max_cycles=3)
     actions = RandomPolicy(env, seed=0)(env.reset(seed=1)[0])
     assert set(actions) == set(env.possible_agents)
+
+
+def test_a_family_restricted_to_some_worlds_plays_only_those():
+    fam = family(1, worlds=range(10, 15), max_cycles=2)
+    env = msc.parallel_env(family=fam)
+    env.reset(seed=7)
+    assert env.unwrapped.config.name == "tier1-12"  # worlds[7 % 5]
+    names = set()
+    for _ in range(30):
+        env.reset()
+        names.add(env.unwrapped.config.name)
+    assert names <= {f"tier1-{s}" for s in range(10, 15)} and len(names) > 1
+    with pytest.raises(ValueError, match="worlds must be None or a non-empty range"):
+        family(0, worlds=range(0))
+
+
+def test_an_unseeded_reset_draws_a_training_world():
+    env = msc.parallel_env("tier0", max_cycles=2)
+    env.reset(seed=0)
+    for _ in range(20):
+        env.reset()
+        assert int(env.unwrapped.config.name.split("-")[1]) in TRAIN_SEEDS
+
+
+def test_the_sb3_adapters_train_on_a_family():
+    from swarm_cov_env.integrations.vector_sb3 import make_vector_vec_env
+    from swarm_cov_env.sb3 import make_vec_env
+
+    for make in (make_vec_env, make_vector_vec_env):
+        venv = make(family(1, worlds=range(3)), n_envs=2, seed=0, max_cycles=5)
+        obs = venv.reset()
+        assert obs.shape == (16, venv.observation_space.shape[0])
+        for _ in range(7):  # past an episode's end: every copy draws another world
+            obs, rewards, dones, infos = venv.step(np.zeros((16, 2), np.float32))
+        assert np.all(np.isfinite(obs)) and dones.shape == (16,)
+        venv.close()
+    with pytest.raises(ValueError, match="keep their default reward"):
+        from swarm_cov_env.config import RewardConfig
+
+        make_vec_env("tier1", n_envs=1, reward=RewardConfig(kind="energy"))

@@ -90,3 +90,14 @@ def test_shield_that_ignores_position_errors_collides():
     make = functools.partial(default_shield, account_position_error=False)
     onsets, steps, _ = totals_of(run_suite(make, POSITION_PROFILE))
     assert onsets > 0
+
+
+@pytest.mark.parametrize("tier", [0, 1, 2])
+def test_default_shield_survives_jamming_in_every_family_tier(tier):
+    """The tiers' own worlds (their winds, errors, densities, crowding) under the suite's
+    policies: no contact onset, no void step (examples/jamming_suite.py --profile tierK runs
+    576k agent-steps per tier)."""
+    profile = dataclasses.replace(PROFILES[f"tier{tier}"], worlds=2, steps=60)
+    onsets, steps, void = totals_of(run_suite(default_shield, profile))
+    assert steps == 2 * 5 * 2 * 60 * 8
+    assert onsets == 0 and void <= 1e-3 * steps

@@ -21,8 +21,6 @@ from swarm_cov_env.geometry import (
     convex_polygon_halfplanes,
     swarm_cell_moments,
 )
-from swarm_cov_env.geometry.quadrature import composite_rule
-from swarm_cov_env.geometry.voronoi import DEFAULT_QUADRATURE_ORDER
 from swarm_cov_env.kernels.layout import OUTPUT_FLOATS, STATE_FIELDS, WorldConstants, field_offsets, pack_rows
 from swarm_cov_env.kernels.step import (
     ERROR_ADVERSARIAL,
@@ -193,10 +191,10 @@ class WorldSetup:
     def _density_arrays(self) -> tuple:
         """(kind, means, precisions, scales, base, barycentric points, weights, velocities) of the density,
         as :func:`swarm_cov_env.geometry.swarm_cell_moments` takes it (a Gaussian mixture with
-        the default quadrature order)."""
+        no quadrature rule: its exact moments)."""
         d = self.density
         if isinstance(d, GaussianMixtureDensity):
-            bary, weights = (np.array(a, dtype=np.float64) for a in composite_rule(DEFAULT_QUADRATURE_ORDER))
+            bary, weights = np.zeros((0, 3)), np.zeros(0)
             velocities = np.zeros_like(d.means) if d.velocities is None else np.array(d.velocities, dtype=np.float64)
             return 1, np.array(d.means, dtype=np.float64), np.array(d.precisions, dtype=np.float64), \
                 np.array(d.scales, dtype=np.float64), float(d.base), bary, weights, velocities

@@ -40,6 +40,7 @@ from numba import njit
 from .density import GaussianMixtureDensity, UniformDensity
 from .polygon import as_convex_polygon
 from .grid import build_grid, grid_ordered, region_bound, ring_cells, unit_cell_side
+from .gaussian import mixture_polygon_moments
 from .quadrature import composite_rule
 
 __all__ = [
@@ -47,15 +48,11 @@ __all__ = [
     "voronoi_cells",
     "swarm_cell_moments",
     "coverage_costs",
-    "DEFAULT_QUADRATURE_ORDER",
     "TIE_REL_TOL",
 ]
 
 #: Generators of one swarm closer than this times the area's extent count as coincident.
 TIE_REL_TOL = 1e-12
-#: Pieces per edge of each fan triangle in the non-uniform quadrature (see
-#: :func:`swarm_cell_moments`).
-DEFAULT_QUADRATURE_ORDER = 5
 _GOLDEN_ANGLE = math.pi * (3.0 - math.sqrt(5.0))
 
 _KIND_UNIFORM = 0
@@ -470,6 +467,10 @@ def _cell_pass(positions, swarm_ids, area, kind, means, precisions, scales, base
                 continue
             if kind == 0:
                 mass, sx, sy, s2 = _uniform_moments(buf, cnt)
+            elif qw.shape[0] == 0:  # no quadrature rule: the exact moments
+                mass, sx, sy, s2 = mixture_polygon_moments(
+                    buf, cnt, positions[i, 0], positions[i, 1], means, precisions, scales, base
+                )
             else:
                 mass, sx, sy, s2 = _quadrature_moments(
                     buf, cnt, positions[i, 0], positions[i, 1], means, precisions, scales, base, bary, qw
@@ -577,7 +578,7 @@ def swarm_cell_moments(
     area,
     density=None,
     *,
-    quadrature_order: int = DEFAULT_QUADRATURE_ORDER,
+    quadrature_order: int | None = None,
     validate: bool = True,
 ) -> CellMoments:
     """Mass (2.5), centroid (2.6) and cost (2.3) of every agent's cell in its own swarm.
@@ -586,28 +587,29 @@ def swarm_cell_moments(
     cost (2.3) of swarm j is ``costs[swarm_ids == j].sum()``.
 
     Uniform density (``None`` or :class:`UniformDensity`, the thesis): exact polygon moment
-    formulas. :class:`GaussianMixtureDensity`: a fixed, non-adaptive quadrature. Each cell is
-    fan-triangulated from its first vertex, each triangle is cut into
-    ``quadrature_order**2`` congruent sub-triangles and each of those is integrated with
-    Dunavant's 16-point degree-8 rule. Tolerance: with the default order (5) a Gaussian of
-    standard deviation 1/10 of the area's extent, centred anywhere in the area, gets every
+    formulas. :class:`GaussianMixtureDensity`: exact as well by default
+    (:mod:`swarm_cov_env.geometry.gaussian`: closed forms up to Owen's T function, to about
+    1e-13 of the cell's moments; the env uses them). ``quadrature_order=k`` integrates it
+    with a fixed, non-adaptive quadrature instead: each cell is fan-triangulated from its
+    first vertex, each triangle is cut into ``k**2`` congruent sub-triangles and each of those
+    is integrated with Dunavant's 16-point degree-8 rule. Tolerance: with order 5 a Gaussian
+    of standard deviation 1/10 of the area's extent, centred anywhere in the area, gets every
     mass, cost and mass-weighted centroid to about 1e-6 of the swarm's total (checked in
-    tests/geometry/test_voronoi.py); a higher order is more accurate until round-off
-    (``docs/results.md`` lists measured errors and timings). A cell that carries little of
-    the mass has a larger error relative to its own mass. Cost: ``16 * order**2`` density
-    evaluations per fan triangle.
+    tests/geometry/test_voronoi.py); a higher order is more accurate until round-off. Cost:
+    ``16 * k**2`` density evaluations per fan triangle.
 
     Args:
         positions: (n, 2), n >= 1; may lie outside the area.
         swarm_ids: (n,) non-negative ints.
         area: (k, 2) convex polygon.
         density: None, UniformDensity() or GaussianMixtureDensity(...).
-        quadrature_order: pieces per fan-triangle edge for non-uniform densities, 1..64;
-            ignored for the uniform density.
+        quadrature_order: None (default): a Gaussian mixture's exact moments; an int
+            1..64: the quadrature's pieces per fan-triangle edge instead. Ignored for the
+            uniform density.
         validate: False skips every check, for callers that validated already: positions
             must then be C-contiguous float64 (n, 2), swarm_ids int64 (n,) >= 0, area a
             polygon from :func:`as_convex_polygon`, density None, UniformDensity or
-            GaussianMixtureDensity, and quadrature_order an int >= 1.
+            GaussianMixtureDensity, and quadrature_order None or an int >= 1.
     Returns:
         CellMoments(masses (n,), centroids (n, 2), costs (n,)). A zero-mass cell (empty, or
         where the density vanishes) has mass 0, cost 0 and centroid = its own position.
@@ -617,7 +619,7 @@ def swarm_cell_moments(
     p = _check_positions(positions)
     s = _check_swarm_ids(swarm_ids, p.shape[0])
     q = as_convex_polygon(area)
-    order = _check_quadrature_order(quadrature_order)
+    order = None if quadrature_order is None else _check_quadrature_order(quadrature_order)
     if density is not None and not isinstance(density, (UniformDensity, GaussianMixtureDensity)):
         raise ValueError(
             f"density must be None, UniformDensity or GaussianMixtureDensity, got {type(density).__name__}"
@@ -630,7 +632,7 @@ def _swarm_cell_moments_unchecked(
     swarm_ids: np.ndarray,
     area: np.ndarray,
     density=None,
-    quadrature_order: int = DEFAULT_QUADRATURE_ORDER,
+    quadrature_order: int | None = None,
 ) -> CellMoments:
     """:func:`swarm_cell_moments` on valid input (see its ``validate`` argument)."""
     if density is None or isinstance(density, UniformDensity):
@@ -638,7 +640,7 @@ def _swarm_cell_moments_unchecked(
             positions, swarm_ids, area, _KIND_UNIFORM, _DUMMY_MEANS, _DUMMY_PREC, _DUMMY_SCALES, 0.0, _DUMMY_BARY, _DUMMY_W
         )
     else:
-        bary, w = composite_rule(quadrature_order)
+        bary, w = (_DUMMY_BARY, _DUMMY_W) if quadrature_order is None else composite_rule(quadrature_order)
         out = cell_moments(
             positions,
             swarm_ids,
@@ -654,7 +656,7 @@ def _swarm_cell_moments_unchecked(
     return CellMoments(*out)
 
 
-def coverage_costs(positions, swarm_ids, area, density=None, *, n_swarms=None, quadrature_order=DEFAULT_QUADRATURE_ORDER):
+def coverage_costs(positions, swarm_ids, area, density=None, *, n_swarms=None, quadrature_order=None):
     """Coverage cost H_j (2.3) of each swarm over its own partition.
 
     Args:

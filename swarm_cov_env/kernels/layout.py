@@ -65,7 +65,8 @@ class WorldConstants(NamedTuple):
     swarm_ids: (n,) int. The area Q: ``area`` (k, 2) counter-clockwise, its half-planes
     ``area_normals . x <= area_offsets``. The density phi (2.5)-(2.6): ``density_kind`` (0
     uniform, 1 Gaussian mixture), its means (c, 2), precisions (c, 3), scales (c,), base, and the
-    quadrature's barycentric points (q, 3) and weights (q,); a moving mixture's
+    quadrature's barycentric points (q, 3) and weights (q,) (none, (0, 3) and (0,): the mixture's
+    exact moments, what the env uses); a moving mixture's
     ``density_velocities`` (c, 2) and ``density_moving`` (1: the means move, from the state's
     ``density_means``; 0: they stay the constants'). The wind (4.70)-(4.72):
     ``wind_field`` (:data:`~swarm_cov_env.kernels.wind.WIND_FIELD_CODES`; a callable is
