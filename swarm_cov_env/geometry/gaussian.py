@@ -16,8 +16,9 @@ is then the standard normal phi(z) and the polygon stays a polygon):
 
 Edges whose line lies more than 8.6 standard deviations from the mean contribute nothing but
 their angle (every neglected term is below 1e-16 of the Gaussian's mass). Owen's T is computed
-for ``0 <= a <= 1`` by 12-point Gauss-Legendre quadrature of its smooth integrand (its
-singularities sit at x = +-i, so the rule converges to round-off) and for ``a > 1`` by
+for ``0 <= a <= 1`` by Gauss-Legendre quadrature of its smooth integrand (its
+singularities sit at x = +-i, so the rule converges to round-off; 6 to 12 nodes by the
+interval's width) and for ``a > 1`` by
 ``T(h, a) = (Phi(h) Q(ah) + Phi(ah) Q(h)) / 2 - T(ah, 1 / a)``. ``tests/geometry/test_gaussian.py``
 checks T against scipy's ``owens_t`` and the moments against a high-order quadrature and
 brute force. Hand-written because no library computes these moments, and the world step needs
@@ -34,9 +35,20 @@ from numba import njit
 
 __all__ = ["owens_t", "gaussian_polygon_moments", "mixture_polygon_moments"]
 
-# Twelve nodes reach round-off for every h of interest (measured against scipy.special.owens_t:
-# at most 6e-17 absolute for 0 <= h <= 8.6, 0 < a <= 1; eight leave 3e-12, twenty gain nothing).
-_GL_NODES, _GL_WEIGHTS = np.polynomial.legendre.leggauss(12)
+def _rules(counts):
+    """Gauss-Legendre rules of ``counts`` nodes, zero-padded into (len(counts), max) arrays."""
+    nodes, weights = np.zeros((len(counts), max(counts))), np.zeros((len(counts), max(counts)))
+    for k, n in enumerate(counts):
+        nodes[k, :n], weights[k, :n] = np.polynomial.legendre.leggauss(n)
+    return np.array(counts, dtype=np.int64), nodes, weights
+
+
+# The rule for T(h, hi) - T(h, lo) on [lo, hi] within [0, 1], by the interval's half-width: each
+# reaches round-off for every h of interest (measured against scipy.special.owens_t on 200,000
+# random (h, lo, hi), 0 <= h <= 8.6: at most 8e-17 absolute; up to a half-width of 0.1 six nodes,
+# 0.2 eight, 0.3 ten, 0.5 twelve, where eight would leave 3e-12).
+_HALF_WIDTHS = np.array([0.1, 0.2, 0.3])
+_GL_COUNTS, _GL_NODES, _GL_WEIGHTS = _rules((6, 8, 10, 12))
 #: Beyond this many standard deviations from the mean an edge's Gaussian terms are below 1e-16.
 _FAR = 8.6
 _TWO_PI = 2.0 * math.pi
@@ -51,11 +63,14 @@ def _t_between(h, lo, hi):  # pragma: no cover - jitted
         return 0.0
     hh = -0.5 * h * h
     half, mid = 0.5 * (hi - lo), 0.5 * (hi + lo)
+    rule = 0
+    while rule < _HALF_WIDTHS.shape[0] and half > _HALF_WIDTHS[rule]:
+        rule += 1
     s = 0.0
-    for k in range(_GL_NODES.shape[0]):
-        x = mid + half * _GL_NODES[k]
+    for k in range(_GL_COUNTS[rule]):
+        x = mid + half * _GL_NODES[rule, k]
         q = 1.0 + x * x
-        s += _GL_WEIGHTS[k] * math.exp(hh * q) / q
+        s += _GL_WEIGHTS[rule, k] * math.exp(hh * q) / q
     return s * half / _TWO_PI
 
 
@@ -153,24 +168,13 @@ def gaussian_polygon_moments(buf, cnt, dx, dy, p00, p01, p11):  # pragma: no cov
 
 
 @njit(cache=True)
-def mixture_polygon_moments(buf, cnt, px, py, means, precisions, scales, base):  # pragma: no cover - jitted
-    """(mass, first moment x, y, polar second moment) about ``p`` of the mixture ``base + sum_c
-    w_c N(mu_c, Sigma_c)`` over the polygon ``buf[:cnt]`` (its vertices relative to p), with the
-    mixture as :class:`~swarm_cov_env.geometry.GaussianMixtureDensity` stores it: ``precisions``
-    (c, 3) = (P00, P01, P11), ``scales`` = w_c / (2 pi sqrt(det Sigma_c))."""
+def mixture_polygon_moments(buf, cnt, px, py, means, precisions, scales):  # pragma: no cover - jitted
+    """(mass, first moment x, y, polar second moment) about ``p`` of the mixture's Gaussian
+    components ``sum_c w_c N(mu_c, Sigma_c)`` over the polygon ``buf[:cnt]`` (its vertices
+    relative to p), with the mixture as :class:`~swarm_cov_env.geometry.GaussianMixtureDensity`
+    stores it: ``precisions`` (c, 3) = (P00, P01, P11), ``scales`` = w_c / (2 pi sqrt(det
+    Sigma_c)). The floor ``base`` is the polygon's own moments times base (the caller's)."""
     mass = sx = sy = s2 = 0.0
-    if base != 0.0:  # the floor: the polygon's own moments (shoelace), times base
-        x0, y0 = buf[cnt - 1, 0], buf[cnt - 1, 1]
-        a2 = fx = fy = ixx = 0.0
-        for v in range(cnt):
-            x1, y1 = buf[v, 0], buf[v, 1]
-            cr = x0 * y1 - x1 * y0
-            a2 += cr
-            fx += (x0 + x1) * cr
-            fy += (y0 + y1) * cr
-            ixx += (x0 * x0 + x0 * x1 + x1 * x1 + y0 * y0 + y0 * y1 + y1 * y1) * cr
-            x0, y0 = x1, y1
-        mass, sx, sy, s2 = base * 0.5 * a2, base * fx / 6.0, base * fy / 6.0, base * ixx / 12.0
     for c in range(means.shape[0]):
         p00, p01, p11 = precisions[c, 0], precisions[c, 1], precisions[c, 2]
         weight = scales[c] * _TWO_PI / math.sqrt(p00 * p11 - p01 * p01)  # w_c

@@ -467,10 +467,11 @@ def _cell_pass(positions, swarm_ids, area, kind, means, precisions, scales, base
                 continue
             if kind == 0:
                 mass, sx, sy, s2 = _uniform_moments(buf, cnt)
-            elif qw.shape[0] == 0:  # no quadrature rule: the exact moments
-                mass, sx, sy, s2 = mixture_polygon_moments(
-                    buf, cnt, positions[i, 0], positions[i, 1], means, precisions, scales, base
-                )
+            elif qw.shape[0] == 0:  # no quadrature rule: the exact moments, the floor's and the bumps'
+                mass, sx, sy, s2 = _uniform_moments(buf, cnt)
+                gm, gx, gy, g2 = mixture_polygon_moments(buf, cnt, positions[i, 0], positions[i, 1], means, precisions,
+                                                         scales)
+                mass, sx, sy, s2 = base * mass + gm, base * sx + gx, base * sy + gy, base * s2 + g2
             else:
                 mass, sx, sy, s2 = _quadrature_moments(
                     buf, cnt, positions[i, 0], positions[i, 1], means, precisions, scales, base, bary, qw

@@ -127,17 +127,23 @@ def test_the_polygons_of_a_partition_add_up():
         assert np.allclose(whole, parts, rtol=1e-12, atol=1e-14)
 
 
-def test_the_mixture_is_its_floor_plus_its_components():
+def test_the_mixture_is_its_weighted_components_and_the_cell_adds_its_floor():
     rng = np.random.default_rng(4)
     polygon = random_polygon(rng)
     mu, sigma = random_gaussian(rng)
-    density = GaussianMixtureDensity([2.5], [mu], [sigma], base=0.7)
+    density = GaussianMixtureDensity([2.5, 1.5], [mu, mu + 0.5], [sigma, 2 * sigma], base=0.7)
     got = np.array(mixture_polygon_moments(polygon - 0.1, len(polygon), 0.1, 0.1, density.means, density.precisions,
-                                           density.scales, density.base))
-    gauss = np.array(gaussian_polygon_moments(polygon - 0.1, len(polygon), mu[0] - 0.1, mu[1] - 0.1, *precision_of(sigma)))
-    floor = np.array(mixture_polygon_moments(polygon - 0.1, len(polygon), 0.1, 0.1, np.zeros((0, 2)), np.zeros((0, 3)),
-                                             np.zeros(0), 1.0))
-    assert np.allclose(got, 0.7 * floor + 2.5 * gauss, rtol=1e-12)
+                                           density.scales))
+    gauss = [np.array(gaussian_polygon_moments(polygon - 0.1, len(polygon), m[0] - 0.1, m[1] - 0.1, *precision_of(s)))
+             for m, s in ((mu, sigma), (mu + 0.5, 2 * sigma))]
+    assert np.allclose(got, 2.5 * gauss[0] + 1.5 * gauss[1], rtol=1e-12)
+    point = np.array([[0.1, 0.1]])
+    with_floor = swarm_cell_moments(point, [0], polygon, density)
+    without = swarm_cell_moments(point, [0], polygon, GaussianMixtureDensity(density.weights, density.means,
+                                                                             density.covariances))
+    floor = swarm_cell_moments(point, [0], polygon)
+    assert with_floor.masses[0] == pytest.approx(without.masses[0] + 0.7 * floor.masses[0], rel=1e-13)
+    assert with_floor.costs[0] == pytest.approx(without.costs[0] + 0.7 * floor.costs[0], rel=1e-13)
 
 
 def test_a_mean_on_a_vertex_or_an_edge_keeps_every_moment():
