@@ -8,7 +8,7 @@ shielded, normalised actions) is trained on the family's first ``--train-worlds`
 (``family(tier, worlds=range(N))``: each training episode one of them, as Procgen's
 ``num_levels``); then PPO, LloydPolicy and uniform random actions each play one shielded episode of
 ``--horizon`` steps in every one of ``--eval-worlds`` TRAIN worlds (the first of the training
-set) and of ``--eval-worlds`` TEST worlds (``swarm_cov_env.families.TEST_SEEDS``, never drawn in
+set, all of it if it is smaller) and of ``--eval-worlds`` TEST worlds (``swarm_cov_env.families.TEST_SEEDS``, never drawn in
 training). In each world the gap closed is ``(random - ppo) / (random - lloyd)`` of the final
 total coverage cost ``sum_j H_j``; the report gives its mean over worlds (and seeds) with a 95 %
 percentile-bootstrap interval over the (seed, world) pairs, the pooled gap of the mean costs,
@@ -46,12 +46,15 @@ def parse_args(argv=None) -> argparse.Namespace:
     p.add_argument("--timesteps", type=int, default=300_000, help="agent-steps of training per seed")
     p.add_argument("--seeds", type=int, nargs="+", default=[0], help="training seeds")
     p.add_argument("--train-worlds", type=int, default=200, help="worlds in the training set (seeds 0..N-1)")
-    p.add_argument("--eval-worlds", type=int, default=100, help="worlds evaluated per split (<= --train-worlds)")
+    p.add_argument("--eval-worlds", type=int, default=100,
+                   help="worlds evaluated per split (the train split: at most --train-worlds of them)")
     p.add_argument("--horizon", type=int, default=300, help="steps per training and evaluation episode")
     p.add_argument("--out", required=True, type=Path, help="output folder", default=argparse.SUPPRESS)
     args = p.parse_args(argv)
-    if not 1 <= args.eval_worlds <= min(args.train_worlds, len(TEST_SEEDS)):
-        p.error(f"--eval-worlds must be in 1..min(--train-worlds, {len(TEST_SEEDS)})")
+    if not 1 <= args.eval_worlds <= len(TEST_SEEDS):
+        p.error(f"--eval-worlds must be in 1..{len(TEST_SEEDS)}")
+    if args.train_worlds < 1:
+        p.error("--train-worlds must be >= 1")
     return args
 
 
@@ -129,7 +132,7 @@ def format_table(report: dict) -> str:
         s = report["summary"][split]
         c, k = s["mean_final_coverage_cost"], s["collisions"]
         lo, hi = s["gap_closed_ci95"]
-        lines.append(f"| {split} | {report['eval_worlds']} x {len(report['seeds'])} seeds | {s['gap_closed_mean']:.3f} "
+        lines.append(f"| {split} | {s['worlds'] // len(report['seeds'])} x {len(report['seeds'])} seeds | {s['gap_closed_mean']:.3f} "
                      f"[{lo:.3f}, {hi:.3f}] | {s['pooled_gap_closed']:.3f} | {c['ppo']:.2f} / {c['lloyd']:.2f} / "
                      f"{c['random']:.2f} | {k['ppo']} / {k['lloyd']} / {k['random']} |")
     gap = report["summary"]["train"]["gap_closed_mean"] - report["summary"]["test"]["gap_closed_mean"]
@@ -151,7 +154,7 @@ def main(argv=None) -> dict:
               flush=True)
         run = train(args.tier, args.train_worlds, args.timesteps, seed, args.horizon, folder)
         policy = SB3Policy.load(folder / "model.zip")
-        worlds = {"train": range(args.eval_worlds), "test": TEST_SEEDS[: args.eval_worlds]}
+        worlds = {"train": range(min(args.eval_worlds, args.train_worlds)), "test": TEST_SEEDS[: args.eval_worlds]}
         for split in SPLITS:
             rows = evaluate_worlds(args.tier, worlds[split], policy, args.horizon)
             for r in rows:

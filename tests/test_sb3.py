@@ -425,3 +425,27 @@ def test_safety_eval_writes_the_table_and_marl_eval_layout(tmp_path):
     assert run["step_0"]["step_count"] == 40 and len(run["absolute_metrics"]["collisions"]) == 2
     table = (out / "safety_eval.md").read_text()
     assert table.count("\n") == 2 + len(rows) and "| random | none | 2 |" in table
+
+
+def test_generalize_reports_train_and_test_worlds(tmp_path):
+    """The generalisation benchmark end to end on a tiny budget: every evaluated world is the
+    family's (train: the first of the training set; test: TEST_SEEDS), per-world gaps from the
+    three policies' costs, and the summary's numbers from those rows."""
+    from swarm_cov_env.families import TEST_SEEDS
+
+    generalize = load_script("generalize")
+    out = tmp_path / "gen"
+    report = generalize.main(["--tier", "1", "--timesteps", "2048", "--seeds", "0", "--train-worlds", "3",
+                              "--eval-worlds", "4", "--horizon", "20", "--out", str(out)])
+    train, test = report["per_world"]["train"], report["per_world"]["test"]
+    assert [r["world"] for r in train] == [0, 1, 2]  # at most the training set
+    assert [r["world"] for r in test] == list(TEST_SEEDS[:4])
+    for row in train + test:
+        c = {p: row[p]["final_coverage_cost"] for p in ("ppo", "lloyd", "random")}
+        assert row["gap_closed"] == pytest.approx((c["random"] - c["ppo"]) / (c["random"] - c["lloyd"]))
+        assert row["lloyd"]["collisions"] == 0 and row["random"]["collisions"] == 0  # shielded
+    summary = report["summary"]["test"]
+    assert summary["gap_closed_mean"] == pytest.approx(np.mean([r["gap_closed"] for r in test]))
+    low, high = summary["gap_closed_ci95"]
+    assert low <= summary["gap_closed_mean"] <= high
+    assert json.loads((out / "generalize.json").read_text())["summary"]["train"]["worlds"] == 3
