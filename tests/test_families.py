@@ -328,3 +328,17 @@ def test_the_sb3_adapters_train_on_a_family():
         from swarm_cov_env.config import RewardConfig
 
         make_vec_env("tier1", n_envs=1, reward=RewardConfig(kind="energy"))
+
+
+def test_use_config_refuses_a_world_that_does_not_fit_the_spaces():
+    env = msc.parallel_env("thesis")
+    bigger = scenarios.get("thesis").replace(area=((0, 0), (20, 0), (20, 20), (0, 20)))
+    with pytest.raises(ValueError, match="exceed the env's"):
+        env.use_config(bigger)
+    with pytest.raises(ValueError, match="agents"):
+        env.use_config(scenarios.get("thesis").replace(swarms=scenarios.get("thesis").swarms[:1]))
+    family_env = msc.parallel_env("tier1")
+    with pytest.raises(ValueError, match="action limits"):
+        family_env.use_config(family(1).draw(3).replace(normalized_actions=False))
+    family_env.use_config(family(1).draw(3))  # a draw of its own family fits
+    family_env.reset(seed=None)

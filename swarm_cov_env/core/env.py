@@ -364,15 +364,29 @@ class MultiSwarmCoverageEnv(ParallelEnv, EzPickle):
 
     def use_config(self, config: EnvConfig) -> None:
         """Make the env's world ``config``'s from now on (a family env's draw at a reset; the
-        next :meth:`reset` starts it). ``config`` must have the env's agents; the spaces and the
-        observation bounds stay the env's."""
+        next :meth:`reset` starts it). The spaces stay the env's, so ``config`` must fit them:
+        the env's agents, its observation size and action limits, and its own observation
+        bounds within the env's (its area in the env's box, its wind, mass and speeds no larger),
+        else a ValueError says which does not."""
         if config.agent_names() != self.possible_agents:
             raise ValueError(f"use_config: the config's agents {config.agent_names()} are not the env's "
                              f"{self.possible_agents}")
-        setup = WorldSetup(config, self.world.setup.scale)
+        scale = self.world.setup.scale
+        setup = WorldSetup(config, scale)
         if setup.observation_size != self.world.setup.observation_size:
             raise ValueError(f"use_config: the config's observations have {setup.observation_size} entries, the "
                              f"env's {self.world.setup.observation_size}")
+        if not np.array_equal(setup.action_limits, self.world.setup.action_limits):
+            raise ValueError(f"use_config: the config's action limits {setup.action_limits.tolist()} are not the "
+                             f"env's {self.world.setup.action_limits.tolist()} (normalised actions make them all 1)")
+        own = setup.own_scale()
+        fits = (np.all(np.asarray(own.area_low) >= np.asarray(scale.area_low))
+                and np.all(np.asarray(own.area_high) <= np.asarray(scale.area_high))
+                and own.wind_bound <= scale.wind_bound and own.total_mass <= scale.total_mass
+                and own.relative_speed <= scale.relative_speed)
+        if not fits:
+            raise ValueError(f"use_config: the config's observation bounds {own} exceed the env's {scale}; its "
+                             "observations would be clipped (a family declares bounds that hold all its worlds)")
         self.world.use_setup(setup)
         self.config = config
         self.action_scales = setup.action_scales
