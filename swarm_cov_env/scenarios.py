@@ -86,7 +86,15 @@ def get(name: str) -> EnvConfig:
     try:
         factory = _REGISTRY[name]
     except (KeyError, TypeError):
-        raise ValueError(f"unknown scenario {name!r}; known scenarios: {', '.join(names())}") from None
+        if isinstance(name, str) and name in family_names():
+            raise ValueError(
+                f"{name!r} is a scenario family (a new world at every reset), not one world: play it with "
+                f"msc.parallel_env({name!r}) or make_env({name!r}); get_family({name!r}).draw(seed) is one of its "
+                "worlds' EnvConfig"
+            ) from None
+        raise ValueError(
+            f"unknown scenario {name!r}; known scenarios: {', '.join(names())} (families: {', '.join(family_names())})"
+        ) from None
     config = factory()
     if not isinstance(config, EnvConfig):
         raise ValueError(f"scenario {name!r} factory returned {type(config).__name__}, expected EnvConfig")

@@ -342,3 +342,8 @@ def test_use_config_refuses_a_world_that_does_not_fit_the_spaces():
         family_env.use_config(family(1).draw(3).replace(normalized_actions=False))
     family_env.use_config(family(1).draw(3))  # a draw of its own family fits
     family_env.reset(seed=None)
+
+
+def test_a_family_name_is_not_one_scenario():
+    with pytest.raises(ValueError, match="'tier1' is a scenario family"):
+        scenarios.get("tier1")
