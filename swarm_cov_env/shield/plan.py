@@ -123,7 +123,6 @@ class ShieldPlans:
 
     def __init__(self, plans):
         self.plans = list(plans)
-        self.time_horizon = min(p.time_horizon for p in self.plans)
         self.packed = pack_rows([p.constants for p in self.plans])
 
     def repair(self, batch, b: int, out) -> None:
