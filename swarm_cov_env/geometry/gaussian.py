@@ -96,14 +96,14 @@ def owens_t(h, a):  # pragma: no cover - jitted
     """Owen's T function ``T(h, a) = (1 / 2 pi) int_0^a exp(-h^2 (1 + x^2) / 2) / (1 + x^2) dx``
     (even in h, odd in a), to about 1e-16 absolute."""
     h = abs(h)
-    if a < 0.0:
-        return -owens_t(h, -a)
+    sign = 1.0 if a >= 0.0 else -1.0
+    a = abs(a)
     if a <= 1.0:
-        return _t_unit(h, a)
+        return sign * _t_unit(h, a)
     ah = a * h
     q_h = 0.5 * math.erfc(h * _SQRT_HALF)
     q_ah = 0.5 * math.erfc(ah * _SQRT_HALF)
-    return 0.5 * ((1.0 - q_h) * q_ah + (1.0 - q_ah) * q_h) - _t_unit(ah, 1.0 / a)
+    return sign * (0.5 * ((1.0 - q_h) * q_ah + (1.0 - q_ah) * q_h) - _t_unit(ah, 1.0 / a))
 
 
 @njit(cache=True)

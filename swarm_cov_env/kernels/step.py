@@ -282,17 +282,16 @@ def step_worlds(stages, world_f, world_i, shield_f, shield_i, state_f, state_i, 
         rows do not fit reports :data:`NEEDS_ROOM` (its count of them in its ``dropped`` count).
         (An int, not an array: returning an array costs a numpy object per call, 1.5 us.)
     """
-    world = read_world(world_f[0], world_i[0])
-    shield = read_shield(shield_f[0], shield_i[0])
     worlds_differ, shields_differ = world_f.shape[0] > 1, shield_f.shape[0] > 1
     for b in range(stages.shape[0]):
         stage = stages[b]
         if stage == 0:
             continue
-        if worlds_differ:
-            world = read_world(world_f[b], world_i[b])
-        if shields_differ:
-            shield = read_shield(shield_f[b], shield_i[b])
+        # World b's constants: its own row, or the one row all share (read in one place: an
+        # inlined reader is compiled at every place it is written).
+        row, shield_row = (b if worlds_differ else 0), (b if shields_differ else 0)
+        world = read_world(world_f[row], world_i[row])
+        shield = read_shield(shield_f[shield_row], shield_i[shield_row])
         st = _state_of(world, state_f[b], state_i[b], contacts[b])
         out = _outputs_of(world, out_f[b], out_b[b], out_i[b])
         out.world[W_OUTCOME] = DONE
