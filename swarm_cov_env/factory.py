@@ -8,7 +8,7 @@ import dataclasses
 from swarm_cov_env import multiswarm_coverage_v0 as msc
 from swarm_cov_env import scenarios
 from swarm_cov_env.config import EnvConfig, ShieldConfig
-from swarm_cov_env.families import ScenarioFamily, resolve_family
+from swarm_cov_env.families import ScenarioFamily, family_of
 from swarm_cov_env.wrappers import OrcaShield
 
 __all__ = ["make_env", "resolve_config", "resolve_shield", "shield_with", "SHIELD_NAMES"]
@@ -86,8 +86,7 @@ def make_env(
             the same names (a ValueError without a shield).
     """
     shield = shield_with(shield, time_horizon=time_horizon, others=others, safety_buffer=safety_buffer)
-    family = resolve_family(scenario_or_config if isinstance(scenario_or_config, str) else None, None,
-                            scenario_or_config if isinstance(scenario_or_config, ScenarioFamily) else None)
+    family = family_of(scenario_or_config)
     if family is not None:
         env = msc.parallel_env(family=family, max_cycles=max_cycles, render_mode=render_mode,
                                render_ellipses=render_ellipses)

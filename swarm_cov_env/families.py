@@ -45,10 +45,11 @@ import numpy as np
 from scipy.spatial import ConvexHull
 
 from swarm_cov_env.config import EnvConfig, PositionErrorConfig, SwarmConfig, WindConfig
-from swarm_cov_env.geometry import GaussianMixtureDensity, polygon_area
+from swarm_cov_env.geometry import GaussianMixtureDensity, points_in_convex_polygon, polygon_area
 from swarm_cov_env.kernels.observations import ObservationScale
 
-__all__ = ["ScenarioFamily", "family", "family_names", "get_family", "resolve_family", "TIERS", "TRAIN_SEEDS", "TEST_SEEDS", "BOX"]
+__all__ = ["ScenarioFamily", "family", "family_names", "get_family", "family_of", "resolve_family", "TIERS", "TRAIN_SEEDS",
+           "TEST_SEEDS", "BOX"]
 
 TIERS = (0, 1, 2)
 #: Every drawn area lies in this box (the observation's position bounds).
@@ -241,16 +242,15 @@ class ScenarioFamily:
 
 
 def _points_in(rng, polygon: np.ndarray, m: int) -> np.ndarray:
-    """m points uniform in the convex polygon's inner half (shrunk toward its centroid)."""
+    """m points uniform in the convex polygon's inner half (shrunk toward its centroid), by
+    rejection from its bounding box."""
     centre = polygon.mean(axis=0)
     inner = centre + 0.5 * (polygon - centre)
     lo, hi = inner.min(axis=0), inner.max(axis=0)
-    edges = np.roll(inner, -1, axis=0) - inner
     out = []
     while len(out) < m:
         p = rng.uniform(lo, hi)
-        cross = edges[:, 0] * (p[1] - inner[:, 1]) - edges[:, 1] * (p[0] - inner[:, 0])
-        if np.all(cross >= 0):  # left of every counter-clockwise edge
+        if points_in_convex_polygon(p[None], inner)[0]:
             out.append(p)
     return np.array(out)
 
@@ -278,6 +278,16 @@ def get_family(name: str) -> ScenarioFamily:
     return family(_FAMILIES[name])
 
 
+def family_of(scenario_or_config) -> "ScenarioFamily | None":
+    """The family a factory's ``scenario_or_config`` argument names (a :class:`ScenarioFamily`,
+    or a registered family's name), else None (a scenario name or an EnvConfig)."""
+    if isinstance(scenario_or_config, ScenarioFamily):
+        return scenario_or_config
+    if isinstance(scenario_or_config, str) and scenario_or_config in family_names():
+        return get_family(scenario_or_config)
+    return None
+
+
 def resolve_family(scenario, config, family) -> "ScenarioFamily | None":
     """An env's family from its arguments: ``family``, or the registered family ``scenario``
     names, else None (a fixed scenario or config); ValueError for two of them at once."""
@@ -288,8 +298,7 @@ def resolve_family(scenario, config, family) -> "ScenarioFamily | None":
         if scenario is not None or config is not None:
             raise ValueError("give a family, a scenario name or a config, not two of them")
         return family
-    if isinstance(scenario, str) and scenario in family_names():
-        if config is not None:
-            raise ValueError(f"give a scenario name or a config, not both (got scenario={scenario!r} and a config)")
-        return get_family(scenario)
-    return None
+    named = family_of(scenario) if isinstance(scenario, str) else None
+    if named is not None and config is not None:
+        raise ValueError(f"give a scenario name or a config, not both (got scenario={scenario!r} and a config)")
+    return named

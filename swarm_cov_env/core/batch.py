@@ -122,12 +122,8 @@ class WorldBatch:
 
     def use_setups(self, setups) -> None:
         """Give world b the setup ``setups[b]`` from its next reset on (a scenario family's
-        worlds: each its own area, wind, density and agents' bodies), or None: every world
-        :attr:`setup`'s again. Every setup must have this batch's layout (agents, swarms,
-        density components, observation size)."""
-        if setups is None:
-            self.world_setups = self._world_rows = None
-            return
+        worlds: each its own area, wind, density and agents' bodies). Every setup must have
+        this batch's layout (agents, swarms, density components, observation size)."""
         setups = list(setups)
         if len(setups) != self.num_worlds:
             raise ValueError(f"use_setups needs one setup per world ({self.num_worlds}), got {len(setups)}")

@@ -418,8 +418,8 @@ class Renderer:
         self._ellipse_scale = None  # fixed at the first frame, so the legend's factor stays put
         # A family's worlds differ: the frame is the family's box, the same for every world.
         family = getattr(env, "family", None)
-        self.frame = None if family is None else np.array([family.observation_scale().area_low,
-                                                             family.observation_scale().area_high])
+        box = None if family is None else family.observation_scale()
+        self.frame = None if box is None else np.array([box.area_low, box.area_high])
         self.fig, (self.ax,), self.side = area_figure(env.area if self.frame is None else self.frame,
                                                       panel_in=self.PANEL_IN, dpi=self.DPI,
                                                       pyplot=env.render_mode == "human")

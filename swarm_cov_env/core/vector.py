@@ -160,8 +160,8 @@ class VectorMultiSwarmEnv:
         self.setup = setup = WorldSetup(config, None if family is None else family.observation_scale())
         self.batch = WorldBatch(setup, B)
         self.plan = None
-        #: Each world's setup and shield plan (a family's worlds differ; else all the one setup's).
-        self._setups = [setup] * B
+        #: Each world's shield plan (a family's worlds differ; else all the one plan). Each
+        #: world's setup is the batch's (``batch.setup_of(b)``).
         self._plans = None
         if shield is not None:
             self.plan = ShieldPlan(setup, shield)
@@ -199,7 +199,7 @@ class VectorMultiSwarmEnv:
     def world_configs(self) -> list[EnvConfig]:
         """Each world's current :class:`~swarm_cov_env.config.EnvConfig` (all :attr:`config`
         without a family)."""
-        return [s.config for s in self._setups]
+        return [self.batch.setup_of(b).config for b in range(self.num_envs)]
 
     # ------------------------------------------------------------------ state, read-only
 
@@ -353,7 +353,7 @@ class VectorMultiSwarmEnv:
             self._draw_worlds(mask, seeds)
         positions = self.batch.field("positions")
         for b in np.flatnonzero(mask).tolist():
-            setup = self._setups[b]
+            setup = self.batch.setup_of(b)
             p = starts[b]
             if p is None:
                 p = sample_starts(setup.config, setup.start_samplers, setup.radii, setup.swarm_ids, self._rngs[b])
@@ -368,12 +368,13 @@ class VectorMultiSwarmEnv:
         """A family's new world for every b in ``mask`` (its setup and shield plan), as the single
         env's ``reset`` draws it."""
         scale = self.setup.scale
+        setups = [self.batch.setup_of(b) for b in range(self.num_envs)]
         for b in np.flatnonzero(mask).tolist():
             seed = None if seeds is None else seeds[b]
-            self._setups[b] = WorldSetup(self.family.draw(self.family.world_seed(seed, self._rngs[b])), scale)
+            setups[b] = WorldSetup(self.family.draw(self.family.world_seed(seed, self._rngs[b])), scale)
             if self._plans is not None:
-                self._plans[b] = ShieldPlan(self._setups[b], self.shield)
-        self.batch.use_setups(self._setups)
+                self._plans[b] = ShieldPlan(setups[b], self.shield)
+        self.batch.use_setups(setups)
         if self._plans is not None:
             self.plan = ShieldPlans(self._plans)
 

@@ -46,7 +46,7 @@ except ImportError as error:  # pragma: no cover - exercised only without the ex
     ) from error
 
 from swarm_cov_env.config import EnvConfig, RewardConfig, ShieldConfig
-from swarm_cov_env.families import ScenarioFamily, resolve_family
+from swarm_cov_env.families import family_of
 from swarm_cov_env.tools.experiments import repetition_seeds as copy_seeds
 from swarm_cov_env.factory import make_env, resolve_config, shield_with
 from swarm_cov_env.wrappers import CorrectionPenalty, CoverageProgressReward
@@ -286,8 +286,7 @@ def training_config(
     family (``max_cycles`` replaced): its draws have normalised actions and the default reward."""
     if isinstance(n_envs, bool) or not isinstance(n_envs, (int, np.integer)) or n_envs < 1:
         raise ValueError(f"n_envs must be an int >= 1, got {n_envs!r}")
-    family = resolve_family(scenario_or_config if isinstance(scenario_or_config, str) else None, None,
-                            scenario_or_config if isinstance(scenario_or_config, ScenarioFamily) else None)
+    family = family_of(scenario_or_config)
     if family is not None:  # its worlds: normalised actions and the default reward already
         if reward is not None:
             raise ValueError("a scenario family's worlds keep their default reward; reward= is not supported with one")
